@@ -1,0 +1,47 @@
+//! Command-line definitions (clap) and dispatch to the library. Each subcommand has its own
+//! file; they only translate arguments and print results.
+//!
+//! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
+
+mod eval;
+
+use clap::{Parser, Subcommand};
+
+/// slamopt: which nonlinear optimization method, per optimization task of a visual SLAM system,
+/// is fastest and most accurate on a dataset?
+#[derive(Debug, Parser)]
+#[command(name = "slamopt", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Evaluate a trajectory against a reference (APE / RPE, exactly as evo 1.38.1).
+    #[command(subcommand)]
+    Eval(eval::EvalCommand),
+}
+
+/// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(pub String);
+
+/// Runs the parsed command.
+pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Eval(cmd) => eval::run(cmd),
+    }
+}
+
+/// Exit status for an error: 2 when any cause in the chain is bad input, else 1.
+pub fn exit_status(err: &anyhow::Error) -> u8 {
+    // Each library error type that can describe bad input is listed here.
+    let bad_input = err.chain().any(|cause| cause.is::<BadInput>());
+    if bad_input {
+        2
+    } else {
+        1
+    }
+}

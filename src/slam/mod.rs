@@ -1,0 +1,5 @@
+//! The ORB-SLAM2-style SLAM system: map (keyframes, map points, covisibility graph, spanning
+//! tree, keyframe database), tracking, local mapping, loop closing and relocalisation. Every
+//! optimization goes through [`crate::problems`].
+//!
+//! Not yet implemented: filled by the tracking/mapping and loop-closing issues.
