@@ -449,6 +449,22 @@ mod tests {
     }
 
     #[test]
+    fn g2o_log_small_angle_branch_is_far_off_when_the_scale_moves() {
+        // θ = 1e-3 (< 4.47e-3, so d > 1 − 1e-5) and σ = 1e-3: the bundled log uses the wrong
+        // B ≈ 1/σ³ = 1e9, so W ≈ B Ω² dominates and υ = W⁻¹ t comes out wrong.
+        let x = tangent(
+            &Vector3::new(0.0, 0.0, 1e-3),
+            &Vector3::new(0.0, 1.0, 0.0),
+            1e-3,
+        );
+        let s = Sim3::exp(&x);
+        assert!((s.log() - x).amax() < 1e-15);
+        let g2o = s.log_g2o();
+        assert!((g2o[6] - x[6]).abs() < 1e-16, "σ = ln s is unaffected");
+        assert!((g2o[4] - x[4]).abs() > 0.5, "υ_y = {} instead of 1", g2o[4]);
+    }
+
+    #[test]
     fn g2o_small_sigma_branch_drops_the_scale_from_w() {
         // |σ| < 1e-5: g2o sets C = 1 instead of (e^σ − 1)/σ ≈ 1 + σ/2.
         let sigma = 8e-6;
@@ -548,7 +564,16 @@ mod tests {
             let g2o = Sim3::exp_g2o(&x);
             let exact = Sim3::exp(&x);
             prop_assert!(max_diff(&g2o.matrix(), &exact.matrix()) < 1e-9);
-            prop_assert!((g2o.log_g2o() - exact.log()).amax() < 1e-9);
+        }
+
+        #[test]
+        fn g2o_log_agrees_away_from_its_small_value_branches(
+            // g2o's log switches on d = cos θ > 1 − 1e-5, i.e. θ < 4.47e-3.
+            d in direction(), a in 5e-3..(PI - 1e-2), u in translation(),
+            sigma in prop_oneof![-2.0..-1e-3f64, 1e-3..2.0f64],
+        ) {
+            let s = Sim3::exp(&tangent(&(d * a), &u, sigma));
+            prop_assert!((s.log_g2o() - s.log()).amax() < 1e-9);
         }
 
         #[test]

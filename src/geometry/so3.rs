@@ -412,6 +412,9 @@ mod tests {
             prop_assert!(max_diff(&(fixed.transpose() * fixed), &Matrix3::identity()) < 1e-14);
             prop_assert!((fixed.determinant() - 1.0).abs() < 1e-14);
             prop_assert!(max_diff(&fixed, &r.matrix()) < 1e-2);
+            // A reflected input still yields a proper rotation (det = +1).
+            let reflected = SO3::from_matrix(&(-perturbed)).matrix();
+            prop_assert!((reflected.determinant() - 1.0).abs() < 1e-14);
             // The closest rotation to a scaled rotation is that rotation.
             let unscaled = SO3::from_matrix(&(r.matrix() * scale)).matrix();
             prop_assert!(max_diff(&unscaled, &r.matrix()) < 1e-14);

@@ -7,15 +7,18 @@ use proptest::prelude::*;
 
 use super::{Sim3, Vector7, SE3, SO3};
 
-/// A uniformly distributed unit vector.
+/// A uniformly distributed unit vector (Archimedes: uniform height and azimuth), plus the
+/// coordinate axes, whose many exact zeros exercise special cases.
 pub fn direction() -> impl Strategy<Value = Vector3<f64>> {
-    [-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64]
-        .prop_map(|[x, y, z]| Vector3::new(x, y, z))
-        .prop_filter("direction needs a non-degenerate vector", |v| {
-            let n = v.norm();
-            n > 1e-3 && n <= 1.0
-        })
-        .prop_map(|v| v.normalize())
+    prop_oneof![
+        8 => (-1.0..=1.0f64, 0.0..(2.0 * PI)).prop_map(|(z, phi)| {
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            Vector3::new(r * phi.cos(), r * phi.sin(), z)
+        }),
+        1 => (0..3usize, any::<bool>()).prop_map(|(axis, negative)| {
+            Vector3::ith(axis, if negative { -1.0 } else { 1.0 })
+        }),
+    ]
 }
 
 /// Tiny angles, log-uniform in [1e-12, 1e-6].
