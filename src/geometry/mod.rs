@@ -27,13 +27,21 @@
 //! small-angle branch (`R = V = I + Ω + Ω²` for θ < 1e-5) and, for Sim(3), the small-angle
 //! coefficient `B` of ORB-SLAM2's bundled copy (see [`Sim3::exp_g2o`]); use them only when
 //! bit-for-bit faithfulness to ORB-SLAM2 matters more than accuracy.
+//!
+//! # Cameras
+//!
+//! [`PinholeCamera`], OpenCV's radial-tangential [`RadTan`] distortion (with the 5-iteration
+//! inverse of `cv::undistortPoints`) and the rectified [`StereoCamera`] projecting to
+//! `[u, v, u − bf/z]`.
 
+mod camera;
 mod se3;
 mod sim3;
 mod so3;
 #[cfg(test)]
 mod test_support;
 
+pub use camera::{PinholeCamera, RadTan, StereoCamera};
 pub use se3::SE3;
 pub use sim3::Sim3;
 pub use so3::{hat, vee, SO3};
@@ -69,6 +77,16 @@ pub enum GeometryError {
     /// The quaternion has (numerically) zero norm and cannot be normalised.
     #[error("quaternion [qx, qy, qz, qw] has zero norm and cannot be normalised")]
     DegenerateQuaternion,
+    /// A camera intrinsic is unusable.
+    #[error("camera intrinsic {field} = {value} is invalid: {reason}")]
+    InvalidIntrinsic {
+        /// Name of the intrinsic (`fx`, `fy`, `cx`, `cy`).
+        field: &'static str,
+        /// The offending value.
+        value: f64,
+        /// Why it is invalid.
+        reason: &'static str,
+    },
     /// A Sim(3) scale is not strictly positive.
     #[error("Sim(3) scale must be > 0, got {scale}")]
     NonPositiveScale {
