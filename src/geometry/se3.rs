@@ -211,6 +211,51 @@ impl SE3 {
         check_storage(s, 7, "[tx, ty, tz, qx, qy, qz, qw]")?;
         Ok(Self::from_storage(s))
     }
+
+    /// The translation `−Rᵀ t` of the inverse; for a world-to-camera pose `T_cw` this is the
+    /// camera centre in the world (ORB-SLAM2's `GetCameraCenter`).
+    pub fn inverse_translation(&self) -> Vector3<f64> {
+        -self.rotation.inverse().rotate(&self.translation)
+    }
+
+    /// The left Jacobian of SE(3) for `ξ = [ω, υ]`: `[[J, 0], [Q, J]]` with `J = J_l(ω)` and
+    /// Barfoot's `Q(ω, υ)`, so that `exp(ξ + δ) ≈ exp(J_l(ξ) δ)·exp(ξ)`.
+    pub fn left_jacobian(xi: &Vector6<f64>) -> Matrix6<f64> {
+        let omega: Vector3<f64> = xi.fixed_rows::<3>(0).into_owned();
+        let upsilon: Vector3<f64> = xi.fixed_rows::<3>(3).into_owned();
+        let j = SO3::left_jacobian(&omega);
+        let mut jacobian = Matrix6::zeros();
+        jacobian.fixed_view_mut::<3, 3>(0, 0).copy_from(&j);
+        jacobian.fixed_view_mut::<3, 3>(3, 3).copy_from(&j);
+        jacobian
+            .fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&barfoot_q(&omega, &upsilon));
+        jacobian
+    }
+
+    /// The inverse of [`SE3::left_jacobian`]: `[[J⁻¹, 0], [−J⁻¹ Q J⁻¹, J⁻¹]]`.
+    pub fn left_jacobian_inverse(xi: &Vector6<f64>) -> Matrix6<f64> {
+        let omega: Vector3<f64> = xi.fixed_rows::<3>(0).into_owned();
+        let upsilon: Vector3<f64> = xi.fixed_rows::<3>(3).into_owned();
+        let j_inv = SO3::left_jacobian_inverse(&omega);
+        let mut jacobian = Matrix6::zeros();
+        jacobian.fixed_view_mut::<3, 3>(0, 0).copy_from(&j_inv);
+        jacobian.fixed_view_mut::<3, 3>(3, 3).copy_from(&j_inv);
+        jacobian
+            .fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&(-j_inv * barfoot_q(&omega, &upsilon) * j_inv));
+        jacobian
+    }
+
+    /// The right Jacobian `J_r(ξ) = J_l(−ξ)`, so that `exp(ξ + δ) ≈ exp(ξ)·exp(J_r(ξ) δ)`.
+    pub fn right_jacobian(xi: &Vector6<f64>) -> Matrix6<f64> {
+        Self::left_jacobian(&(-xi))
+    }
+
+    /// The inverse of the right Jacobian, `J_r⁻¹(ξ) = J_l⁻¹(−ξ)`.
+    pub fn right_jacobian_inverse(xi: &Vector6<f64>) -> Matrix6<f64> {
+        Self::left_jacobian_inverse(&(-xi))
+    }
 }
 
 impl Mul<SE3> for SE3 {
@@ -225,6 +270,79 @@ impl Mul<SE3> for SE3 {
     }
 }
 
+/// Below this angle the coefficients of Barfoot's `Q` use their Taylor series.
+const Q_TAYLOR_ANGLE: f64 = 0.5;
+
+/// Barfoot's `Q(ω, υ)` (State Estimation for Robotics, eq. 7.86, with `φ = ω`, `ρ = υ`): the
+/// lower-left block of the SE(3) left Jacobian.
+fn barfoot_q(omega: &Vector3<f64>, upsilon: &Vector3<f64>) -> Matrix3<f64> {
+    let theta = omega.norm();
+    let (c1, c2, c3) = if theta < Q_TAYLOR_ANGLE {
+        q_coefficients_series(theta)
+    } else {
+        q_coefficients_closed(theta)
+    };
+    let w = hat(omega);
+    let u = hat(upsilon);
+    let wu = w * u;
+    let uw = u * w;
+    let wuw = wu * w;
+    u * 0.5 + (wu + uw + wuw) * c1 + (w * wu + uw * w - wuw * 3.0) * c2 + (wuw * w + w * wuw) * c3
+}
+
+/// Taylor series (to θ¹²) of the three coefficients of [`barfoot_q`]; below θ = 0.5 the
+/// remainder is under 1e-19 relative, while the closed forms lose up to 1e-9 to cancellation.
+fn q_coefficients_series(theta: f64) -> (f64, f64, f64) {
+    let t2 = theta * theta;
+    let poly = |c: [f64; 7]| {
+        c.iter()
+            .rev()
+            .fold(0.0, |acc, &coefficient| acc * t2 + coefficient)
+    };
+    (
+        poly([
+            1.0 / 6.0,
+            -1.0 / 120.0,
+            1.0 / 5040.0,
+            -1.0 / 362880.0,
+            1.0 / 39916800.0,
+            -1.0 / 6227020800.0,
+            1.0 / 1307674368000.0,
+        ]),
+        poly([
+            1.0 / 24.0,
+            -1.0 / 720.0,
+            1.0 / 40320.0,
+            -1.0 / 3628800.0,
+            1.0 / 479001600.0,
+            -1.0 / 87178291200.0,
+            1.0 / 20922789888000.0,
+        ]),
+        poly([
+            1.0 / 120.0,
+            -1.0 / 2520.0,
+            1.0 / 120960.0,
+            -1.0 / 9979200.0,
+            1.0 / 1245404160.0,
+            -1.0 / 217945728000.0,
+            1.0 / 50812489728000.0,
+        ]),
+    )
+}
+
+/// Closed forms of the three coefficients of [`barfoot_q`]:
+/// `(θ − sin θ)/θ³`, `(θ² + 2 cos θ − 2)/(2θ⁴)`, `(2θ − 3 sin θ + θ cos θ)/(2θ⁵)`.
+fn q_coefficients_closed(theta: f64) -> (f64, f64, f64) {
+    let (sin, cos) = theta.sin_cos();
+    let t2 = theta * theta;
+    let t4 = t2 * t2;
+    (
+        (theta - sin) / (t2 * theta),
+        (t2 + 2.0 * cos - 2.0) / (2.0 * t4),
+        (2.0 * theta - 3.0 * sin + theta * cos) / (2.0 * t4 * theta),
+    )
+}
+
 /// `[a; b]` as a 6-vector.
 fn stack6(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector6<f64> {
     Vector6::new(a.x, a.y, a.z, b.x, b.y, b.z)
@@ -234,7 +352,7 @@ fn stack6(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector6<f64> {
 mod tests {
     use std::f64::consts::FRAC_PI_2;
 
-    use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector6};
+    use nalgebra::{Matrix4, Matrix6, UnitQuaternion, Vector3, Vector6};
     use proptest::prelude::*;
 
     use super::super::test_support::*;
@@ -342,6 +460,29 @@ mod tests {
         // …which is off from the exact logarithm by θ³/6 in the rotation.
         let exact = t.log();
         assert!(((exact[1] - log[1]) - 0.6 * theta.powi(3) / 6.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn q_series_and_closed_forms_agree_at_the_switch() {
+        let series = q_coefficients_series(Q_TAYLOR_ANGLE);
+        let closed = q_coefficients_closed(Q_TAYLOR_ANGLE);
+        for (s, c) in [
+            (series.0, closed.0),
+            (series.1, closed.1),
+            (series.2, closed.2),
+        ] {
+            assert!(((s - c) / c).abs() < 1e-13, "series {s} vs closed form {c}");
+        }
+        // And both are the limits at 0 / the true values at 1 (checked by hand: 1/6, 1/24, 1/120).
+        assert_eq!(
+            q_coefficients_series(0.0),
+            (1.0 / 6.0, 1.0 / 24.0, 1.0 / 120.0)
+        );
+        let (c1, c2, c3) = q_coefficients_closed(1.0);
+        let (sin1, cos1) = 1.0f64.sin_cos();
+        assert!((c1 - (1.0 - sin1)).abs() < 1e-16);
+        assert!((c2 - (1.0 + 2.0 * cos1 - 2.0) / 2.0).abs() < 1e-16);
+        assert!((c3 - (2.0 - 3.0 * sin1 + cos1) / 2.0).abs() < 1e-16);
     }
 
     #[test]
@@ -457,6 +598,43 @@ mod tests {
             let lhs = t * SE3::exp(&x) * t.inverse();
             let rhs = SE3::exp(&(t.adjoint() * x));
             prop_assert!(max_diff(&lhs.matrix(), &rhs.matrix()) < 1e-10);
+        }
+
+        #[test]
+        fn left_and_right_jacobians_match_finite_differences(
+            w in prop_oneof![
+                rotation_vector_up_to(3.0),
+                (direction(), tiny_angle()).prop_map(|(d, a)| d * a),
+            ],
+            u in translation(),
+        ) {
+            // exp(ξ + δ) ≈ exp(J_l δ)·exp(ξ) ≈ exp(ξ)·exp(J_r δ), by central differences.
+            let x = xi(&w, &u);
+            let base = SE3::exp(&x);
+            let base_inverse = base.inverse();
+            let left = SE3::left_jacobian(&x);
+            let right = SE3::right_jacobian(&x);
+            let h = 1e-6;
+            for k in 0..6 {
+                let e = Vector6::ith(k, h);
+                let plus = SE3::exp(&(x + e));
+                let minus = SE3::exp(&(x - e));
+                let numeric_left = ((plus * base_inverse).log() - (minus * base_inverse).log()) / (2.0 * h);
+                let numeric_right = ((base_inverse * plus).log() - (base_inverse * minus).log()) / (2.0 * h);
+                prop_assert!((numeric_left - left.column(k)).amax() < 1e-7, "left column {k}: {numeric_left} vs {}", left.column(k));
+                prop_assert!((numeric_right - right.column(k)).amax() < 1e-7, "right column {k}: {numeric_right} vs {}", right.column(k));
+            }
+            let identity = Matrix6::identity();
+            prop_assert!(max_diff(&(left * SE3::left_jacobian_inverse(&x)), &identity) < 1e-11);
+            prop_assert!(max_diff(&(right * SE3::right_jacobian_inverse(&x)), &identity) < 1e-11);
+        }
+
+        #[test]
+        fn inverse_translation_is_the_camera_centre(t in se3()) {
+            let centre = t.inverse_translation();
+            prop_assert!((centre - t.inverse().translation()).amax() < 1e-15 * (1.0 + centre.amax()));
+            // The centre maps to the origin of the target frame.
+            prop_assert!(t.transform_point(&centre).amax() < 1e-13);
         }
 
         #[test]

@@ -289,6 +289,12 @@ impl Sim3 {
         }
         Ok(Self::from_storage(s))
     }
+
+    /// The rigid pose `(R, t/s)` that ORB-SLAM2 recovers from a corrected `S_cw`
+    /// (`OptimizeEssentialGraph`, `CorrectLoop`: `eigt *= 1/s`). It maps `X` to `S·X / s`.
+    pub fn to_se3(&self) -> SE3 {
+        SE3::new(self.rotation, self.translation / self.scale)
+    }
 }
 
 impl Mul<Sim3> for Sim3 {
@@ -603,6 +609,14 @@ mod tests {
             let lhs = (s * Sim3::exp(&x) * s.inverse()).matrix();
             let rhs = Sim3::exp(&(s.adjoint() * x)).matrix();
             prop_assert!(max_diff(&lhs, &rhs) < 1e-10 * (1.0 + lhs.amax()));
+        }
+
+        #[test]
+        fn to_se3_divides_the_translation_by_the_scale(s in sim3(), p in translation()) {
+            let rigid = s.to_se3();
+            let expected = s.transform_point(&p) / s.scale();
+            prop_assert!((rigid.transform_point(&p) - expected).amax() < 1e-12 * (1.0 + expected.amax()));
+            prop_assert_eq!(rigid.rotation(), s.rotation());
         }
 
         #[test]

@@ -169,7 +169,8 @@ impl SO3 {
         let (a, b) = if theta < JACOBIAN_TAYLOR_ANGLE {
             let t2 = theta_squared;
             (
-                0.5 - t2 / 24.0 + t2 * t2 / 720.0 - t2 * t2 * t2 / 40320.0,
+                0.5 - t2 / 24.0 + t2 * t2 / 720.0 - t2 * t2 * t2 / 40320.0
+                    + t2 * t2 * t2 * t2 / 3628800.0,
                 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0 - t2 * t2 * t2 / 362880.0
                     + t2 * t2 * t2 * t2 / 39916800.0,
             )
@@ -191,13 +192,28 @@ impl SO3 {
         let theta = theta_squared.sqrt();
         let c = if theta < JACOBIAN_TAYLOR_ANGLE {
             let t2 = theta_squared;
-            1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0 + t2 * t2 * t2 / 1209600.0
+            1.0 / 12.0
+                + t2 / 720.0
+                + t2 * t2 / 30240.0
+                + t2 * t2 * t2 / 1209600.0
+                + t2 * t2 * t2 * t2 / 47900160.0
         } else {
             let half = 0.5 * theta;
             (1.0 - half * half.cos() / half.sin()) / theta_squared
         };
         let omega_hat = hat(omega);
         Matrix3::identity() - omega_hat * 0.5 + omega_hat * omega_hat * c
+    }
+
+    /// The right Jacobian `J_r(ω) = J_l(−ω) = J_l(ω)ᵀ`, so that
+    /// `exp(ω + δ) ≈ exp(ω)·exp(J_r(ω) δ)`.
+    pub fn right_jacobian(omega: &Vector3<f64>) -> Matrix3<f64> {
+        Self::left_jacobian(&(-omega))
+    }
+
+    /// The inverse of the right Jacobian, `J_r⁻¹(ω) = J_l⁻¹(−ω)`.
+    pub fn right_jacobian_inverse(omega: &Vector3<f64>) -> Matrix3<f64> {
+        Self::left_jacobian_inverse(&(-omega))
     }
 }
 
@@ -455,6 +471,23 @@ mod tests {
                 let analytic = jl.column(k).into_owned();
                 prop_assert!((numeric - analytic).amax() < 1e-8, "column {k}: {numeric} vs {analytic}");
             }
+        }
+
+        #[test]
+        fn right_jacobian_matches_finite_differences(w in rotation_vector_up_to(3.0)) {
+            // exp(ω + δ) ≈ exp(ω)·exp(J_r(ω) δ).
+            let h = 1e-6;
+            let base_inverse = SO3::exp(&w).inverse();
+            let jr = SO3::right_jacobian(&w);
+            for k in 0..3 {
+                let e = Vector3::ith(k, h);
+                let plus = (base_inverse * SO3::exp(&(w + e))).log();
+                let minus = (base_inverse * SO3::exp(&(w - e))).log();
+                let numeric = (plus - minus) / (2.0 * h);
+                prop_assert!((numeric - jr.column(k)).amax() < 1e-8);
+            }
+            let product = jr * SO3::right_jacobian_inverse(&w);
+            prop_assert!(max_diff(&product, &Matrix3::identity()) < 1e-12);
         }
 
         #[test]
