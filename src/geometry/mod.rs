@@ -16,6 +16,10 @@
 //! * **Updates are left-multiplicative**, as in g2o's `VertexSE3Expmap::oplusImpl` and
 //!   `VertexSim3Expmap::oplusImpl`: `x ← exp(δ)·x`.
 //! * **Adjoints** satisfy `T·exp(ξ)·T⁻¹ = exp(Ad_T ξ)` in the tangent order above.
+//! * Every composition, inverse and constructor renormalises the quaternion (g2o's `SE3Quat`
+//!   does the same; its `Sim3` does not, a difference at rounding level).
+//! * **Jacobians**: `SO3::left_jacobian(ω)` satisfies `exp(ω + δ) ≈ exp(J_l δ)·exp(ω)` (it is
+//!   also the `V` of `SE3::exp`); right Jacobians satisfy `exp(ξ + δ) ≈ exp(ξ)·exp(J_r δ)`.
 //! * **Storage** (the order used in g2o files): SE(3) `[tx, ty, tz, qx, qy, qz, qw]`, Sim(3)
 //!   `[tx, ty, tz, qx, qy, qz, qw, s]`.
 //!
@@ -27,6 +31,14 @@
 //! small-angle branch (`R = V = I + Ω + Ω²` for θ < 1e-5) and, for Sim(3), the small-angle
 //! coefficient `B` of ORB-SLAM2's bundled copy (see [`Sim3::exp_g2o`]); use them only when
 //! bit-for-bit faithfulness to ORB-SLAM2 matters more than accuracy.
+//!
+//! That `B` lacks a `− 1` (`(½σ² − σ + 1)s/σ³` instead of `((½σ² − σ + 1)s − 1)/σ³`; fixed in
+//! later g2o). It is used whenever `|σ| ≥ 1e-5` and the rotation is small — θ < 1e-5 in `exp`,
+//! θ < 4.47e-3 (`d > 1 − 1e-5`) in `log` — and there it is ≈ 1/σ³: `exp_g2o` of
+//! `[0, 0, 5e-6, 1, 0, 0, 2e-5]` is off by ≈ 3125 in translation, and `log_g2o` of the exact
+//! `exp([0, 0, 1e-3, 0, 1, 0, 1e-3])` returns `υ ≈ (5e-7, −1e-3, 0)` instead of `(0, 1, 0)`.
+//! ORB-SLAM2's `EdgeSim3::computeError` is `(S_ij S_j S_i⁻¹).log()`, so monocular essential-graph
+//! residuals (scale not fixed) of nearly aligned keyframes go through that branch.
 //!
 //! # Cameras
 //!
