@@ -37,7 +37,7 @@
 //! θ < 4.47e-3 (`d > 1 − 1e-5`) in `log` — and there it is ≈ 1/σ³: `exp_g2o` of
 //! `[0, 0, 5e-6, 1, 0, 0, 2e-5]` is off by ≈ 3125 in translation, and `log_g2o` of the exact
 //! `exp([0, 0, 1e-3, 0, 1, 0, 1e-3])` returns `υ ≈ (5e-7, −1e-3, 0)` instead of `(0, 1, 0)`.
-//! ORB-SLAM2's `EdgeSim3::computeError` is `(S_ij S_j S_i⁻¹).log()`, so monocular essential-graph
+//! ORB-SLAM2's `EdgeSim3::computeError` is `(S_ji·S_iw·S_jw⁻¹).log()`, so monocular essential-graph
 //! residuals (scale not fixed) of nearly aligned keyframes go through that branch.
 //!
 //! # Cameras
