@@ -510,6 +510,24 @@ mod tests {
         );
     }
 
+    #[test]
+    fn non_finite_input_gives_nan_without_panicking() {
+        let nan = Vector7::repeat(f64::NAN);
+        assert!(Sim3::exp(&nan).translation().x.is_nan());
+        assert!(Sim3::exp_g2o(&nan).translation().x.is_nan());
+        let bad_scale = Sim3::new(SO3::identity(), Vector3::new(1.0, 2.0, 3.0), -1.0);
+        assert!(bad_scale.log()[6].is_nan());
+        assert!(bad_scale.log_g2o()[6].is_nan());
+        let nan_rotation = Sim3::from_storage(&[0.0, 0.0, 0.0, f64::NAN, 0.0, 0.0, 1.0, 1.0]);
+        assert!(nan_rotation.log()[0].is_nan());
+        let se3 = SE3::exp(&Vector6::repeat(f64::NAN));
+        assert!(se3.log()[0].is_nan() && se3.log_g2o()[0].is_nan());
+        assert!(SE3::exp_g2o(&Vector6::repeat(f64::INFINITY))
+            .translation()
+            .x
+            .is_nan());
+    }
+
     proptest! {
         #[test]
         fn log_inverts_exp(x in sim3_tangent()) {
