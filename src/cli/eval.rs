@@ -1,17 +1,342 @@
-//! `slamopt eval ape|rpe`: trajectory evaluation on the command line.
+//! `slamopt eval ape|rpe`: trajectory evaluation on the command line, with evo's flags
+//! (also accepted in evo's underscore spelling, e.g. `--t_max_diff`). Prints an evo-like
+//! table, or with `--json` exactly one JSON object on stdout; warnings go to stderr.
 
-use clap::Subcommand;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, Subcommand, ValueEnum};
+use serde_json::json;
+use slamopt::eval::{
+    self, Alignment, DeltaUnit, EvalError, EvalOptions, Evaluation, PoseRelation, RpeOptions,
+    Trajectory, TrajectoryFormat,
+};
 
 /// Trajectory evaluation subcommands.
 #[derive(Debug, Subcommand)]
 pub enum EvalCommand {
-    /// Absolute pose error.
-    Ape,
-    /// Relative pose error.
-    Rpe,
+    /// Absolute pose error (as evo_ape).
+    Ape(CommonArgs),
+    /// Relative pose error (as evo_rpe).
+    Rpe(RpeArgs),
+}
+
+/// File formats of `REF EST`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum FormatArg {
+    /// Both files TUM (`t tx ty tz qx qy qz qw`).
+    Tum,
+    /// Reference EuRoC ground-truth csv (ns), estimate TUM.
+    Euroc,
+    /// Both files KITTI (12 numbers a line), matched by index unless times files are given.
+    Kitti,
+}
+
+/// Pose relations (`-r`).
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum RelationArg {
+    /// Translation part (m).
+    #[value(name = "trans_part")]
+    TransPart,
+    /// Rotation part ‖R − I‖_F (unit-less).
+    #[value(name = "rot_part")]
+    RotPart,
+    /// Full transformation ‖T − I‖_F (unit-less).
+    #[value(name = "full")]
+    Full,
+    /// Rotation angle in degrees.
+    #[value(name = "angle_deg")]
+    AngleDeg,
+    /// Rotation angle in radians.
+    #[value(name = "angle_rad")]
+    AngleRad,
+}
+
+impl RelationArg {
+    fn relation(self) -> PoseRelation {
+        match self {
+            RelationArg::TransPart => PoseRelation::TranslationPart,
+            RelationArg::RotPart => PoseRelation::RotationPart,
+            RelationArg::Full => PoseRelation::FullTransformation,
+            RelationArg::AngleDeg => PoseRelation::AngleDeg,
+            RelationArg::AngleRad => PoseRelation::AngleRad,
+        }
+    }
+}
+
+/// Units of `--delta`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum DeltaUnitArg {
+    /// Frames.
+    F,
+    /// Metres of travelled path.
+    M,
+}
+
+/// Flags shared by `ape` and `rpe`.
+#[derive(Debug, Args)]
+pub struct CommonArgs {
+    /// Format of the files: tum, euroc (reference csv, estimate TUM) or kitti.
+    #[arg(value_enum)]
+    format: FormatArg,
+    /// Reference (ground-truth) trajectory file.
+    reference: PathBuf,
+    /// Estimated trajectory file.
+    estimate: PathBuf,
+    /// Align with Umeyama's method, SE(3) (Sim(3) together with -s).
+    #[arg(short = 'a', long = "align")]
+    align: bool,
+    /// Correct the scale with Umeyama's method (alone: scale only).
+    #[arg(short = 's', long = "correct-scale", alias = "correct_scale")]
+    correct_scale: bool,
+    /// Estimate the alignment from the first N synchronised poses only.
+    #[arg(long = "n-to-align", alias = "n_to_align", value_name = "N")]
+    n_to_align: Option<usize>,
+    /// Maximum time difference (s) for associating stamps.
+    #[arg(
+        long = "t-max-diff",
+        alias = "t_max_diff",
+        default_value_t = 0.01,
+        value_name = "S"
+    )]
+    t_max_diff: f64,
+    /// Time offset (s) added to the estimate's stamps.
+    #[arg(
+        long = "t-offset",
+        alias = "t_offset",
+        default_value_t = 0.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    t_offset: f64,
+    /// Pose relation.
+    #[arg(
+        short = 'r',
+        long = "pose-relation",
+        alias = "pose_relation",
+        value_enum,
+        default_value = "trans_part"
+    )]
+    pose_relation: RelationArg,
+    /// Align the first pose of the estimate to the first pose of the reference.
+    #[arg(long = "align-origin", alias = "align_origin")]
+    align_origin: bool,
+    /// Stamps (s) of the KITTI reference, one per line (e.g. times.txt).
+    #[arg(long = "ref-times", value_name = "FILE")]
+    ref_times: Option<PathBuf>,
+    /// Stamps (s) of the KITTI estimate, one per line.
+    #[arg(long = "est-times", value_name = "FILE")]
+    est_times: Option<PathBuf>,
+    /// Accept decreasing stamps (associated by linear search, as evo does).
+    #[arg(long = "allow-unsorted")]
+    allow_unsorted: bool,
+    /// Write the per-pose error series (`stamp error` lines) to FILE.
+    #[arg(long = "save-errors", value_name = "FILE")]
+    save_errors: Option<PathBuf>,
+    /// Print one JSON object on stdout instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Flags of `rpe`.
+#[derive(Debug, Args)]
+pub struct RpeArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Distance between the poses of a pair.
+    #[arg(short = 'd', long, default_value_t = 1.0)]
+    delta: f64,
+    /// Unit of --delta: f (frames) or m (metres of path).
+    #[arg(
+        short = 'u',
+        long = "delta-unit",
+        alias = "delta_unit",
+        value_enum,
+        default_value = "f"
+    )]
+    delta_unit: DeltaUnitArg,
+    /// Relative delta tolerance for --all-pairs with metres.
+    #[arg(
+        short = 't',
+        long = "delta-tol",
+        alias = "delta_tol",
+        default_value_t = 0.1
+    )]
+    delta_tol: f64,
+    /// Use all pairs instead of consecutive pairs.
+    #[arg(long = "all-pairs", alias = "all_pairs")]
+    all_pairs: bool,
+    /// Choose the pose pairs on the reference instead of the estimate.
+    #[arg(long = "pairs-from-reference", alias = "pairs_from_reference")]
+    pairs_from_reference: bool,
 }
 
 /// Runs an evaluation subcommand.
 pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
-    anyhow::bail!("eval {cmd:?} is being implemented")
+    match cmd {
+        EvalCommand::Ape(args) => {
+            let (reference, estimate, options) = prepare(&args)?;
+            let result = eval::ape(&reference, &estimate, &options)?;
+            report(&args, &result, None)
+        }
+        EvalCommand::Rpe(args) => {
+            let (reference, estimate, options) = prepare(&args.common)?;
+            let rpe_options = RpeOptions {
+                delta: args.delta,
+                delta_unit: match args.delta_unit {
+                    DeltaUnitArg::F => DeltaUnit::Frames,
+                    DeltaUnitArg::M => DeltaUnit::Meters,
+                },
+                delta_tol: args.delta_tol,
+                all_pairs: args.all_pairs,
+                pairs_from_reference: args.pairs_from_reference,
+            };
+            let result = eval::rpe(&reference, &estimate, &options, &rpe_options)?;
+            report(&args.common, &result, Some(&rpe_options))
+        }
+    }
+}
+
+fn prepare(args: &CommonArgs) -> Result<(Trajectory, Trajectory, EvalOptions), EvalError> {
+    let alignment = Alignment::from_flags(args.align, args.correct_scale, args.align_origin)?;
+    let (reference_format, estimate_format) = match args.format {
+        FormatArg::Tum => (TrajectoryFormat::Tum, TrajectoryFormat::Tum),
+        FormatArg::Euroc => (TrajectoryFormat::EurocCsv, TrajectoryFormat::Tum),
+        FormatArg::Kitti => (TrajectoryFormat::Kitti, TrajectoryFormat::Kitti),
+    };
+    let is_kitti = matches!(args.format, FormatArg::Kitti);
+    if !is_kitti && (args.ref_times.is_some() || args.est_times.is_some()) {
+        return Err(EvalError::InvalidOption(
+            "--ref-times and --est-times are for kitti files only".into(),
+        ));
+    }
+    if is_kitti && args.ref_times.is_some() != args.est_times.is_some() {
+        return Err(EvalError::InvalidOption(
+            "give both --ref-times and --est-times, or neither (then poses are matched by index)"
+                .into(),
+        ));
+    }
+    let mut reference = eval::read_trajectory(&args.reference, reference_format)?;
+    let mut estimate = eval::read_trajectory(&args.estimate, estimate_format)?;
+    if let (Some(ref_times), Some(est_times)) = (&args.ref_times, &args.est_times) {
+        reference.set_stamps_from_times_file(ref_times)?;
+        estimate.set_stamps_from_times_file(est_times)?;
+    }
+    let options = EvalOptions {
+        alignment,
+        n_to_align: args.n_to_align,
+        t_max_diff: args.t_max_diff,
+        t_offset: args.t_offset,
+        relation: args.pose_relation.relation(),
+        allow_unsorted: args.allow_unsorted,
+    };
+    Ok((reference, estimate, options))
+}
+
+fn report(
+    args: &CommonArgs,
+    result: &Evaluation,
+    rpe_options: Option<&RpeOptions>,
+) -> anyhow::Result<()> {
+    for warning in &result.warnings {
+        eprintln!("warning: {warning}");
+    }
+    if let Some(path) = &args.save_errors {
+        result
+            .write_errors(path)
+            .with_context(|| format!("saving the error series to {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", json_of(result, rpe_options));
+    } else {
+        print!("{}", table_of(args, result, rpe_options));
+    }
+    Ok(())
+}
+
+fn json_of(result: &Evaluation, rpe_options: Option<&RpeOptions>) -> serde_json::Value {
+    let stats = &result.stats;
+    let matrix = result.alignment_matrix.map(|m| {
+        (0..4)
+            .map(|row| (0..4).map(|col| m[(row, col)]).collect::<Vec<f64>>())
+            .collect::<Vec<_>>()
+    });
+    let mut value = json!({
+        "matched": result.matched,
+        "max_matches": result.max_matches,
+        "rmse": stats.rmse,
+        "mean": stats.mean,
+        "median": stats.median,
+        "std": stats.std,
+        "min": stats.min,
+        "max": stats.max,
+        "sse": stats.sse,
+        "scale": result.scale,
+        "alignment": result.alignment.label(),
+        "alignment_matrix": matrix,
+        "relation": result.relation.key(),
+        "title": result.title,
+        "ref_path_length": result.ref_path_length,
+        "est_path_length": result.est_path_length,
+    });
+    if let (Some(options), Some(object)) = (rpe_options, value.as_object_mut()) {
+        object.insert("pairs".into(), json!(result.pairs.len()));
+        object.insert("delta".into(), json!(options.delta));
+        object.insert("delta_unit".into(), json!(options.delta_unit.label()));
+        object.insert("all_pairs".into(), json!(options.all_pairs));
+    }
+    value
+}
+
+fn table_of(args: &CommonArgs, result: &Evaluation, rpe_options: Option<&RpeOptions>) -> String {
+    let mut text = String::new();
+    if matches!(args.format, FormatArg::Kitti) && args.ref_times.is_none() {
+        text.push_str(&format!(
+            "Matched {} poses by index (KITTI)\n",
+            result.matched
+        ));
+    } else {
+        text.push_str(&format!(
+            "Found {} of max. {} possible matching timestamps between\n\t{}\nand:\t{}\n\
+             ..with max. time diff.: {} (s) and time offset: {} (s).\n",
+            result.matched,
+            result.max_matches,
+            display(&args.reference),
+            display(&args.estimate),
+            args.t_max_diff,
+            args.t_offset
+        ));
+    }
+    if let Some(scale) = result.scale {
+        text.push_str(&format!("Scale correction: {scale}\n"));
+    }
+    if let Some(matrix) = result.alignment_matrix {
+        text.push_str("Alignment transformation:\n");
+        for row in 0..4 {
+            let cells: Vec<String> = (0..4)
+                .map(|col| format!("{:>12.8}", matrix[(row, col)]))
+                .collect();
+            text.push_str(&format!("  {}\n", cells.join(" ")));
+        }
+    }
+    if let Some(options) = rpe_options {
+        text.push_str(&format!(
+            "Compared {} relative pose pairs, delta = {} ({}).\n",
+            result.pairs.len(),
+            options.delta,
+            options.delta_unit.label()
+        ));
+    }
+    text.push_str(&format!(
+        "Path length: reference {:.3} m, estimate {:.3} m\n\n{}\n\n",
+        result.ref_path_length, result.est_path_length, result.title
+    ));
+    for (name, value) in result.stats.named() {
+        text.push_str(&format!("{name:>10}\t{value:.6}\n"));
+    }
+    text
+}
+
+fn display(path: &Path) -> String {
+    path.display().to_string()
 }
