@@ -64,13 +64,20 @@ pub fn umeyama_alignment(
         outer_sum += (yi - mean_y) * (xi - mean_x).transpose();
     }
     let covariance = outer_sum * inv_n;
-    let svd = covariance.svd(true, true);
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+    let Some(Svd3 {
+        u,
+        singular_values: d,
+        v_t,
+    }) = svd3(&covariance)
+    else {
         return Err(EvalError::Degenerate { points: n });
     };
-    let d = svd.singular_values;
     let rank = d.iter().filter(|&&value| value > f64::EPSILON).count();
-    if rank < 2 || !d.iter().all(|value| value.is_finite()) {
+    // evo's test (singular values above machine epsilon, absolute), plus a relative one:
+    // a collinear set of large coordinates (KITTI: kilometres) has a second singular value
+    // far above epsilon in absolute terms but ~1e-16 of the first, and no defined rotation.
+    let collinear = d[1] <= 1e-12 * d[0];
+    if rank < 2 || collinear || !d.iter().all(|value| value.is_finite()) {
         return Err(EvalError::Degenerate { points: n });
     }
     let mut s = Matrix3::identity();
@@ -88,6 +95,98 @@ pub fn umeyama_alignment(
         rotation,
         translation,
         scale,
+    })
+}
+
+/// A singular value decomposition `M = U diag(σ) Vᵀ` of a 3x3 matrix, σ descending.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Svd3 {
+    /// Left singular vectors (columns), orthonormal.
+    pub u: Matrix3<f64>,
+    /// Singular values, descending, non-negative.
+    pub singular_values: Vector3<f64>,
+    /// Right singular vectors, transposed (rows), orthonormal.
+    pub v_t: Matrix3<f64>,
+}
+
+/// SVD of a 3x3 matrix by one-sided Jacobi rotations (Hestenes), accurate to a few ulps
+/// also for rank-deficient matrices (planar point sets). nalgebra's 3x3 SVD goes through
+/// the eigenvectors of MᵀM and loses about half the digits on such matrices, which matters
+/// for a rank test and an evo-exact rotation. `None` for a non-finite matrix.
+pub fn svd3(matrix: &Matrix3<f64>) -> Option<Svd3> {
+    if !matrix.iter().all(|value| value.is_finite()) {
+        return None;
+    }
+    let mut a = *matrix;
+    let mut v = Matrix3::<f64>::identity();
+    for _sweep in 0..100 {
+        let mut rotated = false;
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            let alpha = a.column(p).norm_squared();
+            let beta = a.column(q).norm_squared();
+            let gamma = a.column(p).dot(&a.column(q));
+            if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+                continue;
+            }
+            rotated = true;
+            let zeta = (beta - alpha) / (2.0 * gamma);
+            let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+            let c = 1.0 / (1.0 + t * t).sqrt();
+            let s = c * t;
+            for m in [&mut a, &mut v] {
+                for row in 0..3 {
+                    let x = m[(row, p)];
+                    let y = m[(row, q)];
+                    m[(row, p)] = c * x - s * y;
+                    m[(row, q)] = s * x + c * y;
+                }
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    let mut order = [0usize, 1, 2];
+    let norms = [a.column(0).norm(), a.column(1).norm(), a.column(2).norm()];
+    order.sort_by(|&i, &j| norms[j].total_cmp(&norms[i]));
+    let singular_values = Vector3::new(norms[order[0]], norms[order[1]], norms[order[2]]);
+    let mut u = Matrix3::zeros();
+    let mut v_sorted = Matrix3::zeros();
+    let tiny = f64::MIN_POSITIVE.sqrt();
+    let mut defined = 0;
+    for (k, &i) in order.iter().enumerate() {
+        v_sorted.set_column(k, &v.column(i));
+        if norms[i] > tiny && norms[i] > 1e-15 * norms[order[0]] {
+            u.set_column(k, &(a.column(i) / norms[i]));
+            defined += 1;
+        }
+    }
+    // Complete U to an orthonormal basis where singular values vanish.
+    if defined == 0 {
+        u = Matrix3::identity();
+    } else {
+        if defined == 1 {
+            let u0: Vector3<f64> = u.column(0).into();
+            let axis = if u0.x.abs() < 0.6 {
+                Vector3::x()
+            } else if u0.y.abs() < 0.6 {
+                Vector3::y()
+            } else {
+                Vector3::z()
+            };
+            let u1 = (axis - u0 * u0.dot(&axis)).normalize();
+            u.set_column(1, &u1);
+        }
+        if defined <= 2 {
+            let u0: Vector3<f64> = u.column(0).into();
+            let u1: Vector3<f64> = u.column(1).into();
+            u.set_column(2, &u0.cross(&u1).normalize());
+        }
+    }
+    Some(Svd3 {
+        u,
+        singular_values,
+        v_t: v_sorted.transpose(),
     })
 }
 
@@ -160,6 +259,47 @@ mod tests {
             umeyama_alignment(two, two, false),
             Err(EvalError::TooFewPoses { available: 2 })
         ));
+    }
+
+    #[test]
+    fn jacobi_svd_reconstructs_full_and_rank_deficient_matrices() {
+        let mut seed = 7u64;
+        let mut random = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for k in 0..3000 {
+            let mut v = || Vector3::new(random(), random(), random());
+            let m = match k % 4 {
+                0 => {
+                    Matrix3::from_fn(|_, _| 0.0)
+                        + v() * v().transpose()
+                        + v() * v().transpose()
+                        + v() * v().transpose()
+                }
+                1 => v() * v().transpose() + v() * v().transpose(),
+                2 => v() * v().transpose(),
+                _ => v() * v().transpose() + v() * v().transpose() * 1e-9,
+            };
+            let svd = svd3(&m).expect("finite");
+            let rebuilt = svd.u * Matrix3::from_diagonal(&svd.singular_values) * svd.v_t;
+            assert!(
+                (rebuilt - m).norm() <= 1e-14 * m.norm().max(1e-300),
+                "case {k}"
+            );
+            assert!((svd.u.transpose() * svd.u - Matrix3::identity()).norm() < 1e-14);
+            assert!((svd.v_t * svd.v_t.transpose() - Matrix3::identity()).norm() < 1e-14);
+            let d = svd.singular_values;
+            assert!(d[0] >= d[1] && d[1] >= d[2] && d[2] >= 0.0);
+            if k % 4 == 1 {
+                assert!(d[2] <= 1e-15 * d[0], "rank 2: {d:?}");
+            }
+        }
+        assert!(svd3(&Matrix3::from_element(f64::NAN)).is_none());
+        let zero = svd3(&Matrix3::zeros()).expect("finite");
+        assert_eq!(zero.singular_values, Vector3::zeros());
     }
 
     #[test]

@@ -7,19 +7,21 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     /// A file could not be read (missing, unreadable, a directory).
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read")]
     Read {
         /// The file that could not be read.
         path: PathBuf,
         /// The underlying I/O error.
+        #[source]
         source: std::io::Error,
     },
     /// A file could not be written (e.g. `--save-errors`).
-    #[error("{path}: cannot write: {source}")]
+    #[error("{path}: cannot write")]
     Write {
         /// The file that could not be written.
         path: PathBuf,
         /// The underlying I/O error.
+        #[source]
         source: std::io::Error,
     },
     /// One line of a trajectory or times file is malformed.

@@ -306,8 +306,10 @@ fn stamp_hint(reference: &[f64], estimate: &[f64]) -> String {
     let ref_last = reference.last().copied().unwrap_or(ref_first);
     let est_last = estimate.last().copied().unwrap_or(est_first);
     let magnitude = |value: f64| value.abs().max(1e-300).log10();
-    let gap = magnitude(ref_first) - magnitude(est_first);
-    if ref_first.abs() > 1.0 && est_first.abs() > 1.0 && gap.abs() > 2.5 {
+    let ref_typical = reference[reference.len() / 2];
+    let est_typical = estimate[estimate.len() / 2];
+    let gap = magnitude(ref_typical) - magnitude(est_typical);
+    if ref_typical.abs() > 1.0 && est_typical.abs() > 1.0 && gap.abs() > 2.5 {
         let factor = 10f64.powf((gap.abs() / 3.0).round() * 3.0);
         let unit = |exponent: f64| match exponent.round() as i64 {
             3 => "milliseconds",
@@ -325,8 +327,8 @@ fn stamp_hint(reference: &[f64], estimate: &[f64]) -> String {
             "; likely a unit mix-up: the {larger} stamps (~{:.1e}) are about {factor:.0e} \
              times the {smaller} stamps (~{:.1e}), as if one were in {} and the other in \
              seconds",
-            if gap > 0.0 { ref_first } else { est_first },
-            if gap > 0.0 { est_first } else { ref_first },
+            if gap > 0.0 { ref_typical } else { est_typical },
+            if gap > 0.0 { est_typical } else { ref_typical },
             unit(exponent)
         );
     }

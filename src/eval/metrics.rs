@@ -95,10 +95,9 @@ pub fn rotation_quaternion_xyzw(matrix: &Matrix3<f64>) -> [f64; 4] {
     let m = if orthogonal {
         *matrix
     } else {
-        let svd = matrix.svd(true, true);
-        match (svd.u, svd.v_t) {
-            (Some(u), Some(v_t)) => u * v_t,
-            _ => *matrix,
+        match super::align::svd3(matrix) {
+            Some(svd) => svd.u * svd.v_t,
+            None => *matrix,
         }
     };
     let trace = m[(0, 0)] + m[(1, 1)] + m[(2, 2)];
