@@ -38,12 +38,8 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 /// Exit status for an error: 2 when any cause in the chain is bad input, else 1.
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     // Each library error type that can describe bad input is listed here.
-    let bad_input = err.chain().any(|cause| cause.is::<BadInput>())
-        || err.chain().any(|cause| {
-            cause
-                .downcast_ref::<slamopt::eval::EvalError>()
-                .is_some_and(slamopt::eval::EvalError::is_bad_input)
-        });
+    let bad_input = err.chain().any(|cause| cause.is::<BadInput>());
+    let bad_input = bad_input || eval::is_bad_input(err);
     if bad_input {
         2
     } else {
