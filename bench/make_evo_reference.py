@@ -128,6 +128,14 @@ case("fr2_desk_orb_rpe_full_d20", "rpe", "tum", fr2_gt, fr2_orb, delta=20, relat
 case("fr2_desk_orb_rpe_rot_part_s", "rpe", "tum", fr2_gt, fr2_orb, scale=True,
      relation="rot_part")
 case("fr2_desk_kf_mono_rpe_as", "rpe", "tum", fr2_gt, fr2_kf, align=True, scale=True)
+case("fr2_desk_orb_rpe_a_d5deg", "rpe", "tum", fr2_gt, fr2_orb, align=True, delta=5.0,
+     delta_unit="d")
+case("fr2_desk_orb_rpe_d01rad_angle", "rpe", "tum", fr2_gt, fr2_orb, delta=0.1, delta_unit="r",
+     relation="angle_rad")
+case("fr1_xyz_rgbdslam_rpe_d10deg_all", "rpe", "tum", xyz_gt, EVO + "freiburg1_xyz-rgbdslam.txt",
+     delta=10.0, delta_unit="d", all_pairs=True)
+case("kitti00_orb_rpe_d10deg", "rpe", "kitti", kitti_gt, EVO + "KITTI_00_ORB.txt", delta=10.0,
+     delta_unit="d", relation="angle_deg")
 
 
 def flags(options, evo):

@@ -460,6 +460,8 @@ fn options_of(case: &Value) -> (EvalOptions, RpeOptions) {
         delta: o["delta"].as_f64().unwrap_or(1.0),
         delta_unit: match o["delta_unit"].as_str() {
             Some("m") => DeltaUnit::Meters,
+            Some("d") => DeltaUnit::Degrees,
+            Some("r") => DeltaUnit::Radians,
             _ => DeltaUnit::Frames,
         },
         all_pairs: flag("all_pairs"),

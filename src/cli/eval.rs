@@ -71,6 +71,10 @@ pub enum DeltaUnitArg {
     F,
     /// Metres of travelled path.
     M,
+    /// Degrees of rotation.
+    D,
+    /// Radians of rotation.
+    R,
 }
 
 /// Flags shared by `ape` and `rpe`.
@@ -146,7 +150,7 @@ pub struct RpeArgs {
     /// Distance between the poses of a pair.
     #[arg(short = 'd', long, default_value_t = 1.0)]
     delta: f64,
-    /// Unit of --delta: f (frames) or m (metres of path).
+    /// Unit of --delta: f (frames), m (metres of path), d (degrees) or r (radians).
     #[arg(
         short = 'u',
         long = "delta-unit",
@@ -155,7 +159,7 @@ pub struct RpeArgs {
         default_value = "f"
     )]
     delta_unit: DeltaUnitArg,
-    /// Relative delta tolerance for --all-pairs with metres.
+    /// Relative delta tolerance for --all-pairs with metres or angles.
     #[arg(
         short = 't',
         long = "delta-tol",
@@ -193,6 +197,8 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                 delta_unit: match args.delta_unit {
                     DeltaUnitArg::F => DeltaUnit::Frames,
                     DeltaUnitArg::M => DeltaUnit::Meters,
+                    DeltaUnitArg::D => DeltaUnit::Degrees,
+                    DeltaUnitArg::R => DeltaUnit::Radians,
                 },
                 delta_tol: args.delta_tol,
                 all_pairs: args.all_pairs,

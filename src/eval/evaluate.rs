@@ -11,7 +11,9 @@ use super::align::{umeyama_alignment, Similarity};
 use super::association::associate;
 use super::formats::{path_length, write_with, Pose, Trajectory};
 use super::metrics::PoseRelation;
-use super::metrics::{ape_errors, pairs_by_index, pairs_by_path, rpe_errors, DeltaUnit};
+use super::metrics::{
+    ape_errors, pairs_by_angle, pairs_by_index, pairs_by_path, rpe_errors, DeltaUnit,
+};
 use super::stats::Statistics;
 use super::EvalError;
 
@@ -106,7 +108,7 @@ pub struct RpeOptions {
     pub delta: f64,
     /// Unit of `delta` (default frames).
     pub delta_unit: DeltaUnit,
-    /// Relative tolerance of the delta in all-pairs mode with metres (default 0.1).
+    /// Relative tolerance of the delta in all-pairs mode with metres or angles (default 0.1).
     pub delta_tol: f64,
     /// Use all pairs instead of consecutive ones.
     pub all_pairs: bool,
@@ -494,8 +496,8 @@ pub fn ape(
 fn delta_text(delta: f64, unit: DeltaUnit) -> String {
     match unit {
         DeltaUnit::Frames => format!("{}", delta as i64),
-        DeltaUnit::Meters if delta.fract() == 0.0 && delta.abs() < 1e16 => format!("{delta:.1}"),
-        DeltaUnit::Meters => format!("{delta}"),
+        _ if delta.fract() == 0.0 && delta.abs() < 1e16 => format!("{delta:.1}"),
+        _ => format!("{delta}"),
     }
 }
 
@@ -523,6 +525,19 @@ pub fn rpe(
             rpe_options.delta_tol
         )));
     }
+    let angle_bound = match rpe_options.delta_unit {
+        DeltaUnit::Degrees => Some(180.0),
+        DeltaUnit::Radians => Some(std::f64::consts::PI),
+        _ => None,
+    };
+    if let Some(bound) = angle_bound {
+        if delta > bound {
+            return Err(EvalError::InvalidOption(format!(
+                "--delta must be within [0, {bound}] for --delta-unit {}, got {delta}",
+                rpe_options.delta_unit.label()
+            )));
+        }
+    }
     check_n_to_align(options)?;
     let mut sync = synchronize(reference, estimate, options)?;
     let applied = apply_alignment(&mut sync, options)?;
@@ -536,6 +551,18 @@ pub fn rpe(
             pairs_by_index(pair_source.len(), delta as usize, rpe_options.all_pairs)
         }
         DeltaUnit::Meters => pairs_by_path(
+            pair_source,
+            delta,
+            delta * rpe_options.delta_tol,
+            rpe_options.all_pairs,
+        ),
+        DeltaUnit::Degrees => pairs_by_angle(
+            pair_source,
+            delta.to_radians(),
+            (delta * rpe_options.delta_tol).to_radians(),
+            rpe_options.all_pairs,
+        ),
+        DeltaUnit::Radians => pairs_by_angle(
             pair_source,
             delta,
             delta * rpe_options.delta_tol,

@@ -171,14 +171,20 @@ pub enum DeltaUnit {
     Frames,
     /// Metres of travelled path.
     Meters,
+    /// Degrees of rotation (accumulated along the path, or direct with all pairs).
+    Degrees,
+    /// Radians of rotation (accumulated along the path, or direct with all pairs).
+    Radians,
 }
 
 impl DeltaUnit {
-    /// evo's unit label: "frames" or "m".
+    /// evo's unit label: "frames", "m", "deg" or "rad".
     pub fn label(self) -> &'static str {
         match self {
             DeltaUnit::Frames => "frames",
             DeltaUnit::Meters => "m",
+            DeltaUnit::Degrees => "deg",
+            DeltaUnit::Radians => "rad",
         }
     }
 }
@@ -250,6 +256,42 @@ pub fn pairs_by_path(
     }
 }
 
+/// evo's `filter_pairs_by_angle` (angles in radians): consecutive pairs whose accumulated
+/// rotation angle first reaches `delta`, or, with `all_pairs`, every pair `(i, j > i)` whose
+/// direct relative angle lies within `delta ± tolerance`.
+pub fn pairs_by_angle(
+    poses: &[Pose],
+    delta: f64,
+    tolerance: f64,
+    all_pairs: bool,
+) -> Vec<(usize, usize)> {
+    let mut pairs = Vec::new();
+    if all_pairs {
+        let (lower, upper) = (delta - tolerance, delta + tolerance);
+        for i in 0..poses.len() {
+            let inverse = poses[i].rotation.transpose();
+            for (j, pose) in poses.iter().enumerate().skip(i + 1) {
+                let angle = rotation_angle(&(inverse * pose.rotation));
+                if lower <= angle && angle <= upper {
+                    pairs.push((i, j));
+                }
+            }
+        }
+    } else {
+        let mut accumulated = 0.0;
+        let mut start = 0;
+        for (i, pair) in poses.windows(2).enumerate() {
+            accumulated += rotation_angle(&(pair[0].rotation.transpose() * pair[1].rotation));
+            if accumulated >= delta {
+                pairs.push((start, i + 1));
+                accumulated = 0.0;
+                start = i + 1;
+            }
+        }
+    }
+    pairs
+}
+
 /// The RPE errors of pose pairs: with `Q` the reference and `P` the estimate,
 /// `E = (Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j)` and the relation applied to `E`.
 pub fn rpe_errors(
@@ -305,6 +347,26 @@ mod tests {
         assert_eq!(
             pairs_by_path(&poses, 1.0, 0.25, true),
             vec![(0, 2), (1, 3), (2, 4), (4, 5)]
+        );
+    }
+
+    #[test]
+    fn angle_pairs_like_evo() {
+        let poses: Vec<Pose> = [0.0, 0.1, 0.25, 0.3, 0.5, 0.55]
+            .iter()
+            .map(|&angle| Pose {
+                rotation: Rotation3::from_euler_angles(0.0, 0.0, angle).into_inner(),
+                translation: Vector3::zeros(),
+            })
+            .collect();
+        // Expected values computed with evo 1.38.1's filters.filter_pairs_by_angle.
+        assert_eq!(
+            pairs_by_angle(&poses, 0.2, 0.0, false),
+            vec![(0, 2), (2, 4)]
+        );
+        assert_eq!(
+            pairs_by_angle(&poses, 0.2, 0.02, true),
+            vec![(1, 3), (3, 4)]
         );
     }
 
