@@ -107,6 +107,10 @@ fn wrong_column_counts_name_file_and_line() {
         &["kitti_wrong_columns.txt:4:", "expected 12", "found 11"],
     );
     assert_bad_input(
+        &["ape", "kitti", "kitti_ref.txt", "kitti_not_rotation.txt"],
+        &["kitti_not_rotation.txt:3:", "not a rotation matrix"],
+    );
+    assert_bad_input(
         &["ape", "euroc", "euroc_short_row.csv", "reference.txt"],
         &["euroc_short_row.csv:3:", "at least 8", "found 6"],
     );

@@ -224,6 +224,7 @@ pub fn parse_trajectory(
             TrajectoryFormat::Kitti => {
                 let v: [f64; 12] = reader.numbers(line, line_number, Separator::Whitespace, 12)?;
                 let rotation = Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
+                reader.check_rotation(&rotation, line_number)?;
                 poses.push(Pose {
                     rotation,
                     translation: Vector3::new(v[3], v[7], v[11]),
@@ -386,6 +387,26 @@ impl<'p> LineParser<'p> {
         Ok(value)
     }
 
+    /// Refuses a 3x3 block that is not (close to) a rotation: KITTI files print 6-9
+    /// significant digits, so 1e-2 leaves ample room while catching shuffled columns,
+    /// zeros and scaled matrices.
+    fn check_rotation(&self, rotation: &Matrix3<f64>, line_number: usize) -> Result<(), EvalError> {
+        let gram_error = (rotation.transpose() * rotation - Matrix3::identity())
+            .abs()
+            .max();
+        let determinant = rotation.determinant();
+        if gram_error > 1e-2 || (determinant - 1.0).abs() > 1e-2 {
+            return Err(self.malformed(
+                line_number,
+                format!(
+                    "the 3x3 part is not a rotation matrix (det {determinant:.6}, \
+                     max |RᵀR - I| {gram_error:.2e})"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     fn check_quaternion(&self, q: &[f64; 4], line_number: usize) -> Result<(), EvalError> {
         let norm_squared: f64 = q.iter().map(|v| v * v).sum();
         if norm_squared < 4.0 * f64::EPSILON || !norm_squared.is_finite() {
@@ -500,6 +521,17 @@ mod tests {
         assert!(err.to_string().contains("'x' is not a number"), "{err}");
         let err = parse("1 2 3 4 0 0 0 0\n", TrajectoryFormat::Tum).expect_err("bad");
         assert!(err.to_string().contains("zero norm"), "{err}");
+        let err = parse("1 0 0 0 0 1 0 0 0 0 2 0\n", TrajectoryFormat::Kitti).expect_err("bad");
+        assert!(
+            err.to_string()
+                .contains("test.txt:1: the 3x3 part is not a rotation"),
+            "{err}"
+        );
+        let err = parse("0 1 0 0 1 0 0 0 0 0 1 0\n", TrajectoryFormat::Kitti).expect_err("bad");
+        assert!(
+            err.to_string().contains("not a rotation"),
+            "reflection: {err}"
+        );
         let err = parse("# only\n\n", TrajectoryFormat::Tum).expect_err("empty");
         assert!(matches!(err, EvalError::Empty { .. }));
     }
