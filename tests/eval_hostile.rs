@@ -155,6 +155,23 @@ fn nanoseconds_against_seconds_is_diagnosed() {
 }
 
 #[test]
+fn nanosecond_stamps_on_both_sides_work_with_a_warning() {
+    let output = slamopt(&[
+        "eval",
+        "ape",
+        "tum",
+        "ns_stamps.txt",
+        "ns_stamps.txt",
+        "--json",
+    ]);
+    assert!(output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("look like nanoseconds"), "{stderr}");
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("one JSON object");
+    assert_eq!(json["matched"], 12);
+}
+
+#[test]
 fn too_few_or_degenerate_poses_refuse_to_align() {
     assert_bad_input(
         &["ape", "tum", "reference.txt", "two_poses.txt", "-a"],

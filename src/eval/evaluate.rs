@@ -442,8 +442,23 @@ fn check_n_to_align(options: &EvalOptions) -> Result<(), EvalError> {
     Ok(())
 }
 
-fn low_match_warnings(sync: &Synchronized) -> Vec<String> {
+/// Warnings for a successful synchronisation: a low match ratio, and stamps that look like
+/// nanoseconds (evo's tolerance and offset are then in nanoseconds too).
+fn warnings_for(reference: &Trajectory, estimate: &Trajectory, sync: &Synchronized) -> Vec<String> {
     let mut warnings = Vec::new();
+    for trajectory in [reference, estimate] {
+        let Some(stamps) = &trajectory.stamps else {
+            continue;
+        };
+        let typical = stamps[stamps.len() / 2].abs();
+        if typical > 1e14 {
+            warnings.push(format!(
+                "{}: stamps around {typical:.3e} look like nanoseconds; --t-max-diff and \
+                 --t-offset are in the unit of the stamps",
+                trajectory.source.display()
+            ));
+        }
+    }
     if sync.max_matches > 0 && (sync.matched as f64) < 0.5 * sync.max_matches as f64 {
         warnings.push(format!(
             "only {} of max. {} poses were matched ({:.0}%); check --t-max-diff, --t-offset \
@@ -488,7 +503,7 @@ pub fn ape(
         alignment_matrix: applied.matrix,
         ref_path_length: path_length(&sync.reference),
         est_path_length: path_length(&sync.estimate),
-        warnings: low_match_warnings(&sync),
+        warnings: warnings_for(reference, estimate, &sync),
     })
 }
 
@@ -614,6 +629,6 @@ pub fn rpe(
         alignment_matrix: applied.matrix,
         ref_path_length: path_length(&sync.reference),
         est_path_length: path_length(&sync.estimate),
-        warnings: low_match_warnings(&sync),
+        warnings: warnings_for(reference, estimate, &sync),
     })
 }
