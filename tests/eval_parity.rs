@@ -386,6 +386,55 @@ fn documented_rows_match_evo_to_the_printed_precision() {
     }
 }
 
+/// The evo reference cases that hold the documented rows at full precision, in the order
+/// of [`doc_rows`].
+const DOC_ROW_CASES: [&str; 16] = [
+    "fr2_desk_orb",
+    "fr2_desk_orb_a",
+    "fr2_desk_orb_s",
+    "fr2_desk_orb_as",
+    "fr2_desk_kf_mono",
+    "fr2_desk_kf_mono_a",
+    "fr2_desk_kf_mono_as",
+    "fr2_desk_orb_a_full",
+    "fr2_desk_orb_a_rot_part",
+    "fr2_desk_orb_a_angle_deg",
+    "fr2_desk_orb_a_n100",
+    "fr2_desk_orb_a_tmax002",
+    "fr2_desk_orb_a_toffset001",
+    "fr1_rpy_dvo",
+    "fr1_rpy_dvo_a",
+    "fr1_rpy_dvo_as",
+];
+
+#[test]
+fn documented_rows_are_in_the_full_precision_reference() {
+    // The documented rows are checked to relative 1e-6 by the reference-case tests below;
+    // here the reference file itself is checked against the documentation.
+    let cases = reference_cases();
+    for (row, name) in doc_rows().iter().zip(DOC_ROW_CASES) {
+        let case = cases
+            .iter()
+            .find(|case| case["name"] == name)
+            .unwrap_or_else(|| panic!("{name} missing from evo_reference.json"));
+        assert_eq!(case["est"].as_str(), Some(row.est));
+        assert_eq!(
+            case["count"].as_u64(),
+            Some(row.matched as u64),
+            "{name}: count"
+        );
+        for (stat, printed) in STAT_NAMES.iter().zip(row.stats) {
+            let full = case["stats"][stat].as_f64().expect("stat");
+            assert_printed(full, printed, 6, &format!("{name}: {stat}"));
+        }
+        match (case["scale"].as_f64(), row.scale_value) {
+            (Some(full), Some(documented)) => assert_close(full, documented, name),
+            (None, None) => {}
+            other => panic!("{name}: scale {other:?}"),
+        }
+    }
+}
+
 #[test]
 fn fr2_desk_orb_counts_and_umeyama_match_section_2_3() {
     let Some(dir) = data_dir() else { return };

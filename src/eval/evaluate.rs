@@ -191,11 +191,10 @@ impl Evaluation {
                 }
                 None => {
                     writeln!(out, "# index error")?;
-                    let indices = self.pairs.iter().map(|&(_, j)| j);
                     let indices: Vec<usize> = if self.pairs.is_empty() {
                         (0..self.errors.len()).collect()
                     } else {
-                        indices.collect()
+                        self.pairs.iter().map(|&(_, j)| j).collect()
                     };
                     for (index, error) in indices.iter().zip(&self.errors) {
                         writeln!(out, "{index} {error}")?;
