@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
-use serde_json::json;
 use slamopt::eval::{
     self, Alignment, DeltaUnit, EvalError, EvalOptions, Evaluation, PoseRelation, RpeOptions,
     Trajectory, TrajectoryFormat,
@@ -188,7 +187,7 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
         EvalCommand::Ape(args) => {
             let (reference, estimate, options) = prepare(&args)?;
             let result = eval::ape(&reference, &estimate, &options)?;
-            report(&args, &result, None)
+            report(&args, &result)
         }
         EvalCommand::Rpe(args) => {
             let (reference, estimate, options) = prepare(&args.common)?;
@@ -205,7 +204,7 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                 pairs_from_reference: args.pairs_from_reference,
             };
             let result = eval::rpe(&reference, &estimate, &options, &rpe_options)?;
-            report(&args.common, &result, Some(&rpe_options))
+            report(&args.common, &result)
         }
     }
 }
@@ -246,11 +245,7 @@ fn prepare(args: &CommonArgs) -> Result<(Trajectory, Trajectory, EvalOptions), E
     Ok((reference, estimate, options))
 }
 
-fn report(
-    args: &CommonArgs,
-    result: &Evaluation,
-    rpe_options: Option<&RpeOptions>,
-) -> anyhow::Result<()> {
+fn report(args: &CommonArgs, result: &Evaluation) -> anyhow::Result<()> {
     for warning in &result.warnings {
         eprintln!("warning: {warning}");
     }
@@ -260,48 +255,14 @@ fn report(
             .with_context(|| format!("saving the error series to {}", path.display()))?;
     }
     if args.json {
-        println!("{}", json_of(result, rpe_options));
+        println!("{}", result.to_json());
     } else {
-        print!("{}", table_of(args, result, rpe_options));
+        print!("{}", table_of(args, result));
     }
     Ok(())
 }
 
-fn json_of(result: &Evaluation, rpe_options: Option<&RpeOptions>) -> serde_json::Value {
-    let stats = &result.stats;
-    let matrix = result.alignment_matrix.map(|m| {
-        (0..4)
-            .map(|row| (0..4).map(|col| m[(row, col)]).collect::<Vec<f64>>())
-            .collect::<Vec<_>>()
-    });
-    let mut value = json!({
-        "matched": result.matched,
-        "max_matches": result.max_matches,
-        "rmse": stats.rmse,
-        "mean": stats.mean,
-        "median": stats.median,
-        "std": stats.std,
-        "min": stats.min,
-        "max": stats.max,
-        "sse": stats.sse,
-        "scale": result.scale,
-        "alignment": result.alignment.label(),
-        "alignment_matrix": matrix,
-        "relation": result.relation.key(),
-        "title": result.title,
-        "ref_path_length": result.ref_path_length,
-        "est_path_length": result.est_path_length,
-    });
-    if let (Some(options), Some(object)) = (rpe_options, value.as_object_mut()) {
-        object.insert("pairs".into(), json!(result.pairs.len()));
-        object.insert("delta".into(), json!(options.delta));
-        object.insert("delta_unit".into(), json!(options.delta_unit.label()));
-        object.insert("all_pairs".into(), json!(options.all_pairs));
-    }
-    value
-}
-
-fn table_of(args: &CommonArgs, result: &Evaluation, rpe_options: Option<&RpeOptions>) -> String {
+fn table_of(args: &CommonArgs, result: &Evaluation) -> String {
     let mut text = String::new();
     if matches!(args.format, FormatArg::Kitti) && args.ref_times.is_none() {
         text.push_str(&format!(
@@ -332,7 +293,7 @@ fn table_of(args: &CommonArgs, result: &Evaluation, rpe_options: Option<&RpeOpti
             text.push_str(&format!("  {}\n", cells.join(" ")));
         }
     }
-    if let Some(options) = rpe_options {
+    if let Some(options) = &result.rpe_options {
         text.push_str(&format!(
             "Compared {} relative pose pairs, delta = {} ({}).\n",
             result.pairs.len(),

@@ -173,11 +173,52 @@ pub struct Evaluation {
     pub ref_path_length: f64,
     /// Path length of the synchronised estimate after alignment (metres).
     pub est_path_length: f64,
-    /// Warnings worth showing (low match ratio), one sentence each.
+    /// Warnings worth showing (low match ratio, nanosecond stamps), one sentence each.
     pub warnings: Vec<String>,
+    /// The RPE options used; `None` for APE.
+    pub rpe_options: Option<RpeOptions>,
 }
 
 impl Evaluation {
+    /// The result as the JSON object of `slamopt eval --json` (and of a run's `"ape"`):
+    /// `matched, max_matches, rmse, mean, median, std, min, max, sse, scale` (null when no
+    /// Umeyama alignment), `alignment` (label), `alignment_matrix` (4x4 row-major or null),
+    /// `relation, title, ref_path_length, est_path_length`; RPE adds `pairs, delta,
+    /// delta_unit, all_pairs`.
+    pub fn to_json(&self) -> serde_json::Value {
+        let stats = &self.stats;
+        let matrix = self.alignment_matrix.map(|m| {
+            (0..4)
+                .map(|row| (0..4).map(|col| m[(row, col)]).collect::<Vec<f64>>())
+                .collect::<Vec<_>>()
+        });
+        let mut value = serde_json::json!({
+            "matched": self.matched,
+            "max_matches": self.max_matches,
+            "rmse": stats.rmse,
+            "mean": stats.mean,
+            "median": stats.median,
+            "std": stats.std,
+            "min": stats.min,
+            "max": stats.max,
+            "sse": stats.sse,
+            "scale": self.scale,
+            "alignment": self.alignment.label(),
+            "alignment_matrix": matrix,
+            "relation": self.relation.key(),
+            "title": self.title,
+            "ref_path_length": self.ref_path_length,
+            "est_path_length": self.est_path_length,
+        });
+        if let (Some(options), Some(object)) = (&self.rpe_options, value.as_object_mut()) {
+            object.insert("pairs".into(), self.pairs.len().into());
+            object.insert("delta".into(), options.delta.into());
+            object.insert("delta_unit".into(), options.delta_unit.label().into());
+            object.insert("all_pairs".into(), options.all_pairs.into());
+        }
+        value
+    }
+
     /// Writes the per-pose error series: one `stamp error` (or `index error` when matched by
     /// index) line per error, after a `#` header.
     pub fn write_errors(&self, path: &Path) -> Result<(), EvalError> {
@@ -503,6 +544,7 @@ pub fn ape(
         ref_path_length: path_length(&sync.reference),
         est_path_length: path_length(&sync.estimate),
         warnings: warnings_for(reference, estimate, &sync),
+        rpe_options: None,
     })
 }
 
@@ -629,5 +671,6 @@ pub fn rpe(
         ref_path_length: path_length(&sync.reference),
         est_path_length: path_length(&sync.estimate),
         warnings: warnings_for(reference, estimate, &sync),
+        rpe_options: Some(rpe_options.clone()),
     })
 }

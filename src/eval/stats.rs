@@ -63,6 +63,22 @@ impl Statistics {
     }
 }
 
+/// Writes statistics as the table of `evo_res --save_table`: a header `,max,mean,median,
+/// min,rmse,sse,std` and one row per named result.
+pub fn write_evo_res_table(
+    path: &std::path::Path,
+    rows: &[(&str, Statistics)],
+) -> Result<(), super::EvalError> {
+    super::formats::write_with(path, |out| {
+        writeln!(out, ",max,mean,median,min,rmse,sse,std")?;
+        for (name, stats) in rows {
+            let values: Vec<String> = stats.named().iter().map(|(_, v)| v.to_string()).collect();
+            writeln!(out, "{},{}", name.replace(',', ";"), values.join(","))?;
+        }
+        Ok(())
+    })
+}
+
 /// numpy's median: the middle value, or the mean of the two middle values for an even
 /// count. `NaN` for an empty slice.
 pub fn median(values: &[f64]) -> f64 {
@@ -102,5 +118,18 @@ mod tests {
         assert_eq!(stats.std, 3.5f64.sqrt());
         assert_eq!((stats.min, stats.max), (1.0, 6.0));
         assert!(Statistics::of(&[]).is_none());
+    }
+
+    #[test]
+    fn evo_res_table_has_evo_columns() {
+        let stats = Statistics::of(&[1.0, 3.0]).expect("non-empty");
+        let path = std::env::temp_dir().join(format!("slamopt_res_{}.csv", std::process::id()));
+        write_evo_res_table(&path, &[("run,1", stats)]).expect("written");
+        let text = std::fs::read_to_string(&path).expect("readable");
+        std::fs::remove_file(&path).ok();
+        assert_eq!(
+            text,
+            ",max,mean,median,min,rmse,sse,std\nrun;1,3,2,2,1,2.23606797749979,10,1\n"
+        );
     }
 }
