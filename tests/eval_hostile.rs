@@ -313,6 +313,27 @@ fn bad_options_and_missing_files_are_bad_input() {
     );
 }
 
+#[test]
+fn hand_built_inconsistent_trajectories_are_refused() {
+    let good = parse_trajectory(
+        Path::new("good.txt"),
+        b"1 0 0 0 0 0 0 1\n2 1 0 0 0 0 0 1\n3 1 1 0 0 0 0 1\n",
+        TrajectoryFormat::Tum,
+    )
+    .expect("well-formed");
+    let mut short_stamps = good.clone();
+    short_stamps.stamps = Some(vec![1.0]);
+    let mut no_poses = good.clone();
+    no_poses.poses.clear();
+    let mut nan_pose = good.clone();
+    nan_pose.poses[1].translation.x = f64::NAN;
+    for bad in [short_stamps, no_poses, nan_pose] {
+        let options = EvalOptions::default();
+        assert!(eval::ape(&good, &bad, &options).is_err());
+        assert!(eval::rpe(&bad, &good, &options, &eval::RpeOptions::default()).is_err());
+    }
+}
+
 fn synthetic_trajectory(stamps: &[f64], positions: &[[f64; 3]]) -> String {
     stamps
         .iter()

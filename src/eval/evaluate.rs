@@ -263,6 +263,8 @@ pub fn synchronize(
     if !options.t_offset.is_finite() {
         return Err(EvalError::InvalidOption("--t-offset must be finite".into()));
     }
+    reference.validate()?;
+    estimate.validate()?;
     match (&reference.stamps, &estimate.stamps) {
         (Some(reference_stamps), Some(estimate_stamps)) => {
             if !options.allow_unsorted {

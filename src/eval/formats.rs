@@ -132,6 +132,47 @@ impl Trajectory {
         self.poses.is_empty()
     }
 
+    /// Checks the invariants the readers guarantee (for trajectories built by hand): at least
+    /// one pose, one stamp and one line number per pose, finite values.
+    pub fn validate(&self) -> Result<(), EvalError> {
+        let invalid = |what: String| {
+            Err(EvalError::InvalidOption(format!(
+                "{}: {what}",
+                self.source.display()
+            )))
+        };
+        if self.poses.is_empty() {
+            return invalid("the trajectory has no poses".into());
+        }
+        if let Some(stamps) = &self.stamps {
+            if stamps.len() != self.poses.len() {
+                return invalid(format!(
+                    "{} stamps for {} poses",
+                    stamps.len(),
+                    self.poses.len()
+                ));
+            }
+            if !stamps.iter().all(|stamp| stamp.is_finite()) {
+                return invalid("non-finite stamp".into());
+            }
+        }
+        if self.lines.len() != self.poses.len() {
+            return invalid(format!(
+                "{} line numbers for {} poses",
+                self.lines.len(),
+                self.poses.len()
+            ));
+        }
+        let finite = |pose: &Pose| {
+            pose.rotation.iter().all(|v| v.is_finite())
+                && pose.translation.iter().all(|v| v.is_finite())
+        };
+        if let Some(index) = self.poses.iter().position(|pose| !finite(pose)) {
+            return invalid(format!("pose {index} has non-finite values"));
+        }
+        Ok(())
+    }
+
     /// Arc length of the positions (sum of distances between consecutive positions).
     pub fn path_length(&self) -> f64 {
         path_length(&self.poses)
