@@ -327,6 +327,9 @@ fn hand_built_inconsistent_trajectories_are_refused() {
     no_poses.poses.clear();
     let mut nan_pose = good.clone();
     nan_pose.poses[1].translation.x = f64::NAN;
+    let rebuilt = eval::Trajectory::new("rebuilt", good.poses.clone(), good.stamps.clone());
+    let same = eval::ape(&good, &rebuilt, &EvalOptions::default()).expect("consistent");
+    assert_eq!((same.matched, same.stats.max), (3, 0.0));
     for bad in [short_stamps, no_poses, nan_pose] {
         let options = EvalOptions::default();
         assert!(eval::ape(&good, &bad, &options).is_err());

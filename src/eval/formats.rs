@@ -122,6 +122,18 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
+    /// A trajectory built in memory (e.g. from a SLAM run); `source` names it in messages
+    /// and pose `i` counts as line `i + 1`.
+    pub fn new(source: impl Into<PathBuf>, poses: Vec<Pose>, stamps: Option<Vec<f64>>) -> Self {
+        let lines = (1..=poses.len()).collect();
+        Trajectory {
+            source: source.into(),
+            poses,
+            stamps,
+            lines,
+        }
+    }
+
     /// Number of poses.
     pub fn len(&self) -> usize {
         self.poses.len()
