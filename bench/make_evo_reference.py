@@ -40,7 +40,7 @@ TUM = "tum/"
 
 # (name, tool, format, ref, est, options, keep per-pose errors)
 # options: align, scale, origin, relation, n_to_align, t_max_diff, t_offset,
-#          delta, delta_unit, all_pairs
+#          delta, delta_unit, delta_tol, all_pairs, pairs_from_reference
 CASES = []
 
 
@@ -134,6 +134,12 @@ case("fr2_desk_orb_rpe_d01rad_angle", "rpe", "tum", fr2_gt, fr2_orb, delta=0.1, 
      relation="angle_rad")
 case("fr1_xyz_rgbdslam_rpe_d10deg_all", "rpe", "tum", xyz_gt, EVO + "freiburg1_xyz-rgbdslam.txt",
      delta=10.0, delta_unit="d", all_pairs=True)
+case("fr2_desk_orb_rpe_as_d05m_from_ref", "rpe", "tum", fr2_gt, fr2_orb, align=True, scale=True,
+     delta=0.5, delta_unit="m", pairs_from_reference=True)
+case("fr2_desk_orb_rpe_d02m_all_tol02", "rpe", "tum", fr2_gt, fr2_orb, delta=0.2, delta_unit="m",
+     all_pairs=True, delta_tol=0.2, relation="rot_part")
+case("kitti00_sptam_rpe_d20f_from_ref", "rpe", "kitti", kitti_gt, EVO + "KITTI_00_SPTAM.txt",
+     delta=20, pairs_from_reference=True, relation="full")
 case("kitti00_orb_rpe_d10deg", "rpe", "kitti", kitti_gt, EVO + "KITTI_00_ORB.txt", delta=10.0,
      delta_unit="d", relation="angle_deg")
 
@@ -161,8 +167,12 @@ def flags(options, evo):
         out += ["--delta", str(options["delta"])]
     if "delta_unit" in options:
         out += ["--" + name("delta-unit"), options["delta_unit"]]
+    if "delta_tol" in options:
+        out += ["--" + name("delta-tol"), repr(options["delta_tol"])]
     if options.get("all_pairs"):
         out.append("--" + name("all-pairs"))
+    if options.get("pairs_from_reference"):
+        out.append("--" + name("pairs-from-reference"))
     return out
 
 

@@ -514,7 +514,8 @@ fn options_of(case: &Value) -> (EvalOptions, RpeOptions) {
             _ => DeltaUnit::Frames,
         },
         all_pairs: flag("all_pairs"),
-        ..RpeOptions::default()
+        pairs_from_reference: flag("pairs_from_reference"),
+        delta_tol: o["delta_tol"].as_f64().unwrap_or(0.1),
     };
     (options, rpe)
 }
