@@ -39,6 +39,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     // Each library error type that can describe bad input is listed here.
     let bad_input = err.chain().any(|cause| cause.is::<BadInput>());
+    let bad_input = bad_input || eval::is_bad_input(err);
     if bad_input {
         2
     } else {
