@@ -2,14 +2,28 @@
 //! analytic Jacobians and robust kernels, linear solvers (dense and sparse Cholesky, Schur), and
 //! the methods Gauss-Newton, Levenberg-Marquardt (g2o and Ceres schedules), dogleg and subspace
 //! dogleg, with per-iteration reporting, cancellation and time budgets.
-//!
-//! Being built by the NLLS-engine issue.
 
 pub mod kernel;
+pub mod linear;
+pub mod linearization;
+pub mod manifold;
+pub mod methods;
+pub mod options;
 pub mod problem;
+pub mod report;
+pub mod solve;
 
 pub use kernel::RobustKernel;
+pub use manifold::Euclidean;
+pub use options::{LinearSolverKind, Method, ParseOptionError, Schedule, SolverOptions};
 pub use problem::{
     Differentiation, Information, JacobianSlots, Manifold, ParameterBlock, ParameterBlockId,
     Problem, ProblemError, ResidualBlock, ResidualBlockId, ResidualFunction,
 };
+pub use report::{
+    CancelToken, CostSummary, IterationSummary, SolveControl, SolveReport, Termination, TimeSplit,
+};
+pub use solve::{evaluate_cost, solve, solve_simple, SolverError};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,594 @@
+//! The ONE evaluation/linearisation path shared by every method: evaluates the residual blocks
+//! (and their Jacobians, analytic or by central differences on the manifold), applies the
+//! information matrix and the robust kernel (g2o's first-order ρ′ weighting) and assembles the
+//! block-sparse H = Σ ρ′JᵀΩJ over the free parameter blocks and the gradient g = Σ ρ′JᵀΩe.
+//!
+//! The structure (which blocks are free, which H blocks exist, where each residual's products
+//! go) is computed once in [`Linearizer::new`]; evaluations reuse preallocated buffers.
+//!
+//! The engine keeps its own state vector `x` (all blocks' ambient values concatenated), so
+//! trial points are evaluated without touching the [`Problem`] until the solve ends.
+
+use std::sync::Arc;
+
+use super::linear::{BlockSparseMatrix, BlockStructure};
+use super::problem::{Differentiation, Information, Problem};
+
+/// Residual blocks with up to this many parameter blocks are evaluated without allocation.
+const INLINE_PARAMETERS: usize = 8;
+
+/// One H-block update of a residual: `H[lo, hi] += J_loᵀ · W · J_hi`.
+#[derive(Clone, Copy, Debug)]
+struct PairTask {
+    /// Residual-local parameter index with the smaller free index.
+    lo: usize,
+    /// Residual-local parameter index with the larger (or equal) free index.
+    hi: usize,
+    /// Index into the block structure's entries.
+    entry: usize,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct ResidualLayout {
+    /// Index of the residual block in the problem.
+    id: usize,
+    /// Start of its parameter ids in `flat_parameters`.
+    parameter_start: usize,
+    /// Number of parameter blocks.
+    parameter_count: usize,
+    /// Residual size.
+    size: usize,
+    /// Range in `pair_tasks`.
+    pair_start: usize,
+    pair_end: usize,
+}
+
+/// Cost of one evaluation pass.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Evaluation {
+    /// ½Σρ(s).
+    pub cost: f64,
+    /// Σs.
+    pub chi2: f64,
+}
+
+/// The shared evaluator and assembler. See the module documentation.
+#[derive(Debug)]
+pub struct Linearizer {
+    ambient_offsets: Vec<usize>,
+    ambient_sizes: Vec<usize>,
+    tangent_sizes: Vec<usize>,
+    free_index: Vec<Option<usize>>,
+    free_blocks: Vec<usize>,
+    tangent_offsets: Vec<usize>,
+    residuals: Vec<ResidualLayout>,
+    flat_parameters: Vec<usize>,
+    pair_tasks: Vec<PairTask>,
+    structure: Arc<BlockStructure>,
+    /// H over the free blocks (upper blocks).
+    pub hessian: BlockSparseMatrix,
+    /// g = Σ ρ′JᵀΩe (the gradient of the cost ½Σρ).
+    pub gradient: Vec<f64>,
+    residual: Vec<f64>,
+    residual_plus: Vec<f64>,
+    residual_minus: Vec<f64>,
+    weighted_residual: Vec<f64>,
+    jacobians: Vec<f64>,
+    weighted_jacobians: Vec<f64>,
+    jacobian_offsets: Vec<usize>,
+    perturbed: Vec<f64>,
+    unit_step: Vec<f64>,
+    /// Number of cost-only passes.
+    pub residual_evaluations: usize,
+    /// Number of linearisation passes.
+    pub jacobian_evaluations: usize,
+}
+
+impl Linearizer {
+    /// Analyses the problem's structure (active residuals, free blocks, H pattern).
+    pub fn new(problem: &Problem) -> Self {
+        let blocks = problem.parameter_blocks();
+        let mut ambient_offsets = Vec::with_capacity(blocks.len() + 1);
+        let mut ambient_sizes = Vec::with_capacity(blocks.len());
+        let mut tangent_sizes = Vec::with_capacity(blocks.len());
+        let mut free_index = Vec::with_capacity(blocks.len());
+        let mut free_blocks = Vec::new();
+        let mut tangent_offsets = vec![0];
+        let mut ambient = 0;
+        let mut max_ambient = 0;
+        let mut max_tangent = 0;
+        for (i, b) in blocks.iter().enumerate() {
+            ambient_offsets.push(ambient);
+            let (a, t) = (b.manifold.ambient_size(), b.manifold.tangent_size());
+            ambient += a;
+            max_ambient = max_ambient.max(a);
+            max_tangent = max_tangent.max(t);
+            ambient_sizes.push(a);
+            tangent_sizes.push(t);
+            if b.fixed || t == 0 {
+                free_index.push(None);
+            } else {
+                free_index.push(Some(free_blocks.len()));
+                free_blocks.push(i);
+                let last = tangent_offsets.last().copied().unwrap_or(0);
+                tangent_offsets.push(last + t);
+            }
+        }
+        ambient_offsets.push(ambient);
+
+        let mut residuals = Vec::new();
+        let mut flat_parameters = Vec::new();
+        let mut pairs = Vec::new();
+        let mut max_residual = 0;
+        let mut max_jacobian = 0;
+        let mut max_parameters = 0;
+        for (id, r) in problem.residual_blocks().iter().enumerate() {
+            if !r.active {
+                continue;
+            }
+            let size = r.function.residual_size();
+            max_residual = max_residual.max(size);
+            max_parameters = max_parameters.max(r.parameters.len());
+            let mut jac = 0;
+            let free: Vec<usize> = r
+                .parameters
+                .iter()
+                .filter_map(|p| free_index[p.0])
+                .collect();
+            for p in &r.parameters {
+                if free_index[p.0].is_some() {
+                    jac += size * tangent_sizes[p.0];
+                }
+            }
+            max_jacobian = max_jacobian.max(jac);
+            for (i, &a) in free.iter().enumerate() {
+                for &b in &free[i + 1..] {
+                    pairs.push((a, b));
+                }
+            }
+            residuals.push(ResidualLayout {
+                id,
+                parameter_start: flat_parameters.len(),
+                parameter_count: r.parameters.len(),
+                size,
+                pair_start: 0,
+                pair_end: 0,
+            });
+            flat_parameters.extend(r.parameters.iter().map(|p| p.0));
+        }
+        let free_sizes: Vec<usize> = free_blocks.iter().map(|&b| tangent_sizes[b]).collect();
+        let marginalizable = free_blocks
+            .iter()
+            .map(|&b| blocks[b].marginalizable)
+            .collect();
+        let structure = Arc::new(BlockStructure::new(free_sizes, marginalizable, &mut pairs));
+
+        let mut pair_tasks = Vec::new();
+        for layout in residuals.iter_mut() {
+            layout.pair_start = pair_tasks.len();
+            let ids = &flat_parameters
+                [layout.parameter_start..layout.parameter_start + layout.parameter_count];
+            for i in 0..ids.len() {
+                for j in i..ids.len() {
+                    let (Some(fi), Some(fj)) = (free_index[ids[i]], free_index[ids[j]]) else {
+                        continue;
+                    };
+                    let (lo, hi, row, col) = if fi <= fj {
+                        (i, j, fi, fj)
+                    } else {
+                        (j, i, fj, fi)
+                    };
+                    let entry = structure
+                        .find(row, col)
+                        .expect("every coupled pair was added to the block structure");
+                    pair_tasks.push(PairTask { lo, hi, entry });
+                }
+            }
+            layout.pair_end = pair_tasks.len();
+        }
+        let dimension = structure.dimension();
+        Self {
+            ambient_offsets,
+            ambient_sizes,
+            tangent_sizes,
+            free_index,
+            free_blocks,
+            tangent_offsets,
+            residuals,
+            flat_parameters,
+            pair_tasks,
+            hessian: BlockSparseMatrix::zeros(structure.clone()),
+            structure,
+            gradient: vec![0.0; dimension],
+            residual: vec![0.0; max_residual],
+            residual_plus: vec![0.0; max_residual],
+            residual_minus: vec![0.0; max_residual],
+            weighted_residual: vec![0.0; max_residual],
+            jacobians: vec![0.0; max_jacobian],
+            weighted_jacobians: vec![0.0; max_jacobian],
+            jacobian_offsets: vec![usize::MAX; max_parameters],
+            perturbed: vec![0.0; max_ambient],
+            unit_step: vec![0.0; max_tangent],
+            residual_evaluations: 0,
+            jacobian_evaluations: 0,
+        }
+    }
+
+    /// The block structure of H.
+    pub fn structure(&self) -> &Arc<BlockStructure> {
+        &self.structure
+    }
+
+    /// Dimension of the free tangent space.
+    pub fn tangent_dimension(&self) -> usize {
+        self.structure.dimension()
+    }
+
+    /// Number of active residual blocks.
+    pub fn residual_count(&self) -> usize {
+        self.residuals.len()
+    }
+
+    /// Number of free parameter blocks.
+    pub fn free_block_count(&self) -> usize {
+        self.free_blocks.len()
+    }
+
+    /// Length of the full ambient state vector.
+    pub fn ambient_dimension(&self) -> usize {
+        self.ambient_offsets.last().copied().unwrap_or(0)
+    }
+
+    /// Copies the problem's values into a state vector.
+    pub fn gather(&self, problem: &Problem, x: &mut [f64]) {
+        for (i, b) in problem.parameter_blocks().iter().enumerate() {
+            let o = self.ambient_offsets[i];
+            x[o..o + self.ambient_sizes[i]].copy_from_slice(&b.values);
+        }
+    }
+
+    /// Writes the free blocks of a state vector back into the problem.
+    pub fn scatter(&self, x: &[f64], problem: &mut Problem) {
+        for &b in &self.free_blocks {
+            let o = self.ambient_offsets[b];
+            problem.parameter_blocks_mut()[b]
+                .values
+                .copy_from_slice(&x[o..o + self.ambient_sizes[b]]);
+        }
+    }
+
+    /// `out = x ⊞ δ` for the free blocks (fixed blocks are copied).
+    pub fn plus(&self, problem: &Problem, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        out.copy_from_slice(x);
+        let blocks = problem.parameter_blocks();
+        for (f, &b) in self.free_blocks.iter().enumerate() {
+            let (o, a) = (self.ambient_offsets[b], self.ambient_sizes[b]);
+            let t0 = self.tangent_offsets[f];
+            blocks[b].manifold.plus(
+                &x[o..o + a],
+                &delta[t0..t0 + self.tangent_sizes[b]],
+                &mut out[o..o + a],
+            );
+        }
+    }
+
+    /// Ceres' projected-gradient max-norm `‖x − x ⊞ (−g)‖∞` over the free blocks.
+    pub fn projected_gradient_norm(&mut self, problem: &Problem, x: &[f64]) -> f64 {
+        let blocks = problem.parameter_blocks();
+        let mut norm = 0.0f64;
+        for (f, &b) in self.free_blocks.iter().enumerate() {
+            let (o, a, t) = (
+                self.ambient_offsets[b],
+                self.ambient_sizes[b],
+                self.tangent_sizes[b],
+            );
+            let t0 = self.tangent_offsets[f];
+            for d in 0..t {
+                self.unit_step[d] = -self.gradient[t0 + d];
+            }
+            blocks[b]
+                .manifold
+                .plus(&x[o..o + a], &self.unit_step[..t], &mut self.perturbed[..a]);
+            for k in 0..a {
+                norm = norm.max((x[o + k] - self.perturbed[k]).abs());
+            }
+        }
+        norm
+    }
+
+    /// Euclidean norm of the free blocks' ambient values (Ceres' parameter tolerance).
+    pub fn free_ambient_norm(&self, x: &[f64]) -> f64 {
+        self.free_difference_norm(x, None)
+    }
+
+    /// `‖x − y‖` over the free blocks' ambient values (or `‖x‖` when `y` is `None`).
+    pub fn free_difference_norm(&self, x: &[f64], y: Option<&[f64]>) -> f64 {
+        let mut sum = 0.0;
+        for &b in &self.free_blocks {
+            let (o, a) = (self.ambient_offsets[b], self.ambient_sizes[b]);
+            for k in o..o + a {
+                let v = x[k] - y.map_or(0.0, |y| y[k]);
+                sum += v * v;
+            }
+        }
+        sum.sqrt()
+    }
+
+    /// Cost at `x` without Jacobians. `None` when a residual cannot be evaluated or is not
+    /// finite.
+    pub fn evaluate_cost(&mut self, problem: &Problem, x: &[f64]) -> Option<Evaluation> {
+        self.residual_evaluations += 1;
+        self.pass(problem, x, false)
+    }
+
+    /// Cost, H and g at `x`. `None` when a residual or Jacobian cannot be evaluated or is not
+    /// finite.
+    pub fn linearize(&mut self, problem: &Problem, x: &[f64]) -> Option<Evaluation> {
+        self.jacobian_evaluations += 1;
+        self.hessian.set_zero();
+        self.gradient.iter_mut().for_each(|g| *g = 0.0);
+        self.pass(problem, x, true)
+    }
+
+    fn pass(&mut self, problem: &Problem, x: &[f64], linearize: bool) -> Option<Evaluation> {
+        let mut cost = 0.0;
+        let mut chi2 = 0.0;
+        for r in 0..self.residuals.len() {
+            let (s, rho) = self.residual_term(problem, r, x, linearize)?;
+            cost += 0.5 * rho;
+            chi2 += s;
+        }
+        if cost.is_finite() && chi2.is_finite() {
+            Some(Evaluation { cost, chi2 })
+        } else {
+            None
+        }
+    }
+
+    /// Evaluates residual `r` (and assembles it when `linearize`); returns `(s, ρ(s))`.
+    fn residual_term(
+        &mut self,
+        problem: &Problem,
+        r: usize,
+        x: &[f64],
+        linearize: bool,
+    ) -> Option<(f64, f64)> {
+        let layout = self.residuals[r];
+        let block = &problem.residual_blocks()[layout.id];
+        let m = layout.size;
+        let ids = &self.flat_parameters
+            [layout.parameter_start..layout.parameter_start + layout.parameter_count];
+
+        // Jacobian layout for this residual.
+        let mut jac_len = 0;
+        for (i, &p) in ids.iter().enumerate() {
+            if self.free_index[p].is_some() {
+                self.jacobian_offsets[i] = jac_len;
+                jac_len += m * self.tangent_sizes[p];
+            } else {
+                self.jacobian_offsets[i] = usize::MAX;
+            }
+        }
+
+        let mut inline: [&[f64]; INLINE_PARAMETERS] = Default::default();
+        let mut heap: Vec<&[f64]> = Vec::new();
+        let params: &[&[f64]] = if ids.len() <= INLINE_PARAMETERS {
+            for (slot, &p) in inline.iter_mut().zip(ids) {
+                let o = self.ambient_offsets[p];
+                *slot = &x[o..o + self.ambient_sizes[p]];
+            }
+            &inline[..ids.len()]
+        } else {
+            heap.extend(ids.iter().map(|&p| {
+                let o = self.ambient_offsets[p];
+                &x[o..o + self.ambient_sizes[p]]
+            }));
+            &heap[..]
+        };
+
+        let residual = &mut self.residual[..m];
+        let ok = if !linearize {
+            block.function.evaluate(params, residual, None)
+        } else {
+            match block.function.differentiation() {
+                Differentiation::Analytic => {
+                    let mut rest: &mut [f64] = &mut self.jacobians[..jac_len];
+                    let mut inline_slots: [Option<&mut [f64]>; INLINE_PARAMETERS] =
+                        Default::default();
+                    let mut heap_slots: Vec<Option<&mut [f64]>> = Vec::new();
+                    if ids.len() > INLINE_PARAMETERS {
+                        heap_slots.resize_with(ids.len(), || None);
+                    }
+                    let slots: &mut [Option<&mut [f64]>] = if ids.len() <= INLINE_PARAMETERS {
+                        &mut inline_slots[..ids.len()]
+                    } else {
+                        &mut heap_slots[..]
+                    };
+                    for (i, &p) in ids.iter().enumerate() {
+                        if self.free_index[p].is_some() {
+                            let (head, tail) = rest.split_at_mut(m * self.tangent_sizes[p]);
+                            slots[i] = Some(head);
+                            rest = tail;
+                        }
+                    }
+                    block.function.evaluate(params, residual, Some(slots))
+                }
+                Differentiation::Numeric { step } => {
+                    let mut ok = block.function.evaluate(params, residual, None);
+                    let blocks = problem.parameter_blocks();
+                    for (i, &p) in ids.iter().enumerate() {
+                        if !ok {
+                            break;
+                        }
+                        if self.free_index[p].is_none() {
+                            continue;
+                        }
+                        let (a, t) = (self.ambient_sizes[p], self.tangent_sizes[p]);
+                        let o = self.ambient_offsets[p];
+                        let original = &x[o..o + a];
+                        let manifold = &blocks[p].manifold;
+                        let jac = &mut self.jacobians
+                            [self.jacobian_offsets[i]..self.jacobian_offsets[i] + m * t];
+                        for d in 0..t {
+                            for sign in [1.0, -1.0] {
+                                self.unit_step[..t].iter_mut().for_each(|v| *v = 0.0);
+                                self.unit_step[d] = sign * step;
+                                manifold.plus(
+                                    original,
+                                    &self.unit_step[..t],
+                                    &mut self.perturbed[..a],
+                                );
+                                let out = if sign > 0.0 {
+                                    &mut self.residual_plus[..m]
+                                } else {
+                                    &mut self.residual_minus[..m]
+                                };
+                                ok &= evaluate_with_replaced(
+                                    block.function.as_ref(),
+                                    params,
+                                    i,
+                                    &self.perturbed[..a],
+                                    out,
+                                );
+                            }
+                            for row in 0..m {
+                                jac[row * t + d] = (self.residual_plus[row]
+                                    - self.residual_minus[row])
+                                    / (2.0 * step);
+                            }
+                        }
+                    }
+                    ok
+                }
+            }
+        };
+        if !ok {
+            return None;
+        }
+        let residual = &self.residual[..m];
+        if residual.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+
+        // s = eᵀΩe and Ωe.
+        let weighted = &mut self.weighted_residual[..m];
+        match &block.information {
+            Information::Identity => weighted.copy_from_slice(residual),
+            Information::Isotropic(w) => {
+                for (o, e) in weighted.iter_mut().zip(residual) {
+                    *o = w * e;
+                }
+            }
+            Information::Full(omega) => {
+                for (row, o) in weighted.iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for (col, e) in residual.iter().enumerate() {
+                        acc += omega[(row, col)] * e;
+                    }
+                    *o = acc;
+                }
+            }
+        }
+        let s: f64 = residual
+            .iter()
+            .zip(weighted.iter())
+            .map(|(a, b)| a * b)
+            .sum();
+        let (rho, rho_prime) = block.kernel.evaluate(s.max(0.0));
+        if !linearize {
+            return Some((s, rho));
+        }
+        if self.jacobians[..jac_len].iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        weighted.iter_mut().for_each(|v| *v *= rho_prime);
+
+        // W·J per free block, W = ρ′Ω; gradient += Jᵀ(ρ′Ωe).
+        for (i, &p) in ids.iter().enumerate() {
+            let Some(f) = self.free_index[p] else {
+                continue;
+            };
+            let t = self.tangent_sizes[p];
+            let off = self.jacobian_offsets[i];
+            let jac = &self.jacobians[off..off + m * t];
+            let wjac = &mut self.weighted_jacobians[off..off + m * t];
+            match &block.information {
+                Information::Identity => {
+                    for (o, j) in wjac.iter_mut().zip(jac) {
+                        *o = rho_prime * j;
+                    }
+                }
+                Information::Isotropic(w) => {
+                    let scale = rho_prime * w;
+                    for (o, j) in wjac.iter_mut().zip(jac) {
+                        *o = scale * j;
+                    }
+                }
+                Information::Full(omega) => {
+                    for row in 0..m {
+                        for col in 0..t {
+                            let mut acc = 0.0;
+                            for k in 0..m {
+                                acc += omega[(row, k)] * jac[k * t + col];
+                            }
+                            wjac[row * t + col] = rho_prime * acc;
+                        }
+                    }
+                }
+            }
+            let g0 = self.tangent_offsets[f];
+            let gradient = &mut self.gradient[g0..g0 + t];
+            for row in 0..m {
+                let we = self.weighted_residual[row];
+                let jrow = &jac[row * t..(row + 1) * t];
+                for (g, j) in gradient.iter_mut().zip(jrow) {
+                    *g += j * we;
+                }
+            }
+        }
+
+        // H blocks: H[lo, hi] += J_loᵀ (W J_hi).
+        for task in &self.pair_tasks[layout.pair_start..layout.pair_end] {
+            let (plo, phi) = (ids[task.lo], ids[task.hi]);
+            let (nlo, nhi) = (self.tangent_sizes[plo], self.tangent_sizes[phi]);
+            let jlo = &self.jacobians[self.jacobian_offsets[task.lo]..][..m * nlo];
+            let wjhi = &self.weighted_jacobians[self.jacobian_offsets[task.hi]..][..m * nhi];
+            let entry = self.structure.entries[task.entry];
+            let target = &mut self.hessian.values[entry.offset..entry.offset + nlo * nhi];
+            for row in 0..m {
+                let a = &jlo[row * nlo..(row + 1) * nlo];
+                let b = &wjhi[row * nhi..(row + 1) * nhi];
+                for (p, &ap) in a.iter().enumerate() {
+                    if ap == 0.0 {
+                        continue;
+                    }
+                    let dst = &mut target[p * nhi..(p + 1) * nhi];
+                    for (d, &bq) in dst.iter_mut().zip(b) {
+                        *d += ap * bq;
+                    }
+                }
+            }
+        }
+        Some((s, rho))
+    }
+}
+
+/// Evaluates `function` (residual only) with parameter `index` replaced by `replacement`.
+fn evaluate_with_replaced(
+    function: &dyn super::problem::ResidualFunction,
+    params: &[&[f64]],
+    index: usize,
+    replacement: &[f64],
+    out: &mut [f64],
+) -> bool {
+    if params.len() <= INLINE_PARAMETERS {
+        let mut local: [&[f64]; INLINE_PARAMETERS] = Default::default();
+        local[..params.len()].copy_from_slice(params);
+        local[index] = replacement;
+        function.evaluate(&local[..params.len()], out, None)
+    } else {
+        let mut local = params.to_vec();
+        local[index] = replacement;
+        function.evaluate(&local, out, None)
+    }
+}
