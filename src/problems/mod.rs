@@ -3,3 +3,5 @@
 //! replay of every instance, and the BAL and g2o file formats.
 //!
 //! Not yet implemented: filled by the SLAM-problems issue.
+
+pub mod posegraph;

@@ -6,6 +6,7 @@
 //! Being built by the NLLS-engine issue.
 
 pub mod kernel;
+pub mod lie;
 pub mod problem;
 
 pub use kernel::RobustKernel;

@@ -1,0 +1,48 @@
+#!/usr/bin/env python3
+"""Writes tests/posegraph_gtsam_reference.json: GTSAM 4.3.0 optima (½Σ eᵀΩe, Lie-log
+BetweenFactors, the same non-PSD information policy as slamopt) for the pose graphs whose
+reference numbers the data README holds back (torus3D, cubicle, city10000) plus the README
+ones as a cross-check.
+
+Usage: python3 bench/posegraph_vs_gtsam_reference.py [DATA_DIR]   (default $SLAMOPT_DATA/posegraph)
+"""
+
+import json
+import os
+import sys
+
+import gtsam
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from posegraph_gtsam_common import solve  # noqa: E402
+
+FILES = ["torus3D", "cubicle", "city10000", "sphere2500", "parking-garage", "smallGrid3D",
+         "M3500", "intel", "ring"]
+
+
+def main():
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    data = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
+        os.environ.get("SLAMOPT_DATA", os.path.join(root, "..", "shared", "data")), "posegraph")
+    out = {"gtsam_version": gtsam.__version__ if hasattr(gtsam, "__version__") else "4.3.0",
+           "convention": "cost = 1/2 sum e^T Omega e, e = Log(Z^-1 Xi^-1 Xj); non-PSD Omega "
+                         "projected by clamping negative eigenvalues to 0; first pose prior sigma 1e-6 "
+                         "(excluded from the cost)",
+           "files": {}}
+    for name in FILES:
+        path = os.path.join(data, name + ".g2o")
+        entry = {}
+        for method in ["lm", "gn", "dl"]:
+            r = solve(path, method)
+            print(name, method, r, flush=True)
+            entry[method] = r
+        out["files"][name] = entry
+    target = os.path.join(root, "tests", "posegraph_gtsam_reference.json")
+    with open(target, "w") as f:
+        json.dump(out, f, indent=2, sort_keys=True)
+        f.write("\n")
+    print("wrote", target)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,234 @@
+//! Lie-group manifolds for the engine's parameter blocks: SE(2), SO(3), SE(3) and Sim(3).
+//!
+//! Every manifold uses the left-multiplicative update of g2o, `x ← exp(δ)·x`, with the
+//! group exponential of [`crate::geometry`]. Storage and tangent layouts:
+//!
+//! | manifold | storage (ambient) | tangent |
+//! |---|---|---|
+//! | [`SE2Manifold`] | `[x, y, θ]` (g2o `VERTEX_SE2`) | `[υx, υy, ω]` (GTSAM `Pose2` order) |
+//! | [`SO3Manifold`] | `[qx, qy, qz, qw]` | `[ωx, ωy, ωz]` |
+//! | [`SE3Manifold`] | `[tx, ty, tz, qx, qy, qz, qw]` (`SE3::to_storage`) | `[ω, υ]` |
+//! | [`Sim3Manifold`] | `[t(3), q(4), s]` (`Sim3::to_storage`) | `[ω, υ, σ]`, `s = e^σ` |
+//!
+//! SE(2) takes translation first so that its tangent (and so the Lie-log residual of
+//! `problems::posegraph`) lines up with GTSAM's `Pose2` and with the information ordering of
+//! g2o's `EDGE_SE2`; the choice of left vs right update does not change any optimum.
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
+
+use super::problem::Manifold;
+use crate::geometry::se2::SE2;
+use crate::geometry::{Sim3, Vector7, SE3, SO3};
+
+/// SE(2) with storage `[x, y, θ]` and tangent `[υx, υy, ω]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SE2Manifold;
+
+impl Manifold for SE2Manifold {
+    fn ambient_size(&self) -> usize {
+        3
+    }
+
+    fn tangent_size(&self) -> usize {
+        3
+    }
+
+    fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        let updated = SE2::exp(&Vector3::new(delta[0], delta[1], delta[2])) * SE2::from_storage(x);
+        out[..3].copy_from_slice(&updated.to_storage());
+    }
+
+    fn name(&self) -> &'static str {
+        "SE2"
+    }
+}
+
+/// SO(3) with storage `[qx, qy, qz, qw]` (unit quaternion, w ≥ 0) and tangent ω.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SO3Manifold;
+
+impl SO3Manifold {
+    /// The rotation stored in `x` (`[qx, qy, qz, qw]`, normalised here).
+    pub fn from_storage(x: &[f64]) -> SO3 {
+        SO3::from_quaternion(UnitQuaternion::from_quaternion(Quaternion::new(
+            x[3], x[0], x[1], x[2],
+        )))
+    }
+
+    /// Storage `[qx, qy, qz, qw]` of a rotation.
+    pub fn to_storage(rotation: &SO3) -> [f64; 4] {
+        let q = rotation.quaternion();
+        [q.i, q.j, q.k, q.w]
+    }
+}
+
+impl Manifold for SO3Manifold {
+    fn ambient_size(&self) -> usize {
+        4
+    }
+
+    fn tangent_size(&self) -> usize {
+        3
+    }
+
+    fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        let updated = SO3::exp(&Vector3::new(delta[0], delta[1], delta[2])) * Self::from_storage(x);
+        out[..4].copy_from_slice(&Self::to_storage(&updated));
+    }
+
+    fn name(&self) -> &'static str {
+        "SO3"
+    }
+}
+
+/// SE(3) with storage `[tx, ty, tz, qx, qy, qz, qw]` and tangent `[ω, υ]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SE3Manifold;
+
+impl Manifold for SE3Manifold {
+    fn ambient_size(&self) -> usize {
+        7
+    }
+
+    fn tangent_size(&self) -> usize {
+        6
+    }
+
+    fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        let updated = SE3::exp(&Vector6::from_column_slice(&delta[..6])) * SE3::from_storage(x);
+        out[..7].copy_from_slice(&updated.to_storage());
+    }
+
+    fn name(&self) -> &'static str {
+        "SE3"
+    }
+}
+
+/// Sim(3) with storage `[t(3), q(4), s]` and tangent `[ω, υ, σ]`; with `fix_scale` the σ
+/// component of every update is ignored (g2o's `_fix_scale`, used for stereo / RGB-D).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Sim3Manifold {
+    /// Hold the scale constant (the update's σ is set to 0).
+    pub fix_scale: bool,
+}
+
+impl Manifold for Sim3Manifold {
+    fn ambient_size(&self) -> usize {
+        8
+    }
+
+    fn tangent_size(&self) -> usize {
+        7
+    }
+
+    fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        let mut step = Vector7::from_column_slice(&delta[..7]);
+        if self.fix_scale {
+            step[6] = 0.0;
+        }
+        let updated = Sim3::exp(&step) * Sim3::from_storage(x);
+        out[..8].copy_from_slice(&updated.to_storage());
+    }
+
+    fn name(&self) -> &'static str {
+        if self.fix_scale {
+            "Sim3(fixed scale)"
+        } else {
+            "Sim3"
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn plus(m: &dyn Manifold, x: &[f64], d: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; m.ambient_size()];
+        m.plus(x, d, &mut out);
+        out
+    }
+
+    #[test]
+    fn zero_update_is_identity() {
+        let se3 = SE3::exp(&Vector6::new(0.1, -0.2, 0.3, 1.0, 2.0, 3.0)).to_storage();
+        let out = plus(&SE3Manifold, &se3, &[0.0; 6]);
+        for (a, b) in out.iter().zip(se3.iter()) {
+            assert_relative_eq!(a, b, epsilon = 1e-12);
+        }
+        let se2 = [1.0, 2.0, 0.5];
+        let out = plus(&SE2Manifold, &se2, &[0.0; 3]);
+        assert_relative_eq!(out.as_slice(), se2.as_slice(), epsilon = 1e-12);
+    }
+
+    #[test]
+    fn se3_update_is_left_multiplicative() {
+        let x = SE3::exp(&Vector6::new(0.3, 0.1, -0.4, 0.5, -1.0, 2.0));
+        let d = Vector6::new(0.01, -0.02, 0.03, 0.1, 0.2, -0.3);
+        let out = plus(&SE3Manifold, &x.to_storage(), d.as_slice());
+        let expected = (SE3::exp(&d) * x).matrix();
+        assert_relative_eq!(SE3::from_storage(&out).matrix(), expected, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn se2_update_is_left_multiplicative() {
+        let x = SE2::new(0.7, nalgebra::Vector2::new(1.0, -2.0));
+        let d = Vector3::new(0.3, -0.1, 0.2);
+        let out = plus(&SE2Manifold, &x.to_storage(), d.as_slice());
+        let expected = (SE2::exp(&d) * x).matrix();
+        assert_relative_eq!(SE2::from_storage(&out).matrix(), expected, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn so3_update_is_left_multiplicative() {
+        let x = SO3::exp(&Vector3::new(0.4, -0.3, 1.2));
+        let d = Vector3::new(0.05, 0.1, -0.2);
+        let out = plus(&SO3Manifold, &SO3Manifold::to_storage(&x), d.as_slice());
+        let expected = (SO3::exp(&d) * x).matrix();
+        assert_relative_eq!(
+            SO3Manifold::from_storage(&out).matrix(),
+            expected,
+            epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn sim3_fixed_scale_ignores_sigma() {
+        let x = Sim3::new(
+            SO3::exp(&Vector3::new(0.1, 0.2, 0.3)),
+            Vector3::new(1.0, 2.0, 3.0),
+            2.0,
+        );
+        let d = [0.01, 0.02, 0.03, 0.1, 0.2, 0.3, 0.5];
+        let fixed = plus(&Sim3Manifold { fix_scale: true }, &x.to_storage(), &d);
+        assert_relative_eq!(fixed[7], 2.0, epsilon = 1e-12);
+        let free = plus(&Sim3Manifold { fix_scale: false }, &x.to_storage(), &d);
+        assert_relative_eq!(free[7], 2.0 * 0.5f64.exp(), epsilon = 1e-12);
+        let expected = (Sim3::exp(&Vector7::from_column_slice(&d)) * x).matrix();
+        assert_relative_eq!(
+            Sim3::from_storage(&free).matrix(),
+            expected,
+            epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn sizes_and_names() {
+        assert_eq!(
+            (SE2Manifold.ambient_size(), SE2Manifold.tangent_size()),
+            (3, 3)
+        );
+        assert_eq!(
+            (SO3Manifold.ambient_size(), SO3Manifold.tangent_size()),
+            (4, 3)
+        );
+        assert_eq!(
+            (SE3Manifold.ambient_size(), SE3Manifold.tangent_size()),
+            (7, 6)
+        );
+        let sim3 = Sim3Manifold::default();
+        assert_eq!((sim3.ambient_size(), sim3.tangent_size()), (8, 7));
+        assert_eq!(SE3Manifold.name(), "SE3");
+    }
+}
