@@ -28,6 +28,7 @@
 //! coefficient `B` of ORB-SLAM2's bundled copy (see [`Sim3::exp_g2o`]); use them only when
 //! bit-for-bit faithfulness to ORB-SLAM2 matters more than accuracy.
 
+pub mod se2;
 mod se3;
 mod sim3;
 mod so3;

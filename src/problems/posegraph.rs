@@ -80,6 +80,13 @@ pub enum PoseGraphError {
     Problem(#[from] ProblemError),
 }
 
+impl PoseGraphError {
+    /// Whether the error describes bad input (a missing or malformed file), exit status 2.
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, Self::Problem(_))
+    }
+}
+
 /// Whether a graph holds planar (SE(2)) or spatial (SE(3)) poses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PoseDimension {
