@@ -4,6 +4,7 @@
 //! dogleg, with per-iteration reporting, cancellation and time budgets.
 
 pub mod kernel;
+pub mod lie;
 pub mod linear;
 pub mod linearization;
 pub mod manifold;
