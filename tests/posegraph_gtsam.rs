@@ -65,8 +65,7 @@ fn solve_file(
 ) -> Outcome {
     let graph = read_g2o(&dir.join(format!("{file}.g2o"))).expect("file parses");
     let mut built = graph.build_problem(convention).expect("problem builds");
-    let report =
-        solve_simple(&mut built.problem, &options(method, schedule)).expect("solve runs");
+    let report = solve_simple(&mut built.problem, &options(method, schedule)).expect("solve runs");
     let parameters_finite = built
         .problem
         .parameter_blocks()

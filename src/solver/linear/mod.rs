@@ -5,12 +5,13 @@
 //! `marginalizable` flags).
 
 pub mod dense;
+mod ordering;
 pub mod sparse;
 
 use std::sync::Arc;
 
 pub use dense::DenseCholesky;
-pub use sparse::SparseCholesky;
+pub use sparse::{OrderingKind, SparseCholesky};
 
 /// A linear solve failed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

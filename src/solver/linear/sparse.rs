@@ -5,8 +5,10 @@
 
 use std::sync::Arc;
 
+use super::ordering;
 use faer::dyn_stack::{MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltError;
+use faer::perm::PermRef;
 use faer::reborrow::Reborrow;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
@@ -16,6 +18,44 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 
 use super::{BlockSparseMatrix, BlockStructure, LinearSolver, LinearSolverError, Workspace};
+
+/// The fill-reducing ordering chosen for the sparse factor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OrderingKind {
+    /// Approximate minimum degree on the block graph.
+    Amd,
+    /// Nested dissection (level-set separators) with AMD leaves, on the block graph.
+    NestedDissection,
+}
+
+/// Σ (column count)² of the factor: proportional to the numeric factorisation's work.
+fn factor_flops(symbolic: &SymbolicCholesky<usize>) -> f64 {
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => {
+            let mut flops = 0.0f64;
+            let begin = sn.supernode_begin();
+            let end = sn.supernode_end();
+            let ptr = sn.col_ptr_for_row_idx();
+            for k in 0..sn.n_supernodes() {
+                let width = end[k] - begin[k];
+                let below = ptr[k + 1] - ptr[k];
+                for c in 0..width {
+                    let count = (width - c + below) as f64;
+                    flops += count * count;
+                }
+            }
+            flops
+        }
+        SymbolicCholeskyRaw::Simplicial(sm) => sm
+            .col_ptr()
+            .windows(2)
+            .map(|w| {
+                let count = (w[1] - w[0]) as f64;
+                count * count
+            })
+            .sum(),
+    }
+}
 
 /// Sparse LLᵀ with a cached symbolic factorisation.
 #[derive(Debug)]
@@ -31,6 +71,8 @@ pub struct SparseCholesky {
     scratch: Workspace,
     factorized: bool,
     symbolic_factorizations: usize,
+    flops: f64,
+    ordering_kind: OrderingKind,
     numeric_factorizations: usize,
 }
 
@@ -66,13 +108,28 @@ impl SparseCholesky {
         }
         let nnz = row_idx.len();
         let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            pattern.rb(),
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
-        )
-        .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
+        let adjacency = ordering::block_adjacency(s);
+        let mut best: Option<(SymbolicCholesky<usize>, f64, OrderingKind)> = None;
+        for kind in [OrderingKind::Amd, OrderingKind::NestedDissection] {
+            let block_order = match kind {
+                OrderingKind::Amd => ordering::block_amd(&adjacency)?,
+                OrderingKind::NestedDissection => ordering::nested_dissection(&adjacency)?,
+            };
+            let (forward, inverse) = ordering::expand(s, &block_order);
+            let symbolic = factorize_symbolic_cholesky(
+                pattern.rb(),
+                Side::Upper,
+                SymmetricOrdering::Custom(PermRef::new_checked(&forward, &inverse, n)),
+                CholeskySymbolicParams::default(),
+            )
+            .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
+            let flops = factor_flops(&symbolic);
+            if best.as_ref().is_none_or(|(_, f, _)| flops < *f) {
+                best = Some((symbolic, flops, kind));
+            }
+        }
+        let (symbolic, flops, ordering_kind) =
+            best.ok_or_else(|| LinearSolverError::Symbolic("no ordering computed".into()))?;
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
@@ -88,6 +145,8 @@ impl SparseCholesky {
             scratch: Workspace::new(req),
             factorized: false,
             symbolic_factorizations: 1,
+            flops,
+            ordering_kind,
             numeric_factorizations: 0,
         })
     }
@@ -100,6 +159,16 @@ impl SparseCholesky {
     /// Whether faer chose the supernodal factorisation.
     pub fn is_supernodal(&self) -> bool {
         matches!(self.symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_))
+    }
+
+    /// Estimated multiply-adds of one numeric factorisation (Σ column count²).
+    pub fn factor_flops(&self) -> f64 {
+        self.flops
+    }
+
+    /// The fill-reducing ordering that was kept.
+    pub fn ordering(&self) -> OrderingKind {
+        self.ordering_kind
     }
 
     /// Non-zeros of the factor L.
