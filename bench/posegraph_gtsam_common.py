@@ -98,9 +98,10 @@ def build_graph(path):
     return is3d, graph, values, first, non_psd
 
 
-def solve(path, method, max_iterations=100):
-    """Runs GTSAM `method` (lm, gn, dl) with default parameters, the first pose held by a
-    tight prior (σ = 1e-6). Returns a dict with errors (between factors only), iterations, time."""
+def solve(path, method, max_iterations=100, relative_tolerance=None):
+    """Runs GTSAM `method` (lm, gn, dl) with default parameters (or the given relative and
+    absolute error tolerance), the first pose held by a tight prior (σ = 1e-6). Returns a dict
+    with errors (between factors only), iterations, time."""
     is3d, graph, values, first, non_psd = build_graph(path)
     between_only = gtsam.NonlinearFactorGraph(graph)
     if is3d:
@@ -113,20 +114,15 @@ def solve(path, method, max_iterations=100):
     t0 = time.perf_counter()
     status = "ok"
     try:
-        if method == "lm":
-            params = gtsam.LevenbergMarquardtParams()
-            params.setMaxIterations(max_iterations)
-            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-        elif method == "gn":
-            params = gtsam.GaussNewtonParams()
-            params.setMaxIterations(max_iterations)
-            opt = gtsam.GaussNewtonOptimizer(graph, values, params)
-        elif method == "dl":
-            params = gtsam.DoglegParams()
-            params.setMaxIterations(max_iterations)
-            opt = gtsam.DoglegOptimizer(graph, values, params)
-        else:
-            raise ValueError(method)
+        params = {"lm": gtsam.LevenbergMarquardtParams, "gn": gtsam.GaussNewtonParams,
+                  "dl": gtsam.DoglegParams}[method]()
+        params.setMaxIterations(max_iterations)
+        if relative_tolerance is not None:
+            params.setRelativeErrorTol(relative_tolerance)
+            params.setAbsoluteErrorTol(relative_tolerance)
+        optimizer = {"lm": gtsam.LevenbergMarquardtOptimizer, "gn": gtsam.GaussNewtonOptimizer,
+                     "dl": gtsam.DoglegOptimizer}[method]
+        opt = optimizer(graph, values, params)
         result = opt.optimize()
         iterations = opt.iterations()
     except RuntimeError as exc:  # IndeterminateLinearSystem and friends

@@ -2,7 +2,9 @@
 """Writes tests/posegraph_gtsam_reference.json: GTSAM 4.3.0 optima (½Σ eᵀΩe, Lie-log
 BetweenFactors, the same non-PSD information policy as slamopt) for the pose graphs whose
 reference numbers the data README holds back (torus3D, cubicle, city10000) plus the README
-ones as a cross-check.
+ones as a cross-check: LM, GN and dogleg with GTSAM's default parameters, a tight-tolerance LM
+run (relative/absolute error tolerance 1e-12) for the three held-back graphs, and the first
+Gauss-Newton iterate of every graph.
 
 Usage: python3 bench/posegraph_vs_gtsam_reference.py [DATA_DIR]   (default $SLAMOPT_DATA/posegraph)
 """
@@ -16,6 +18,7 @@ import gtsam
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from posegraph_gtsam_common import solve  # noqa: E402
 
+TIGHT = {"torus3D", "cubicle", "city10000"}
 FILES = ["torus3D", "cubicle", "city10000", "sphere2500", "parking-garage", "smallGrid3D",
          "M3500", "intel", "ring"]
 
@@ -36,6 +39,16 @@ def main():
             r = solve(path, method)
             print(name, method, r, flush=True)
             entry[method] = r
+        # GTSAM's default tolerances (1e-5 relative) stop short of the optimum on the hard
+        # graphs; the converged optimum comes from a tight run.
+        if name in TIGHT:
+            r = solve(path, "lm", max_iterations=1000, relative_tolerance=1e-12)
+            print(name, "lm_tight", r, flush=True)
+            entry["lm_tight"] = r
+        # The first Gauss-Newton iterate from the odometry start (GTSAM's GN stops there on
+        # torus3D and cubicle because the error increases).
+        r = solve(path, "gn", max_iterations=1)
+        entry["gn_first_iterate"] = r
         out["files"][name] = entry
     target = os.path.join(root, "tests", "posegraph_gtsam_reference.json")
     with open(target, "w") as f:

@@ -5,10 +5,13 @@
 //! - `--residual log` must reach GTSAM 4.3.0's optimum (½ Σ eᵀΩe, the data README's "GTSAM err")
 //!   and `--residual g2o` g2o's χ² (Σ eᵀΩe, the README's "g2o χ²"), to relative 1e-4, with
 //!   LM (g2o and Ceres schedules), dogleg (both), subspace dogleg and Gauss-Newton;
-//! - torus3D, cubicle and city10000 must reach the GTSAM optima of
-//!   `tests/posegraph_gtsam_reference.json` (written by `bench/posegraph_vs_gtsam_reference.py`);
-//! - Gauss-Newton from the odometry start on torus3D and cubicle must stop with `Diverged` or
-//!   `LinearSolverFailure`, leaving finite parameters.
+//! - torus3D, cubicle and city10000 must reach the converged GTSAM optima (tight-tolerance LM)
+//!   of `tests/posegraph_gtsam_reference.json` (written by
+//!   `bench/posegraph_vs_gtsam_reference.py`);
+//! - Gauss-Newton from the odometry start on torus3D and cubicle: its first iterate must equal
+//!   GTSAM's (the cost rises, which is where GTSAM's GN stops); the full run must end without
+//!   panic or NaN, and unless it reports `Diverged` / `LinearSolverFailure` it must have
+//!   reached the LM optimum (the engine's g2o-style GN keeps stepping and does converge there).
 
 use std::path::PathBuf;
 
@@ -65,8 +68,7 @@ fn solve_file(
 ) -> Outcome {
     let graph = read_g2o(&dir.join(format!("{file}.g2o"))).expect("file parses");
     let mut built = graph.build_problem(convention).expect("problem builds");
-    let report =
-        solve_simple(&mut built.problem, &options(method, schedule)).expect("solve runs");
+    let report = solve_simple(&mut built.problem, &options(method, schedule)).expect("solve runs");
     let parameters_finite = built
         .problem
         .parameter_blocks()
@@ -140,13 +142,18 @@ fn ring_parity() {
     check_parity("ring", 5.581551, 11.163101);
 }
 
-fn reference_error(file: &str) -> f64 {
+/// A number from the GTSAM reference file: `files.<file>.<run>.<key>`.
+fn reference_value(file: &str, run: &str, key: &str) -> f64 {
     let reference: serde_json::Value =
         serde_json::from_str(include_str!("posegraph_gtsam_reference.json"))
             .expect("reference JSON parses");
-    reference["files"][file]["lm"]["final_error"]
+    reference["files"][file][run][key]
         .as_f64()
-        .expect("reference final_error")
+        .unwrap_or_else(|| panic!("reference files.{file}.{run}.{key} missing"))
+}
+
+fn reference_error(file: &str) -> f64 {
+    reference_value(file, "lm_tight", "final_error")
 }
 
 /// The held-back graphs against this repository's own GTSAM reference run.
@@ -198,16 +205,40 @@ fn city10000_reaches_gtsam_optimum() {
         "city10000",
         &[
             (Method::LevenbergMarquardt, Schedule::Ceres),
-            (Method::LevenbergMarquardt, Schedule::G2o),
+            (Method::Dogleg, Schedule::Ceres),
             (Method::GaussNewton, Schedule::G2o),
         ],
     );
 }
 
 #[test]
-fn gauss_newton_diverges_cleanly_on_torus3d_and_cubicle() {
+fn gauss_newton_from_odometry_on_torus3d_and_cubicle() {
     let Some(dir) = data_dir() else { return };
     for file in ["torus3D", "cubicle"] {
+        let graph = read_g2o(&dir.join(format!("{file}.g2o"))).expect("file parses");
+        // One Gauss-Newton step: the same (worse) iterate GTSAM's GN stops at.
+        let mut built = graph
+            .build_problem(ResidualConvention::Log)
+            .expect("problem builds");
+        let one_step =
+            SolverOptions::new(Method::GaussNewton, Schedule::G2o).with_max_iterations(1);
+        let report = solve_simple(&mut built.problem, &one_step).expect("solve runs");
+        let gtsam_first = reference_value(file, "gn_first_iterate", "final_error");
+        let relative = (report.final_cost - gtsam_first).abs() / gtsam_first;
+        eprintln!(
+            "{file} GN first iterate: {} vs GTSAM {gtsam_first} (rel {relative:.1e}); initial {}",
+            report.final_cost, report.initial_cost
+        );
+        assert!(
+            relative < 1e-4,
+            "{file}: first GN iterate {} vs GTSAM {gtsam_first}",
+            report.final_cost
+        );
+        assert!(
+            report.final_cost > report.initial_cost,
+            "{file}: the first GN step raises the cost"
+        );
+
         let outcome = solve_file(
             &dir,
             file,
@@ -219,15 +250,20 @@ fn gauss_newton_diverges_cleanly_on_torus3d_and_cubicle() {
             "{file} GN: {} after {} iterations, cost {}",
             outcome.termination, outcome.iterations, outcome.value
         );
-        assert!(
-            matches!(
-                outcome.termination,
-                Termination::Diverged | Termination::LinearSolverFailure
-            ),
-            "{file}: Gauss-Newton ended with {}",
-            outcome.termination
-        );
         assert!(outcome.parameters_finite, "{file}: non-finite parameters");
         assert!(!outcome.value.is_nan(), "{file}: NaN cost returned");
+        if !matches!(
+            outcome.termination,
+            Termination::Diverged | Termination::LinearSolverFailure
+        ) {
+            let optimum = reference_error(file);
+            assert!(
+                (outcome.value - optimum).abs() / optimum < 1e-4,
+                "{file}: Gauss-Newton ended with {} at cost {}, neither a reported failure nor \
+                 the optimum {optimum}",
+                outcome.termination,
+                outcome.value
+            );
+        }
     }
 }

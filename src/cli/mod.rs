@@ -4,6 +4,7 @@
 //! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
 
 mod eval;
+mod solve;
 
 use clap::{Parser, Subcommand};
 
@@ -21,6 +22,9 @@ enum Command {
     /// Evaluate a trajectory against a reference (APE / RPE, exactly as evo 1.38.1).
     #[command(subcommand)]
     Eval(eval::EvalCommand),
+    /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
+    #[command(subcommand)]
+    Solve(solve::SolveCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -32,13 +36,19 @@ pub struct BadInput(pub String);
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(cmd) => eval::run(cmd),
+        Command::Solve(cmd) => solve::run(cmd),
     }
 }
 
 /// Exit status for an error: 2 when any cause in the chain is bad input, else 1.
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     // Each library error type that can describe bad input is listed here.
-    let bad_input = err.chain().any(|cause| cause.is::<BadInput>());
+    let bad_input = err.chain().any(|cause| {
+        cause.is::<BadInput>()
+            || cause
+                .downcast_ref::<slamopt::problems::posegraph::PoseGraphError>()
+                .is_some_and(slamopt::problems::posegraph::PoseGraphError::is_bad_input)
+    });
     if bad_input {
         2
     } else {

@@ -1,0 +1,251 @@
+//! `slamopt solve g2o FILE`: read a g2o pose graph, optimise it with the configured method and
+//! schedule, print a per-iteration table (like Ceres' log) and a summary, or one JSON object
+//! with `--json`; optionally write the optimised graph.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Subcommand};
+use serde::Serialize;
+
+use slamopt::problems::posegraph::{read_g2o, write_g2o, ResidualConvention};
+use slamopt::solver::{
+    evaluate_cost, solve, IterationSummary, LinearSolverKind, Method, Schedule, SolveControl,
+    SolveReport, SolverOptions,
+};
+
+/// Prints a line on stdout, ignoring write errors (a closed pipe, e.g. `| head`, is not a
+/// failure of the solve).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
+/// The kinds of problem file `solve` reads.
+#[derive(Debug, Subcommand)]
+pub enum SolveCommand {
+    /// A g2o pose graph (VERTEX_SE3:QUAT / EDGE_SE3:QUAT or VERTEX_SE2 / EDGE_SE2).
+    G2o(G2oArgs),
+}
+
+/// Arguments of `slamopt solve g2o`.
+#[derive(Debug, Args)]
+pub struct G2oArgs {
+    /// The g2o file.
+    pub file: PathBuf,
+    /// gauss-newton|gn, levenberg-marquardt|lm, dogleg|dl, subspace-dogleg|sdl.
+    #[arg(long, default_value = "lm")]
+    pub method: Method,
+    /// g2o or ceres (default g2o; ceres for subspace-dogleg, which only exists there).
+    #[arg(long)]
+    pub schedule: Option<Schedule>,
+    /// Residual convention: log (Lie log, GTSAM's BetweenFactor) or g2o (EdgeSE3 / EdgeSE2).
+    #[arg(long, default_value = "log")]
+    pub residual: ResidualConvention,
+    /// dense-cholesky or sparse-cholesky.
+    #[arg(long, default_value = "sparse-cholesky")]
+    pub linear: LinearSolverKind,
+    /// Iteration limit (GTSAM's default of 100 unless given).
+    #[arg(long, default_value_t = 100)]
+    pub max_iters: usize,
+    /// Relative function tolerance `|ΔF| ≤ ftol·F` (default: the schedule's; g2o's is 0).
+    #[arg(long)]
+    pub function_tolerance: Option<f64>,
+    /// Wall-clock budget in seconds.
+    #[arg(long)]
+    pub max_time: Option<f64>,
+    /// Write the optimised graph to this g2o file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object on stdout and nothing else.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The `--json` object.
+#[derive(Debug, Serialize)]
+struct SolveJson {
+    file: String,
+    initial_cost: f64,
+    final_cost: f64,
+    initial_chi2: f64,
+    final_chi2: f64,
+    iterations: usize,
+    successful_steps: usize,
+    rejected_steps: usize,
+    termination: String,
+    time_s: f64,
+    time_linear_solve_s: f64,
+    time_jacobian_s: f64,
+    time_residual_s: f64,
+    method: String,
+    schedule: String,
+    linear_solver: String,
+    residual: String,
+    vertices: usize,
+    edges: usize,
+    non_pd_information: usize,
+}
+
+/// Runs a `solve` subcommand.
+pub fn run(cmd: SolveCommand) -> anyhow::Result<()> {
+    match cmd {
+        SolveCommand::G2o(args) => run_g2o(&args),
+    }
+}
+
+fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
+    let mut graph = read_g2o(&args.file)?;
+    let schedule = args
+        .schedule
+        .unwrap_or(if args.method == Method::SubspaceDogleg {
+            Schedule::Ceres
+        } else {
+            Schedule::G2o
+        });
+    let mut options = SolverOptions::new(args.method, schedule)
+        .with_linear_solver(args.linear)
+        .with_max_iterations(args.max_iters);
+    if let Some(ftol) = args.function_tolerance {
+        options.function_tolerance = ftol;
+    }
+    if let Some(seconds) = args.max_time {
+        options.max_time = Some(Duration::from_secs_f64(seconds.max(0.0)));
+    }
+    let mut built = graph.build_problem(args.residual)?;
+    if !args.json {
+        say!(
+            "{}: {} {} vertices ({} initialised from edges), {} edges, residual {}, \
+             {} information matrices not positive definite (projected to PSD)",
+            args.file.display(),
+            graph.vertices.len(),
+            graph.dimension.name(),
+            graph.initialised_vertices,
+            graph.edges.len(),
+            args.residual,
+            built.non_pd_information,
+        );
+        say!(
+            "{:>4} {:>14} {:>11} {:>10} {:>10} {:>10} {:>12} {:>4} {:>10} {:>10}",
+            "iter",
+            "cost",
+            "cost_change",
+            "|gradient|",
+            "|step|",
+            "tr_ratio",
+            "tr_radius/λ",
+            "acc",
+            "iter_time",
+            "total_time"
+        );
+        let initial = evaluate_cost(&built.problem)?;
+        say!(
+            "{:>4} {:>14.6e} {:>11.2e} {:>10} {:>10.2e} {:>10} {:>12} {:>4} {:>10} {:>10}",
+            0,
+            initial.cost,
+            0.0,
+            "-",
+            0.0,
+            "-",
+            "-",
+            "-",
+            "-",
+            "-"
+        );
+    }
+    let mut total = Duration::ZERO;
+    let quiet = args.json;
+    let mut print_row = |s: &IterationSummary| {
+        total += s.iteration_time;
+        if quiet {
+            return;
+        }
+        say!(
+            "{:>4} {:>14.6e} {:>11.2e} {:>10.2e} {:>10.2e} {:>10.2e} {:>12.2e} {:>4} {:>10.2e} {:>10.2e}",
+            s.iteration,
+            s.cost,
+            s.cost_change,
+            s.gradient_max_norm,
+            s.step_norm,
+            s.rho,
+            s.lambda_or_radius,
+            if s.step_accepted { "yes" } else { "no" },
+            s.iteration_time.as_secs_f64(),
+            total.as_secs_f64(),
+        );
+    };
+    let mut control = SolveControl::with_observer(&mut print_row);
+    let report = solve(&mut built.problem, &options, &mut control)?;
+    graph.update_from_problem(&built);
+    if let Some(out) = &args.out {
+        write_g2o(&graph, out)?;
+    }
+    let summary = SolveJson {
+        file: args.file.display().to_string(),
+        initial_cost: report.initial_cost,
+        final_cost: report.final_cost,
+        initial_chi2: report.initial_chi2,
+        final_chi2: report.final_chi2,
+        iterations: report.iterations,
+        successful_steps: report.successful_steps,
+        rejected_steps: report.rejected_steps,
+        termination: report.termination.to_string(),
+        time_s: report.time.total.as_secs_f64(),
+        time_linear_solve_s: report.time.linear_solve.as_secs_f64(),
+        time_jacobian_s: report.time.jacobian_evaluation.as_secs_f64(),
+        time_residual_s: report.time.residual_evaluation.as_secs_f64(),
+        method: report.method.to_string(),
+        schedule: report.schedule.to_string(),
+        linear_solver: report.linear_solver.to_string(),
+        residual: args.residual.to_string(),
+        vertices: graph.vertices.len(),
+        edges: graph.edges.len(),
+        non_pd_information: built.non_pd_information,
+    };
+    if args.json {
+        let mut stdout = std::io::stdout().lock();
+        serde_json::to_writer(&mut stdout, &summary)?;
+        writeln!(stdout)?;
+    } else {
+        print_summary(&report, &summary);
+    }
+    Ok(())
+}
+
+fn print_summary(report: &SolveReport, summary: &SolveJson) {
+    say!();
+    say!(
+        "method {} (schedule {}, linear solver {}), residual {}",
+        summary.method,
+        summary.schedule,
+        summary.linear_solver,
+        summary.residual
+    );
+    say!(
+        "cost (½Σ eᵀΩe) {:.9e} → {:.9e}; chi2 (Σ eᵀΩe) {:.9e} → {:.9e}",
+        report.initial_cost,
+        report.final_cost,
+        report.initial_chi2,
+        report.final_chi2
+    );
+    say!(
+        "iterations {} ({} successful, {} rejected), termination {}",
+        report.iterations,
+        report.successful_steps,
+        report.rejected_steps,
+        report.termination
+    );
+    say!(
+        "time {:.4} s (residuals {:.4} s, jacobians {:.4} s, linear solver {:.4} s)",
+        report.time.total.as_secs_f64(),
+        report.time.residual_evaluation.as_secs_f64(),
+        report.time.jacobian_evaluation.as_secs_f64(),
+        report.time.linear_solve.as_secs_f64()
+    );
+    say!(
+        "non-positive-definite information matrices projected: {}",
+        summary.non_pd_information
+    );
+}
