@@ -38,9 +38,17 @@ fn json_object_has_the_contract_keys() {
         .arg(&out)
         .output()
         .expect("runs");
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let stdout = String::from_utf8(output.stdout).expect("utf-8");
-    assert_eq!(stdout.lines().count(), 1, "exactly one line of JSON: {stdout}");
+    assert_eq!(
+        stdout.lines().count(),
+        1,
+        "exactly one line of JSON: {stdout}"
+    );
     let json: serde_json::Value = serde_json::from_str(&stdout).expect("valid JSON");
     for key in [
         "initial_cost",
@@ -74,7 +82,10 @@ fn json_object_has_the_contract_keys() {
     assert_eq!(written.vertices.len(), 4);
     // The optimised square closes: vertex 2 sits at (1, 1) relative to vertex 0.
     let v2 = &written.vertices[2].estimate;
-    assert!((v2[0] - 1.0).abs() < 1e-4 && (v2[1] - 1.0).abs() < 1e-4, "{v2:?}");
+    assert!(
+        (v2[0] - 1.0).abs() < 1e-4 && (v2[1] - 1.0).abs() < 1e-4,
+        "{v2:?}"
+    );
 }
 
 #[test]
@@ -87,9 +98,16 @@ fn table_and_summary_without_json() {
         .args(["--method", "dl", "--residual", "g2o"])
         .output()
         .expect("runs");
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let stdout = String::from_utf8(output.stdout).expect("utf-8");
-    assert!(stdout.contains("iter") && stdout.contains("tr_ratio"), "{stdout}");
+    assert!(
+        stdout.contains("iter") && stdout.contains("tr_ratio"),
+        "{stdout}"
+    );
     assert!(stdout.contains("termination"), "{stdout}");
     assert!(stdout.contains("non-positive-definite information matrices projected: 0"));
 }
@@ -97,8 +115,11 @@ fn table_and_summary_without_json() {
 #[test]
 fn malformed_file_exits_2_naming_file_and_line() {
     let input = scratch("broken.g2o");
-    std::fs::write(&input, "VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 zero 1 0 0 1 0 1\n")
-        .expect("write input");
+    std::fs::write(
+        &input,
+        "VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 zero 1 0 0 1 0 1\n",
+    )
+    .expect("write input");
     let output = slamopt()
         .args(["solve", "g2o"])
         .arg(&input)
