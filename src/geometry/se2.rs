@@ -18,6 +18,9 @@ const SMALL_ANGLE: f64 = 1e-6;
 
 /// Wraps an angle into (−π, π].
 pub fn normalize_angle(theta: f64) -> f64 {
+    if theta > -PI && theta <= PI {
+        return theta;
+    }
     let wrapped = (theta + PI).rem_euclid(2.0 * PI) - PI;
     if wrapped <= -PI {
         wrapped + 2.0 * PI
@@ -26,10 +29,13 @@ pub fn normalize_angle(theta: f64) -> f64 {
     }
 }
 
-/// A planar rigid motion (rotation angle and translation).
+/// A planar rigid motion (rotation angle and translation; cos θ and sin θ are cached so that
+/// composition and inversion need no trigonometry).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SE2 {
     angle: f64,
+    cos: f64,
+    sin: f64,
     translation: Vector2<f64>,
 }
 
@@ -43,15 +49,57 @@ fn sinc_terms(theta: f64) -> (f64, f64) {
     }
 }
 
+/// `sin θ / θ` and `(1 − cos θ) / θ` from known sin θ and cos θ.
+fn sinc_terms_cached(theta: f64, sin: f64, cos: f64) -> (f64, f64) {
+    if theta.abs() < SMALL_ANGLE {
+        sinc_terms(theta)
+    } else {
+        (sin / theta, (1.0 - cos) / theta)
+    }
+}
+
 /// `(θ − sin θ) / θ²` and `(1 − cos θ) / θ²`, stable near θ = 0.
 fn jacobian_terms(theta: f64) -> (f64, f64) {
+    let (sin, cos) = theta.sin_cos();
+    jacobian_terms_cached(theta, sin, cos)
+}
+
+/// [`jacobian_terms`] from known sin θ and cos θ.
+fn jacobian_terms_cached(theta: f64, sin: f64, cos: f64) -> (f64, f64) {
     if theta.abs() < SMALL_ANGLE {
         let t2 = theta * theta;
         (theta / 6.0 - theta * t2 / 120.0, 0.5 - t2 / 24.0)
     } else {
         let t2 = theta * theta;
-        ((theta - theta.sin()) / t2, (1.0 - theta.cos()) / t2)
+        ((theta - sin) / t2, (1.0 - cos) / t2)
     }
+}
+
+/// `J_r⁻¹` from the coefficients of [`sinc_terms`] and [`jacobian_terms`].
+fn right_jacobian_inverse_from_terms(
+    xi: &Vector3<f64>,
+    a: f64,
+    b: f64,
+    f: f64,
+    g: f64,
+) -> Matrix3<f64> {
+    // J_r = [[A, c], [0, 1]], A = [[a, b], [−b, a]] ⇒ J_r⁻¹ = [[A⁻¹, −A⁻¹c], [0, 1]].
+    let (r1, r2) = (xi.x, xi.y);
+    let c = Vector2::new(r1 * f - r2 * g, r1 * g + r2 * f);
+    let det = a * a + b * b;
+    let a_inv = Matrix2::new(a, -b, b, a) / det;
+    let k = a_inv * c;
+    Matrix3::new(
+        a_inv[(0, 0)],
+        a_inv[(0, 1)],
+        -k.x,
+        a_inv[(1, 0)],
+        a_inv[(1, 1)],
+        -k.y,
+        0.0,
+        0.0,
+        1.0,
+    )
 }
 
 impl SE2 {
@@ -59,14 +107,20 @@ impl SE2 {
     pub fn identity() -> Self {
         Self {
             angle: 0.0,
+            cos: 1.0,
+            sin: 0.0,
             translation: Vector2::zeros(),
         }
     }
 
     /// A motion from its angle (normalised) and translation.
     pub fn new(angle: f64, translation: Vector2<f64>) -> Self {
+        let angle = normalize_angle(angle);
+        let (sin, cos) = angle.sin_cos();
         Self {
-            angle: normalize_angle(angle),
+            angle,
+            cos,
+            sin,
             translation,
         }
     }
@@ -83,8 +137,7 @@ impl SE2 {
 
     /// The 2×2 rotation matrix.
     pub fn rotation_matrix(&self) -> Matrix2<f64> {
-        let (s, c) = self.angle.sin_cos();
-        Matrix2::new(c, -s, s, c)
+        Matrix2::new(self.cos, -self.sin, self.sin, self.cos)
     }
 
     /// The 3×3 homogeneous matrix.
@@ -115,7 +168,7 @@ impl SE2 {
     /// Logarithm `[υx, υy, ω]`, the inverse of [`SE2::exp`] for |ω| < π.
     pub fn log(&self) -> Vector3<f64> {
         let theta = self.angle;
-        let (a, b) = sinc_terms(theta);
+        let (a, b) = sinc_terms_cached(theta, self.sin, self.cos);
         // V⁻¹ = [[a, b], [−b, a]] / (a² + b²)
         let det = a * a + b * b;
         let t = self.translation;
@@ -127,6 +180,8 @@ impl SE2 {
         let rt = self.rotation_matrix().transpose();
         Self {
             angle: normalize_angle(-self.angle),
+            cos: self.cos,
+            sin: -self.sin,
             translation: -(rt * self.translation),
         }
     }
@@ -164,23 +219,23 @@ impl SE2 {
 
     /// Inverse of the right Jacobian (exists for |ω| < 2π).
     pub fn right_jacobian_inverse(xi: &Vector3<f64>) -> Matrix3<f64> {
-        let j = Self::right_jacobian(xi);
-        // J = [[A, c], [0, 1]] ⇒ J⁻¹ = [[A⁻¹, −A⁻¹c], [0, 1]]; A = [[a, b], [−b, a]].
-        let (a, b) = (j[(0, 0)], j[(0, 1)]);
+        let theta = xi.z;
+        let (sin, cos) = theta.sin_cos();
+        let (a, b) = sinc_terms_cached(theta, sin, cos);
+        let (f, g) = jacobian_terms_cached(theta, sin, cos);
+        right_jacobian_inverse_from_terms(xi, a, b, f, g)
+    }
+
+    /// `log(self)` and `J_r⁻¹(log(self))` together, reusing the cached sin θ and cos θ
+    /// (the pair a Lie-log residual needs).
+    pub fn log_with_right_jacobian_inverse(&self) -> (Vector3<f64>, Matrix3<f64>) {
+        let theta = self.angle;
+        let (a, b) = sinc_terms_cached(theta, self.sin, self.cos);
         let det = a * a + b * b;
-        let a_inv = Matrix2::new(a, -b, b, a) / det;
-        let c = a_inv * Vector2::new(j[(0, 2)], j[(1, 2)]);
-        Matrix3::new(
-            a_inv[(0, 0)],
-            a_inv[(0, 1)],
-            -c.x,
-            a_inv[(1, 0)],
-            a_inv[(1, 1)],
-            -c.y,
-            0.0,
-            0.0,
-            1.0,
-        )
+        let t = self.translation;
+        let xi = Vector3::new((a * t.x + b * t.y) / det, (-b * t.x + a * t.y) / det, theta);
+        let (f, g) = jacobian_terms_cached(theta, self.sin, self.cos);
+        (xi, right_jacobian_inverse_from_terms(&xi, a, b, f, g))
     }
 
     /// Storage `[x, y, θ]`.
@@ -198,10 +253,12 @@ impl Mul<SE2> for SE2 {
     type Output = SE2;
 
     fn mul(self, rhs: SE2) -> SE2 {
-        SE2::new(
-            self.angle + rhs.angle,
-            self.rotation_matrix() * rhs.translation + self.translation,
-        )
+        SE2 {
+            angle: normalize_angle(self.angle + rhs.angle),
+            cos: self.cos * rhs.cos - self.sin * rhs.sin,
+            sin: self.sin * rhs.cos + self.cos * rhs.sin,
+            translation: self.rotation_matrix() * rhs.translation + self.translation,
+        }
     }
 }
 
@@ -290,6 +347,9 @@ mod tests {
             }
             let inv = SE2::right_jacobian_inverse(&xi);
             prop_assert!((inv * j - Matrix3::identity()).norm() < 1e-9);
+            let (log, inv_cached) = SE2::exp(&xi).log_with_right_jacobian_inverse();
+            prop_assert!((log - xi).norm() < 1e-9);
+            prop_assert!((inv_cached - inv).norm() < 1e-8);
         }
     }
 }

@@ -212,13 +212,13 @@ impl ResidualFunction for Se2LogBetween {
         let xi = SE2::from_storage(params[0]);
         let xj_inverse = SE2::from_storage(params[1]).inverse();
         let error = self.measurement_inverse * xi.inverse() * xj_inverse.inverse();
-        let e = error.log();
+        let (e, right_jacobian_inverse) = error.log_with_right_jacobian_inverse();
         residual[..3].copy_from_slice(e.as_slice());
         if !all_finite(e.as_slice()) {
             return false;
         }
         if jacobians.is_some() {
-            let jj = SE2::right_jacobian_inverse(&e) * xj_inverse.adjoint();
+            let jj = right_jacobian_inverse * xj_inverse.adjoint();
             write_jacobians(jacobians, &jj);
         }
         true
