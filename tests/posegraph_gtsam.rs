@@ -101,7 +101,7 @@ fn check_parity(file: &str, gtsam_error: f64, g2o_chi2: f64) {
                  {} iterations, {}",
                 outcome.value, outcome.iterations, outcome.termination
             );
-            if !(relative < 1e-4) || !outcome.parameters_finite {
+            if relative.is_nan() || relative >= 1e-4 || !outcome.parameters_finite {
                 failures.push(format!(
                     "{convention} {method}/{schedule}: {} vs {reference} ({})",
                     outcome.value, outcome.termination
