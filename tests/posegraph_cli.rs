@@ -137,3 +137,31 @@ fn malformed_file_exits_2_naming_file_and_line() {
         .expect("runs");
     assert_eq!(missing.status.code(), Some(2));
 }
+
+#[test]
+fn subspace_dogleg_with_g2o_schedule_is_bad_input() {
+    let input = scratch("square-sdl.g2o");
+    std::fs::write(&input, SQUARE).expect("write input");
+    let output = slamopt()
+        .args(["solve", "g2o"])
+        .arg(&input)
+        .args(["--method", "sdl", "--schedule", "g2o", "--json"])
+        .output()
+        .expect("runs");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(output.stdout.is_empty());
+    // Without --schedule, subspace dogleg picks the ceres schedule.
+    let output = slamopt()
+        .args(["solve", "g2o"])
+        .arg(&input)
+        .args(["--method", "sdl", "--json"])
+        .output()
+        .expect("runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("valid JSON");
+    assert_eq!(json["schedule"], "ceres");
+}

@@ -105,6 +105,12 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         } else {
             Schedule::G2o
         });
+    if args.method == Method::SubspaceDogleg && schedule != Schedule::Ceres {
+        return Err(super::BadInput(format!(
+            "--method subspace-dogleg exists only with --schedule ceres (got {schedule})"
+        ))
+        .into());
+    }
     let mut options = SolverOptions::new(args.method, schedule)
         .with_linear_solver(args.linear)
         .with_max_iterations(args.max_iters);
