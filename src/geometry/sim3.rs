@@ -289,6 +289,12 @@ impl Sim3 {
         }
         Ok(Self::from_storage(s))
     }
+
+    /// The rigid pose `(R, t/s)` that ORB-SLAM2 recovers from a corrected `S_cw`
+    /// (`OptimizeEssentialGraph`, `CorrectLoop`: `eigt *= 1/s`). It maps `X` to `S·X / s`.
+    pub fn to_se3(&self) -> SE3 {
+        SE3::new(self.rotation, self.translation / self.scale)
+    }
 }
 
 impl Mul<Sim3> for Sim3 {
@@ -449,6 +455,22 @@ mod tests {
     }
 
     #[test]
+    fn g2o_log_small_angle_branch_is_far_off_when_the_scale_moves() {
+        // θ = 1e-3 (< 4.47e-3, so d > 1 − 1e-5) and σ = 1e-3: the bundled log uses the wrong
+        // B ≈ 1/σ³ = 1e9, so W ≈ B Ω² dominates and υ = W⁻¹ t comes out wrong.
+        let x = tangent(
+            &Vector3::new(0.0, 0.0, 1e-3),
+            &Vector3::new(0.0, 1.0, 0.0),
+            1e-3,
+        );
+        let s = Sim3::exp(&x);
+        assert!((s.log() - x).amax() < 1e-15);
+        let g2o = s.log_g2o();
+        assert!((g2o[6] - x[6]).abs() < 1e-16, "σ = ln s is unaffected");
+        assert!((g2o[4] - x[4]).abs() > 0.5, "υ_y = {} instead of 1", g2o[4]);
+    }
+
+    #[test]
     fn g2o_small_sigma_branch_drops_the_scale_from_w() {
         // |σ| < 1e-5: g2o sets C = 1 instead of (e^σ − 1)/σ ≈ 1 + σ/2.
         let sigma = 8e-6;
@@ -486,6 +508,24 @@ mod tests {
             Sim3::try_from_storage(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0]),
             Ok(Sim3::identity())
         );
+    }
+
+    #[test]
+    fn non_finite_input_gives_nan_without_panicking() {
+        let nan = Vector7::repeat(f64::NAN);
+        assert!(Sim3::exp(&nan).translation().x.is_nan());
+        assert!(Sim3::exp_g2o(&nan).translation().x.is_nan());
+        let bad_scale = Sim3::new(SO3::identity(), Vector3::new(1.0, 2.0, 3.0), -1.0);
+        assert!(bad_scale.log()[6].is_nan());
+        assert!(bad_scale.log_g2o()[6].is_nan());
+        let nan_rotation = Sim3::from_storage(&[0.0, 0.0, 0.0, f64::NAN, 0.0, 0.0, 1.0, 1.0]);
+        assert!(nan_rotation.log()[0].is_nan());
+        let se3 = SE3::exp(&Vector6::repeat(f64::NAN));
+        assert!(se3.log()[0].is_nan() && se3.log_g2o()[0].is_nan());
+        assert!(SE3::exp_g2o(&Vector6::repeat(f64::INFINITY))
+            .translation()
+            .x
+            .is_nan());
     }
 
     proptest! {
@@ -548,7 +588,16 @@ mod tests {
             let g2o = Sim3::exp_g2o(&x);
             let exact = Sim3::exp(&x);
             prop_assert!(max_diff(&g2o.matrix(), &exact.matrix()) < 1e-9);
-            prop_assert!((g2o.log_g2o() - exact.log()).amax() < 1e-9);
+        }
+
+        #[test]
+        fn g2o_log_agrees_away_from_its_small_value_branches(
+            // g2o's log switches on d = cos θ > 1 − 1e-5, i.e. θ < 4.47e-3.
+            d in direction(), a in 5e-3..(PI - 1e-2), u in translation(),
+            sigma in prop_oneof![-2.0..-1e-3f64, 1e-3..2.0f64],
+        ) {
+            let s = Sim3::exp(&tangent(&(d * a), &u, sigma));
+            prop_assert!((s.log_g2o() - s.log()).amax() < 1e-9);
         }
 
         #[test]
@@ -578,6 +627,14 @@ mod tests {
             let lhs = (s * Sim3::exp(&x) * s.inverse()).matrix();
             let rhs = Sim3::exp(&(s.adjoint() * x)).matrix();
             prop_assert!(max_diff(&lhs, &rhs) < 1e-10 * (1.0 + lhs.amax()));
+        }
+
+        #[test]
+        fn to_se3_divides_the_translation_by_the_scale(s in sim3(), p in translation()) {
+            let rigid = s.to_se3();
+            let expected = s.transform_point(&p) / s.scale();
+            prop_assert!((rigid.transform_point(&p) - expected).amax() < 1e-12 * (1.0 + expected.amax()));
+            prop_assert_eq!(rigid.rotation(), s.rotation());
         }
 
         #[test]
