@@ -13,55 +13,11 @@
 //! | [`Se2LogBetween`] | `log(E) = [υx, υy, ω]` (GTSAM `BetweenFactor<Pose2>`) | `J_r⁻¹(log E)` |
 //! | [`Se2G2oBetween`] | `[t_E, θ_E]` (g2o `EdgeSE2`) | `[[R_E, 0], [0, 1]]` |
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
 
 use crate::geometry::se2::SE2;
-use crate::geometry::{hat, SE3, SO3};
+use crate::geometry::{hat, SE3};
 use crate::solver::{JacobianSlots, ResidualFunction};
-
-/// Below this rotation angle the SE(3) Jacobian coefficients use Taylor expansions.
-const SMALL_ANGLE: f64 = 1e-4;
-
-/// Barfoot's Q(ω, υ), the off-diagonal block of the SE(3) left Jacobian in `[ω, υ]` order.
-fn se3_left_jacobian_q(omega: &Vector3<f64>, upsilon: &Vector3<f64>) -> Matrix3<f64> {
-    let theta2 = omega.norm_squared();
-    let theta = theta2.sqrt();
-    let (c1, c2, c3) = if theta < SMALL_ANGLE {
-        (
-            1.0 / 6.0 - theta2 / 120.0,
-            1.0 / 24.0 - theta2 / 720.0,
-            1.0 / 120.0 - theta2 / 2520.0,
-        )
-    } else {
-        let (s, c) = theta.sin_cos();
-        let theta3 = theta2 * theta;
-        (
-            (theta - s) / theta3,
-            (theta2 + 2.0 * c - 2.0) / (2.0 * theta2 * theta2),
-            (2.0 * theta - 3.0 * s + theta * c) / (2.0 * theta3 * theta2),
-        )
-    };
-    let w = hat(omega);
-    let v = hat(upsilon);
-    let wv = w * v;
-    let vw = v * w;
-    let wvw = wv * w;
-    0.5 * v + c1 * (wv + vw + wvw) + c2 * (w * wv + vw * w - 3.0 * wvw) + c3 * (wvw * w + w * wvw)
-}
-
-/// Inverse of the SE(3) right Jacobian in `[ω, υ]` order: `J_r⁻¹(ξ) = J_l⁻¹(−ξ)`.
-pub fn se3_right_jacobian_inverse(xi: &Vector6<f64>) -> Matrix6<f64> {
-    let omega = -Vector3::new(xi[0], xi[1], xi[2]);
-    let upsilon = -Vector3::new(xi[3], xi[4], xi[5]);
-    let j_inv = SO3::left_jacobian_inverse(&omega);
-    let q = se3_left_jacobian_q(&omega, &upsilon);
-    let mut out = Matrix6::zeros();
-    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&j_inv);
-    out.fixed_view_mut::<3, 3>(3, 3).copy_from(&j_inv);
-    out.fixed_view_mut::<3, 3>(3, 0)
-        .copy_from(&(-(j_inv * q * j_inv)));
-    out
-}
 
 /// Writes `J_j = m` and `J_i = −m` (row-major) into the requested slots.
 fn write_jacobians<const N: usize>(
@@ -123,7 +79,7 @@ impl ResidualFunction for Se3LogBetween {
             return false;
         }
         if jacobians.is_some() {
-            let jj = se3_right_jacobian_inverse(&e) * xj_inverse.adjoint();
+            let jj = SE3::right_jacobian_inverse(&e) * xj_inverse.adjoint();
             write_jacobians(jacobians, &jj);
         }
         true
@@ -283,7 +239,7 @@ mod tests {
     use super::*;
     use crate::solver::lie::{SE2Manifold, SE3Manifold};
     use crate::solver::Manifold;
-    use nalgebra::{DMatrix, Vector2};
+    use nalgebra::{DMatrix, Vector2, Vector6};
     use proptest::prelude::*;
 
     /// Compares the analytic Jacobians with central differences on the manifold.
@@ -405,10 +361,10 @@ mod tests {
         }
 
         #[test]
-        fn se3_right_jacobian_inverse_matches_finite_differences(v in prop::array::uniform6(-1.0..1.0f64), scale in prop_oneof![Just(1.0), Just(1e-5)]) {
+        fn geometry_se3_right_jacobian_inverse_matches_finite_differences(v in prop::array::uniform6(-1.0..1.0f64), scale in prop_oneof![Just(1.0), Just(1e-5)]) {
             let xi = Vector6::from_column_slice(&v) * scale;
             // exp(ξ)·exp(δ) = exp(ξ + J_r⁻¹ δ) to first order.
-            let j_inv = se3_right_jacobian_inverse(&xi);
+            let j_inv = SE3::right_jacobian_inverse(&xi);
             let base = SE3::exp(&xi);
             let h = 1e-6;
             for k in 0..6 {
