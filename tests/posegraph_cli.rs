@@ -165,3 +165,48 @@ fn subspace_dogleg_with_g2o_schedule_is_bad_input() {
     let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("valid JSON");
     assert_eq!(json["schedule"], "ceres");
 }
+
+#[test]
+fn cli_reaches_gtsam_and_g2o_references_on_intel() {
+    let root = std::env::var_os("SLAMOPT_DATA").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
+        PathBuf::from,
+    );
+    let file = root.join("posegraph/intel.g2o");
+    if !file.is_file() {
+        eprintln!("skipping: {} not found", file.display());
+        return;
+    }
+    // Data README: GTSAM err 22.502117 (½Σ, log residual), g2o χ² 45.004696 (Σ, g2o residual).
+    for (residual, key, reference) in [
+        ("log", "final_cost", 22.502117),
+        ("g2o", "final_chi2", 45.004696),
+    ] {
+        let output = slamopt()
+            .args(["solve", "g2o"])
+            .arg(&file)
+            .args([
+                "--method",
+                "lm",
+                "--schedule",
+                "ceres",
+                "--residual",
+                residual,
+                "--json",
+            ])
+            .output()
+            .expect("runs");
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("JSON");
+        let value = json[key].as_f64().expect("number");
+        assert!(
+            (value - reference).abs() / reference < 1e-4,
+            "{residual}: {key} {value} vs {reference}"
+        );
+        assert_eq!(json["residual"], residual);
+    }
+}
