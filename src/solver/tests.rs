@@ -745,3 +745,138 @@ fn report_serializes() {
         "linear-solver-failure"
     );
 }
+
+/// r = A·x − b with a fixed 3×2 A: a linear least-squares problem, so the quadratic model is
+/// exact.
+#[derive(Debug)]
+struct Linear;
+
+// AᵀA is not diagonal, so g and the GN step are not parallel in the scaled variables.
+const LINEAR_A: [[f64; 2]; 3] = [[3.0, 1.0], [0.5, 2.0], [1.0, -1.0]];
+const LINEAR_B: [f64; 3] = [1.0, -2.0, 7.0];
+
+impl ResidualFunction for Linear {
+    fn residual_size(&self) -> usize {
+        3
+    }
+    fn evaluate(&self, p: &[&[f64]], r: &mut [f64], j: Option<JacobianSlots<'_, '_>>) -> bool {
+        for i in 0..3 {
+            r[i] = LINEAR_A[i][0] * p[0][0] + LINEAR_A[i][1] * p[0][1] - LINEAR_B[i];
+        }
+        if let Some(j) = j {
+            if let Some(j0) = j[0].as_deref_mut() {
+                for i in 0..3 {
+                    j0[2 * i] = LINEAR_A[i][0];
+                    j0[2 * i + 1] = LINEAR_A[i][1];
+                }
+            }
+        }
+        true
+    }
+}
+
+fn linear_problem() -> (Problem, ParameterBlockId) {
+    let mut p = Problem::new();
+    let id = p
+        .add_parameter_block(&[0.0, 0.0], Arc::new(Euclidean(2)))
+        .expect("x");
+    p.add_residual_block(
+        Box::new(Linear),
+        Information::Identity,
+        RobustKernel::None,
+        &[id],
+    )
+    .expect("r");
+    (p, id)
+}
+
+#[test]
+fn ceres_lm_on_a_linear_problem_triples_the_radius() {
+    // ρ = 1 on a linear problem: μ ← μ/max(1/3, 1 − 1) = μ/(1/3) after each accepted step.
+    let (mut p, _) = bounded_problem_without_bound();
+    let report = solve_simple(
+        &mut p,
+        &SolverOptions::new(Method::LevenbergMarquardt, Schedule::Ceres),
+    )
+    .expect("solve");
+    let third = 1.0f64 / 3.0;
+    let radii: Vec<f64> = report
+        .iteration_summaries
+        .iter()
+        .map(|s| s.lambda_or_radius)
+        .collect();
+    assert_eq!(radii, vec![1e4, 1e4 / third, 1e4 / third / third]);
+    assert!(report.iteration_summaries.iter().all(|s| s.step_accepted));
+    // the third step is ≈ 10/(1e4·3e4) = 3.3e-8 ≤ ptol·(‖x‖ + ptol) ≈ 1e-7
+    assert_eq!(report.termination, Termination::ParameterTolerance);
+    assert!(report.iteration_summaries[2].step_norm < 1e-7);
+}
+
+/// e = x − 10, no bound.
+fn bounded_problem_without_bound() -> (Problem, ParameterBlockId) {
+    #[derive(Debug)]
+    struct Shift;
+    impl ResidualFunction for Shift {
+        fn residual_size(&self) -> usize {
+            1
+        }
+        fn evaluate(&self, p: &[&[f64]], r: &mut [f64], j: Option<JacobianSlots<'_, '_>>) -> bool {
+            r[0] = p[0][0] - 10.0;
+            if let Some(j) = j {
+                if let Some(j0) = j[0].as_deref_mut() {
+                    j0[0] = 1.0;
+                }
+            }
+            true
+        }
+    }
+    let mut p = Problem::new();
+    let id = p
+        .add_parameter_block(&[0.0], Arc::new(Euclidean(1)))
+        .expect("x");
+    p.add_residual_block(
+        Box::new(Shift),
+        Information::Identity,
+        RobustKernel::None,
+        &[id],
+    )
+    .expect("r");
+    (p, id)
+}
+
+#[test]
+fn subspace_dogleg_solves_the_two_dimensional_trust_region_problem_exactly() {
+    // In 2-D the subspace span{g, z_GN} is the whole space, so the subspace step is the exact
+    // trust-region minimiser: on a linear problem (exact model) its first step must decrease
+    // the cost at least as much as the traditional dogleg step of the same radius.
+    let first_cost = |method| {
+        let (mut p, _) = linear_problem();
+        let mut options = SolverOptions::new(method, Schedule::Ceres);
+        options.initial_radius = 0.05;
+        options.max_iterations = 1;
+        let report = solve_simple(&mut p, &options).expect("solve");
+        assert!(report.iteration_summaries[0].step_accepted);
+        report.iteration_summaries[0].cost
+    };
+    let traditional = first_cost(Method::Dogleg);
+    let subspace = first_cost(Method::SubspaceDogleg);
+    assert!(
+        subspace < traditional - 1e-9,
+        "subspace {subspace} vs traditional {traditional}"
+    );
+    // and both reach the least-squares solution
+    for method in [Method::Dogleg, Method::SubspaceDogleg] {
+        let (mut p, id) = linear_problem();
+        let mut options = SolverOptions::new(method, Schedule::Ceres);
+        options.initial_radius = 0.05;
+        solve_simple(&mut p, &options).expect("solve");
+        let a = nalgebra::Matrix3x2::from_row_slice(&[3.0, 1.0, 0.5, 2.0, 1.0, -1.0]);
+        let b = nalgebra::Vector3::from_row_slice(&LINEAR_B);
+        let x = (a.transpose() * a).try_inverse().expect("full rank") * a.transpose() * b;
+        let got = p.parameters(id);
+        assert!(
+            (got[0] - x[0]).abs() < 1e-6 && (got[1] - x[1]).abs() < 1e-6,
+            "{got:?} {x:?}"
+        );
+    }
+}
