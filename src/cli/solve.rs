@@ -72,6 +72,8 @@ struct SolveJson {
     final_cost: f64,
     initial_chi2: f64,
     final_chi2: f64,
+    /// design.md's `"chi2"` (= `final_chi2`, Σ eᵀΩe).
+    chi2: f64,
     iterations: usize,
     successful_steps: usize,
     rejected_steps: usize,
@@ -194,6 +196,7 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         final_cost: report.final_cost,
         initial_chi2: report.initial_chi2,
         final_chi2: report.final_chi2,
+        chi2: report.final_chi2,
         iterations: report.iterations,
         successful_steps: report.successful_steps,
         rejected_steps: report.rejected_steps,
