@@ -598,4 +598,32 @@ EDGE_SE2 3 2 0 1 0 1 0 0 1 0 1
         );
         assert!("lie".parse::<ResidualConvention>().is_err());
     }
+
+    #[test]
+    fn gauss_newton_on_rank_deficient_information_fails_cleanly() {
+        use crate::solver::{solve_simple, Method, Schedule, SolverOptions, Termination};
+        // The indefinite information diag(1, −1, −1) projects to diag(1, 0, 0): vertex 1 is
+        // constrained in x only, so H is singular while the gradient is not zero.
+        let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1.5 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 -1 0 -1\n";
+        let graph = parse_g2o(text, "t.g2o").expect("valid graph");
+        let mut built = graph
+            .build_problem(ResidualConvention::Log)
+            .expect("problem");
+        assert_eq!(built.non_pd_information, 1);
+        let options = SolverOptions::new(Method::GaussNewton, Schedule::G2o);
+        let report = solve_simple(&mut built.problem, &options).expect("solve runs");
+        assert_eq!(report.termination, Termination::LinearSolverFailure);
+        assert_eq!(
+            built.problem.parameters(built.vertex_blocks[1]),
+            &[1.5, 0.0, 0.0]
+        );
+        // LM's damping copes: the x error is removed.
+        let mut built = graph
+            .build_problem(ResidualConvention::Log)
+            .expect("problem");
+        let options = SolverOptions::new(Method::LevenbergMarquardt, Schedule::Ceres);
+        let report = solve_simple(&mut built.problem, &options).expect("solve runs");
+        assert!(report.final_cost < 1e-12, "{}", report.final_cost);
+        assert!((built.problem.parameters(built.vertex_blocks[1])[0] - 1.0).abs() < 1e-6);
+    }
 }
