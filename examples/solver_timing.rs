@@ -18,8 +18,10 @@ fn main() -> anyhow::Result<()> {
     let mut linear = LinearSolverKind::SparseCholesky;
     let mut args = std::env::args().skip(1);
     let (mut method, mut schedule) = (None, None);
+    let mut verbose = false;
     while let Some(a) = args.next() {
         match a.as_str() {
+            "--verbose" => verbose = true,
             "--method" => method = args.next().map(|m| m.parse::<Method>()).transpose()?,
             "--schedule" => schedule = args.next().map(|s| s.parse::<Schedule>()).transpose()?,
             "--linear" => {
@@ -100,6 +102,16 @@ fn main() -> anyhow::Result<()> {
                 options.function_tolerance = 1e-10;
             }
             let report = solve_simple(&mut built.problem, &options)?;
+            if verbose {
+                for s in &report.iteration_summaries {
+                    println!(
+                        "  it {:>3} cost {:.10e} change {:.3e} |g| {:.3e} step {:.3e} radius {:.3e} rho {:.4} {} lin {:.4}s it {:.4}s",
+                        s.iteration, s.cost, s.cost_change, s.gradient_max_norm, s.step_norm,
+                        s.lambda_or_radius, s.rho, s.step_accepted,
+                        s.linear_solve_time.as_secs_f64(), s.iteration_time.as_secs_f64()
+                    );
+                }
+            }
             println!(
                 "{file:>14} {:>20} {:>5}: cost {:.8e} -> {:.8e} it {:>3} ({} ok, {} rej) {:<22} total {:.3}s setup {:.3}s jac {:.3}s res {:.3}s lin {:.3}s",
                 m.to_string(),

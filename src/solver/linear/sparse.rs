@@ -8,7 +8,6 @@ use std::sync::Arc;
 use super::ordering;
 use faer::dyn_stack::{MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltError;
-use faer::perm::PermRef;
 use faer::reborrow::Reborrow;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
@@ -18,6 +17,63 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 
 use super::{BlockSparseMatrix, BlockStructure, LinearSolver, LinearSolverError, Workspace};
+
+/// The scalar pattern of P·H·Pᵀ (upper triangle, sorted columns) and where its values come
+/// from.
+struct PermutedPattern {
+    pattern: SymbolicSparseColMat<usize>,
+    scatter: Vec<usize>,
+    diagonal_positions: Vec<usize>,
+    forward: Vec<usize>,
+    inverse: Vec<usize>,
+}
+
+impl PermutedPattern {
+    fn new(
+        n: usize,
+        entries: &[(usize, usize, usize)],
+        forward: Vec<usize>,
+        inverse: Vec<usize>,
+        side: Side,
+    ) -> Self {
+        let mut permuted: Vec<(usize, usize, usize)> = entries
+            .iter()
+            .map(|&(r, c, src)| {
+                let (a, b) = (inverse[r], inverse[c]);
+                let (low, high) = if a <= b { (a, b) } else { (b, a) };
+                match side {
+                    // (column, row)
+                    Side::Upper => (high, low, src),
+                    Side::Lower => (low, high, src),
+                }
+            })
+            .collect();
+        // (column, row) order
+        permuted.sort_unstable_by_key(|&(c, r, _)| (c, r));
+        let mut col_ptr = vec![0usize; n + 1];
+        let mut row_idx = Vec::with_capacity(permuted.len());
+        let mut scatter = Vec::with_capacity(permuted.len());
+        let mut diagonal_positions = vec![0usize; n];
+        for &(c, r, src) in &permuted {
+            col_ptr[c + 1] += 1;
+            if r == c {
+                diagonal_positions[forward[c]] = row_idx.len();
+            }
+            row_idx.push(r);
+            scatter.push(src);
+        }
+        for c in 0..n {
+            col_ptr[c + 1] += col_ptr[c];
+        }
+        Self {
+            pattern: SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx),
+            scatter,
+            diagonal_positions,
+            forward,
+            inverse,
+        }
+    }
+}
 
 /// The fill-reducing ordering chosen for the sparse factor.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -60,7 +116,15 @@ fn factor_flops(symbolic: &SymbolicCholesky<usize>) -> f64 {
 /// Sparse LLᵀ with a cached symbolic factorisation.
 #[derive(Debug)]
 pub struct SparseCholesky {
+    /// One triangle (`side`) of P·H·Pᵀ.
     pattern: SymbolicSparseColMat<usize>,
+    /// Position → original scalar index.
+    forward: Vec<usize>,
+    /// Original scalar index → position.
+    inverse: Vec<usize>,
+    permuted_rhs: Vec<f64>,
+    /// Which triangle `pattern` holds.
+    side: Side,
     /// For each CSC value, the index into the block value array it comes from.
     scatter: Vec<usize>,
     /// CSC value index of each diagonal entry.
@@ -77,59 +141,71 @@ pub struct SparseCholesky {
 }
 
 impl SparseCholesky {
-    /// Expands `structure` into a scalar pattern and runs the symbolic factorisation.
+    /// Expands `structure` into a scalar pattern, chooses the block ordering (AMD or nested
+    /// dissection, whichever factors with fewer flops), stores the pattern ALREADY PERMUTED
+    /// (so numeric factorisations need no permutation pass) and runs the symbolic
+    /// factorisation.
     pub fn new(structure: &Arc<BlockStructure>) -> Result<Self, LinearSolverError> {
         let s = structure;
         let n = s.dimension();
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        let mut scatter = Vec::new();
-        let mut diagonal_positions = vec![0; n];
-        col_ptr.push(0);
+        // Upper-triangle scalar entries (row, col, source index in the block values).
+        let mut entries = Vec::new();
         for b in 0..s.block_count() {
             let nc = s.block_sizes[b];
             let c0 = s.block_offsets[b];
-            let blocks = &s.entries[s.column_starts[b]..s.column_starts[b + 1]];
-            for j in 0..nc {
-                for e in blocks {
-                    let nr = s.block_sizes[e.row];
-                    let r0 = s.block_offsets[e.row];
+            for e in &s.entries[s.column_starts[b]..s.column_starts[b + 1]] {
+                let nr = s.block_sizes[e.row];
+                let r0 = s.block_offsets[e.row];
+                for j in 0..nc {
                     let rows = if e.row == b { j + 1 } else { nr };
                     for i in 0..rows {
-                        if r0 + i == c0 + j {
-                            diagonal_positions[c0 + j] = row_idx.len();
-                        }
-                        row_idx.push(r0 + i);
-                        scatter.push(e.offset + i * nc + j);
+                        entries.push((r0 + i, c0 + j, e.offset + i * nc + j));
                     }
                 }
-                col_ptr.push(row_idx.len());
             }
         }
-        let nnz = row_idx.len();
-        let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
         let adjacency = ordering::block_adjacency(s);
-        let mut best: Option<(SymbolicCholesky<usize>, f64, OrderingKind)> = None;
+        let mut best: Option<(PermutedPattern, SymbolicCholesky<usize>, f64, OrderingKind)> = None;
         for kind in [OrderingKind::Amd, OrderingKind::NestedDissection] {
             let block_order = match kind {
                 OrderingKind::Amd => ordering::block_amd(&adjacency)?,
                 OrderingKind::NestedDissection => ordering::nested_dissection(&adjacency)?,
             };
             let (forward, inverse) = ordering::expand(s, &block_order);
+            let permuted = PermutedPattern::new(n, &entries, forward, inverse, Side::Upper);
             let symbolic = factorize_symbolic_cholesky(
-                pattern.rb(),
+                permuted.pattern.rb(),
                 Side::Upper,
-                SymmetricOrdering::Custom(PermRef::new_checked(&forward, &inverse, n)),
+                SymmetricOrdering::Identity,
                 CholeskySymbolicParams::default(),
             )
             .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
             let flops = factor_flops(&symbolic);
-            if best.as_ref().is_none_or(|(_, f, _)| flops < *f) {
-                best = Some((symbolic, flops, kind));
+            if best.as_ref().is_none_or(|(_, _, f, _)| flops < *f) {
+                best = Some((permuted, symbolic, flops, kind));
             }
         }
-        let (symbolic, flops, ordering_kind) =
+        let (permuted, symbolic, flops, ordering_kind) =
             best.ok_or_else(|| LinearSolverError::Symbolic("no ordering computed".into()))?;
+        // faer's supernodal factorisation reads the lower triangle, the simplicial one the
+        // upper: store the side it reads so no transposition happens per factorisation.
+        let side = match symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(_) => Side::Lower,
+            SymbolicCholeskyRaw::Simplicial(_) => Side::Upper,
+        };
+        let permuted = if side == Side::Upper {
+            permuted
+        } else {
+            PermutedPattern::new(n, &entries, permuted.forward, permuted.inverse, side)
+        };
+        let PermutedPattern {
+            pattern,
+            scatter,
+            diagonal_positions,
+            forward,
+            inverse,
+        } = permuted;
+        let nnz = scatter.len();
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
@@ -137,6 +213,10 @@ impl SparseCholesky {
         let factor_values = vec![0.0; symbolic.len_val()];
         Ok(Self {
             pattern,
+            forward,
+            inverse,
+            permuted_rhs: vec![0.0; n],
+            side,
             scatter,
             diagonal_positions,
             csc_values: vec![0.0; nnz],
@@ -198,7 +278,7 @@ impl LinearSolver for SparseCholesky {
         match self.symbolic.factorize_numeric_llt::<f64>(
             &mut self.factor_values,
             matrix,
-            Side::Upper,
+            self.side,
             Default::default(),
             Par::Seq,
             stack,
@@ -219,14 +299,19 @@ impl LinearSolver for SparseCholesky {
             return Err(LinearSolverError::NotFactorized);
         }
         let n = rhs.len();
-        out.copy_from_slice(rhs);
+        for (p, &original) in self.permuted_rhs.iter_mut().zip(&self.forward) {
+            *p = rhs[original];
+        }
         let stack = MemStack::new(&mut self.scratch.0);
         LltRef::new(&self.symbolic, &self.factor_values).solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(out, n, 1),
+            MatMut::from_column_major_slice_mut(&mut self.permuted_rhs, n, 1),
             Par::Seq,
             stack,
         );
+        for (o, &position) in out.iter_mut().zip(&self.inverse) {
+            *o = self.permuted_rhs[position];
+        }
         if out.iter().all(|v| v.is_finite()) {
             Ok(())
         } else {
