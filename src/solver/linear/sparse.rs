@@ -36,34 +36,43 @@ impl PermutedPattern {
         inverse: Vec<usize>,
         side: Side,
     ) -> Self {
-        let mut permuted: Vec<(usize, usize, usize)> = entries
-            .iter()
-            .map(|&(r, c, src)| {
-                let (a, b) = (inverse[r], inverse[c]);
-                let (low, high) = if a <= b { (a, b) } else { (b, a) };
-                match side {
-                    // (column, row)
-                    Side::Upper => (high, low, src),
-                    Side::Lower => (low, high, src),
-                }
-            })
-            .collect();
-        // (column, row) order
-        permuted.sort_unstable_by_key(|&(c, r, _)| (c, r));
-        let mut col_ptr = vec![0usize; n + 1];
-        let mut row_idx = Vec::with_capacity(permuted.len());
-        let mut scatter = Vec::with_capacity(permuted.len());
-        let mut diagonal_positions = vec![0usize; n];
-        for &(c, r, src) in &permuted {
-            col_ptr[c + 1] += 1;
-            if r == c {
-                diagonal_positions[forward[c]] = row_idx.len();
+        // (column, row, source) of the stored triangle.
+        let place = |&(r, c, src): &(usize, usize, usize)| {
+            let (a, b) = (inverse[r], inverse[c]);
+            let (low, high) = if a <= b { (a, b) } else { (b, a) };
+            match side {
+                Side::Upper => (high, low, src),
+                Side::Lower => (low, high, src),
             }
-            row_idx.push(r);
-            scatter.push(src);
+        };
+        // counting sort by column, then sort each (short) column by row
+        let mut col_ptr = vec![0usize; n + 1];
+        for e in entries {
+            col_ptr[place(e).0 + 1] += 1;
         }
         for c in 0..n {
             col_ptr[c + 1] += col_ptr[c];
+        }
+        let mut next = col_ptr.clone();
+        let mut slots = vec![(0usize, 0usize); entries.len()];
+        for e in entries {
+            let (c, r, src) = place(e);
+            slots[next[c]] = (r, src);
+            next[c] += 1;
+        }
+        let mut row_idx = Vec::with_capacity(entries.len());
+        let mut scatter = Vec::with_capacity(entries.len());
+        let mut diagonal_positions = vec![0usize; n];
+        for c in 0..n {
+            let column = &mut slots[col_ptr[c]..col_ptr[c + 1]];
+            column.sort_unstable_by_key(|&(r, _)| r);
+            for &(r, src) in column.iter() {
+                if r == c {
+                    diagonal_positions[forward[c]] = row_idx.len();
+                }
+                row_idx.push(r);
+                scatter.push(src);
+            }
         }
         Self {
             pattern: SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx),
