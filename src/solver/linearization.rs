@@ -327,7 +327,23 @@ impl Linearizer {
         self.jacobian_evaluations += 1;
         self.hessian.set_zero();
         self.gradient.iter_mut().for_each(|g| *g = 0.0);
-        self.pass(problem, x, true)
+        let e = self.pass(problem, x, true);
+        self.mirror_diagonal_blocks();
+        e
+    }
+
+    /// Copies the upper triangle of every diagonal block into its lower triangle.
+    fn mirror_diagonal_blocks(&mut self) {
+        let s = &self.structure;
+        for (b, &e) in s.diagonal_entries.iter().enumerate() {
+            let n = s.block_sizes[b];
+            let block = &mut self.hessian.values[s.entries[e].offset..][..n * n];
+            for i in 0..n {
+                for j in 0..i {
+                    block[i * n + j] = block[j * n + i];
+                }
+            }
+        }
     }
 
     fn pass(&mut self, problem: &Problem, x: &[f64], linearize: bool) -> Option<Evaluation> {
@@ -525,13 +541,19 @@ impl Linearizer {
                     }
                 }
                 Information::Full(omega) => {
+                    // Ω is column-major; (ρ′Ω J)[row, :] = Σ_k ρ′Ω[row, k] J[k, :]
+                    let om = omega.as_slice();
                     for row in 0..m {
-                        for col in 0..t {
-                            let mut acc = 0.0;
-                            for k in 0..m {
-                                acc += omega[(row, k)] * jac[k * t + col];
+                        let dst = &mut wjac[row * t..(row + 1) * t];
+                        dst.iter_mut().for_each(|d| *d = 0.0);
+                        for k in 0..m {
+                            let w = rho_prime * om[k * m + row];
+                            if w == 0.0 {
+                                continue;
                             }
-                            wjac[row * t + col] = rho_prime * acc;
+                            for (d, j) in dst.iter_mut().zip(&jac[k * t..(k + 1) * t]) {
+                                *d += w * j;
+                            }
                         }
                     }
                 }
@@ -555,6 +577,8 @@ impl Linearizer {
             let wjhi = &self.weighted_jacobians[self.jacobian_offsets[task.hi]..][..m * nhi];
             let entry = self.structure.entries[task.entry];
             let target = &mut self.hessian.values[entry.offset..entry.offset + nlo * nhi];
+            // A diagonal block only gets its upper triangle here (mirrored after the pass).
+            let diagonal = task.lo == task.hi;
             for row in 0..m {
                 let a = &jlo[row * nlo..(row + 1) * nlo];
                 let b = &wjhi[row * nhi..(row + 1) * nhi];
@@ -562,8 +586,9 @@ impl Linearizer {
                     if ap == 0.0 {
                         continue;
                     }
-                    let dst = &mut target[p * nhi..(p + 1) * nhi];
-                    for (d, &bq) in dst.iter_mut().zip(b) {
+                    let start = if diagonal { p } else { 0 };
+                    let dst = &mut target[p * nhi + start..(p + 1) * nhi];
+                    for (d, &bq) in dst.iter_mut().zip(&b[start..]) {
                         *d += ap * bq;
                     }
                 }
