@@ -47,6 +47,7 @@
 //! `[u, v, u − bf/z]`.
 
 mod camera;
+pub mod se2;
 mod se3;
 mod sim3;
 mod so3;
