@@ -155,6 +155,17 @@ impl SparseCholesky {
     /// (so numeric factorisations need no permutation pass) and runs the symbolic
     /// factorisation.
     pub fn new(structure: &Arc<BlockStructure>) -> Result<Self, LinearSolverError> {
+        Self::with_orderings(
+            structure,
+            &[OrderingKind::Amd, OrderingKind::NestedDissection],
+        )
+    }
+
+    /// Like [`SparseCholesky::new`], choosing among the given orderings only.
+    pub fn with_orderings(
+        structure: &Arc<BlockStructure>,
+        candidates: &[OrderingKind],
+    ) -> Result<Self, LinearSolverError> {
         let s = structure;
         let n = s.dimension();
         // Upper-triangle scalar entries (row, col, source index in the block values).
@@ -175,7 +186,7 @@ impl SparseCholesky {
         }
         let adjacency = ordering::block_adjacency(s);
         let mut best: Option<(PermutedPattern, SymbolicCholesky<usize>, f64, OrderingKind)> = None;
-        for kind in [OrderingKind::Amd, OrderingKind::NestedDissection] {
+        for &kind in candidates {
             let block_order = match kind {
                 OrderingKind::Amd => ordering::block_amd(&adjacency)?,
                 OrderingKind::NestedDissection => ordering::nested_dissection(&adjacency)?,
@@ -334,5 +345,87 @@ impl LinearSolver for SparseCholesky {
 
     fn name(&self) -> &'static str {
         "sparse-cholesky"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 12×10 grid of 3-dimensional blocks with 4-neighbour couplings, diagonally dominant.
+    fn grid_matrix() -> BlockSparseMatrix {
+        let (w, h) = (12, 10);
+        let mut pairs = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let v = y * w + x;
+                if x + 1 < w {
+                    pairs.push((v, v + 1));
+                }
+                if y + 1 < h {
+                    pairs.push((v, v + w));
+                }
+            }
+        }
+        let structure = Arc::new(BlockStructure::new(
+            vec![3; w * h],
+            vec![false; w * h],
+            &mut pairs,
+        ));
+        let mut m = BlockSparseMatrix::zeros(structure.clone());
+        for (k, e) in structure.entries.iter().enumerate() {
+            for i in 0..3 {
+                for j in 0..3 {
+                    let v = if e.row == e.col {
+                        if i == j {
+                            20.0 + (k % 7) as f64
+                        } else {
+                            0.5
+                        }
+                    } else {
+                        ((k * 7 + i * 3 + j) % 11) as f64 / 11.0 - 0.5
+                    };
+                    m.values[e.offset + i * 3 + j] = v;
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn every_ordering_solves_a_grid_exactly() {
+        let m = grid_matrix();
+        let n = m.dimension();
+        let rhs: Vec<f64> = (0..n).map(|i| ((i * 13) % 17) as f64 - 8.0).collect();
+        let dense = m.to_dense();
+        let expected = dense
+            .cholesky()
+            .expect("spd")
+            .solve(&nalgebra::DVector::from_vec(rhs.clone()));
+        for kind in [OrderingKind::Amd, OrderingKind::NestedDissection] {
+            let mut solver =
+                SparseCholesky::with_orderings(&m.structure, &[kind]).expect("analysis");
+            assert_eq!(solver.ordering(), kind);
+            assert!(solver.factor_flops() > 0.0);
+            let mut out = vec![0.0; n];
+            for _ in 0..2 {
+                solver
+                    .factorize_and_solve(&m, None, &rhs, &mut out)
+                    .expect("solve");
+                for i in 0..n {
+                    assert!((out[i] - expected[i]).abs() < 1e-10, "{kind:?} {i}");
+                }
+            }
+            assert_eq!(solver.symbolic_factorizations(), 1);
+            assert_eq!(solver.numeric_factorizations(), 2);
+        }
+        let best = SparseCholesky::new(&m.structure).expect("analysis");
+        let amd = SparseCholesky::with_orderings(&m.structure, &[OrderingKind::Amd]).expect("amd");
+        let nd = SparseCholesky::with_orderings(&m.structure, &[OrderingKind::NestedDissection])
+            .expect("nd");
+        assert_eq!(
+            best.factor_flops(),
+            amd.factor_flops().min(nd.factor_flops())
+        );
     }
 }
