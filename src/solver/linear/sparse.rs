@@ -1,7 +1,9 @@
-//! Sparse Cholesky (faer): the block pattern of H is expanded once into a scalar CSC upper
-//! triangle, ordered with AMD and analysed symbolically ONCE (faer picks supernodal or
-//! simplicial by its flop ratio); every iteration only scatters the block values (plus the
-//! damping diagonal) into the CSC value array and refactors numerically, with no allocation.
+//! Sparse Cholesky (faer). Once per problem structure: the block pattern of H is ordered on the
+//! block graph (AMD or nested dissection, whichever factors with fewer flops), expanded into
+//! the scalar CSC triangle of P·H·Pᵀ that faer reads, and analysed symbolically (supernodal
+//! whenever the blocks are dense, else faer's choice). Every iteration only scatters the block
+//! values (plus the damping diagonal) into the CSC value array and refactors numerically, with
+//! no allocation.
 
 use std::sync::Arc;
 
@@ -13,6 +15,7 @@ use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -184,6 +187,17 @@ impl SparseCholesky {
                 }
             }
         }
+        // Dense blocks make natural supernodes: measured on the pose graphs, the supernodal
+        // factorisation beats the simplicial one faer's flop heuristic picks for them
+        // (parking-garage 3.5 ms vs 11 ms, M3500 2.5 ms vs 3.7 ms per factorisation).
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: if s.block_sizes.iter().any(|&b| b >= 2) {
+                SupernodalThreshold::FORCE_SUPERNODAL
+            } else {
+                SupernodalThreshold::AUTO
+            },
+            ..CholeskySymbolicParams::default()
+        };
         let adjacency = ordering::block_adjacency(s);
         let mut best: Option<(PermutedPattern, SymbolicCholesky<usize>, f64, OrderingKind)> = None;
         for &kind in candidates {
@@ -197,7 +211,7 @@ impl SparseCholesky {
                 permuted.pattern.rb(),
                 Side::Upper,
                 SymmetricOrdering::Identity,
-                CholeskySymbolicParams::default(),
+                params,
             )
             .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
             let flops = factor_flops(&symbolic);
