@@ -578,21 +578,7 @@ impl Linearizer {
             let entry = self.structure.entries[task.entry];
             let target = &mut self.hessian.values[entry.offset..entry.offset + nlo * nhi];
             // A diagonal block only gets its upper triangle here (mirrored after the pass).
-            let diagonal = task.lo == task.hi;
-            for row in 0..m {
-                let a = &jlo[row * nlo..(row + 1) * nlo];
-                let b = &wjhi[row * nhi..(row + 1) * nhi];
-                for (p, &ap) in a.iter().enumerate() {
-                    if ap == 0.0 {
-                        continue;
-                    }
-                    let start = if diagonal { p } else { 0 };
-                    let dst = &mut target[p * nhi + start..(p + 1) * nhi];
-                    for (d, &bq) in dst.iter_mut().zip(&b[start..]) {
-                        *d += ap * bq;
-                    }
-                }
-            }
+            accumulate_block(m, nlo, nhi, task.lo == task.hi, jlo, wjhi, target);
         }
         Some((s, rho))
     }
@@ -615,5 +601,81 @@ fn evaluate_with_replaced(
         let mut local = params.to_vec();
         local[index] = replacement;
         function.evaluate(&local, out, None)
+    }
+}
+
+/// `target (nlo × nhi) += aᵀ·b` with `a` m × nlo and `b` m × nhi (row-major); only the upper
+/// triangle when `diagonal`. Common sizes are dispatched to fixed-size code the compiler
+/// unrolls.
+fn accumulate_block(
+    m: usize,
+    nlo: usize,
+    nhi: usize,
+    diagonal: bool,
+    a: &[f64],
+    b: &[f64],
+    target: &mut [f64],
+) {
+    macro_rules! fixed {
+        ($($m:literal, $l:literal, $h:literal);*) => {
+            match (m, nlo, nhi) {
+                $(($m, $l, $h) => accumulate_fixed::<$m, $l, $h>(diagonal, a, b, target),)*
+                _ => accumulate_dynamic(m, nlo, nhi, diagonal, a, b, target),
+            }
+        };
+    }
+    fixed!(6, 6, 6; 3, 3, 3; 7, 7, 7; 2, 6, 6; 2, 6, 3; 2, 3, 6; 2, 3, 3; 3, 6, 6; 3, 6, 3; 3, 3, 6;
+        2, 7, 7; 2, 7, 3; 2, 3, 7; 1, 1, 1; 2, 2, 2; 1, 2, 2)
+}
+
+#[inline(always)]
+fn accumulate_fixed<const M: usize, const L: usize, const H: usize>(
+    diagonal: bool,
+    a: &[f64],
+    b: &[f64],
+    target: &mut [f64],
+) {
+    let (Some(a), Some(b), true) = (a.get(..M * L), b.get(..M * H), target.len() >= L * H) else {
+        return accumulate_dynamic(M, L, H, diagonal, a, b, target);
+    };
+    let mut block = [[0.0f64; H]; L];
+    for row in 0..M {
+        for p in 0..L {
+            let ap = a[row * L + p];
+            for q in 0..H {
+                block[p][q] += ap * b[row * H + q];
+            }
+        }
+    }
+    for p in 0..L {
+        let start = if diagonal { p } else { 0 };
+        for q in start..H {
+            target[p * H + q] += block[p][q];
+        }
+    }
+}
+
+fn accumulate_dynamic(
+    m: usize,
+    nlo: usize,
+    nhi: usize,
+    diagonal: bool,
+    a: &[f64],
+    b: &[f64],
+    target: &mut [f64],
+) {
+    for row in 0..m {
+        let a = &a[row * nlo..(row + 1) * nlo];
+        let b = &b[row * nhi..(row + 1) * nhi];
+        for (p, &ap) in a.iter().enumerate() {
+            if ap == 0.0 {
+                continue;
+            }
+            let start = if diagonal { p } else { 0 };
+            let dst = &mut target[p * nhi + start..(p + 1) * nhi];
+            for (d, &bq) in dst.iter_mut().zip(&b[start..]) {
+                *d += ap * bq;
+            }
+        }
     }
 }
