@@ -12,7 +12,7 @@ use faer::dyn_stack::{MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltError;
 use faer::reborrow::Reborrow;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    factorize_symbolic_cholesky, simplicial, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
@@ -94,6 +94,45 @@ pub enum OrderingKind {
     Amd,
     /// Nested dissection (level-set separators) with AMD leaves, on the block graph.
     NestedDissection,
+}
+
+/// Estimated factorisation work of a block order: the block elimination tree's column counts
+/// (faer's symbolic pre-factorisation on the permuted block graph), weighted by block sizes.
+fn block_flop_estimate(s: &BlockStructure, block_order: &[usize]) -> f64 {
+    let nb = s.block_count();
+    let mut block_inverse = vec![0usize; nb];
+    for (position, &b) in block_order.iter().enumerate() {
+        block_inverse[b] = position;
+    }
+    let block_entries: Vec<(usize, usize, usize)> =
+        s.entries.iter().map(|e| (e.row, e.col, 0)).collect();
+    let graph = PermutedPattern::new(
+        nb,
+        &block_entries,
+        block_order.to_vec(),
+        block_inverse,
+        Side::Upper,
+    );
+    let mut etree = vec![0isize; nb];
+    let mut col_counts = vec![0usize; nb];
+    let mut buffer = faer::dyn_stack::MemBuffer::new(
+        simplicial::prefactorize_symbolic_cholesky_scratch::<usize>(nb, block_entries.len()),
+    );
+    simplicial::prefactorize_symbolic_cholesky(
+        &mut etree,
+        &mut col_counts,
+        graph.pattern.rb(),
+        MemStack::new(&mut buffer),
+    );
+    let mean = s.dimension() as f64 / nb.max(1) as f64;
+    block_order
+        .iter()
+        .zip(&col_counts)
+        .map(|(&b, &count)| {
+            let rows = count as f64 * mean;
+            s.block_sizes[b] as f64 * rows * rows
+        })
+        .sum()
 }
 
 /// Σ (column count)² of the factor: proportional to the numeric factorisation's work.
@@ -199,35 +238,39 @@ impl SparseCholesky {
             ..CholeskySymbolicParams::default()
         };
         let adjacency = ordering::block_adjacency(s);
-        let mut best: Option<(PermutedPattern, SymbolicCholesky<usize>, f64, OrderingKind)> = None;
+        // Choose the ordering on the block graph (cheap), then analyse only the winner.
+        let mut best: Option<(Vec<usize>, f64, OrderingKind)> = None;
         for &kind in candidates {
             let block_order = match kind {
                 OrderingKind::Amd => ordering::block_amd(&adjacency)?,
                 OrderingKind::NestedDissection => ordering::nested_dissection(&adjacency)?,
             };
-            let (forward, inverse) = ordering::expand(s, &block_order);
-            let permuted = PermutedPattern::new(n, &entries, forward, inverse, Side::Upper);
-            let symbolic = factorize_symbolic_cholesky(
-                permuted.pattern.rb(),
-                Side::Upper,
-                SymmetricOrdering::Identity,
-                params,
-            )
-            .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
-            let flops = factor_flops(&symbolic);
-            if best.as_ref().is_none_or(|(_, _, f, _)| flops < *f) {
-                best = Some((permuted, symbolic, flops, kind));
+            let estimate = block_flop_estimate(s, &block_order);
+            if best.as_ref().is_none_or(|(_, f, _)| estimate < *f) {
+                best = Some((block_order, estimate, kind));
             }
         }
-        let (permuted, symbolic, flops, ordering_kind) =
+        let (block_order, _, ordering_kind) =
             best.ok_or_else(|| LinearSolverError::Symbolic("no ordering computed".into()))?;
+        let (forward, inverse) = ordering::expand(s, &block_order);
         // faer's supernodal factorisation reads the lower triangle, the simplicial one the
         // upper: store the side it reads so no transposition happens per factorisation.
+        // (faer's symbolic analysis with the identity ordering reads the upper triangle.)
+        let first_side = Side::Upper;
+        let permuted = PermutedPattern::new(n, &entries, forward, inverse, first_side);
+        let symbolic = factorize_symbolic_cholesky(
+            permuted.pattern.rb(),
+            first_side,
+            SymmetricOrdering::Identity,
+            params,
+        )
+        .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
+        let flops = factor_flops(&symbolic);
         let side = match symbolic.raw() {
             SymbolicCholeskyRaw::Supernodal(_) => Side::Lower,
             SymbolicCholeskyRaw::Simplicial(_) => Side::Upper,
         };
-        let permuted = if side == Side::Upper {
+        let permuted = if side == first_side {
             permuted
         } else {
             PermutedPattern::new(n, &entries, permuted.forward, permuted.inverse, side)
