@@ -1,7 +1,9 @@
-//! Sparse Cholesky (faer): the block pattern of H is expanded once into a scalar CSC upper
-//! triangle, ordered with AMD and analysed symbolically ONCE (faer picks supernodal or
-//! simplicial by its flop ratio); every iteration only scatters the block values (plus the
-//! damping diagonal) into the CSC value array and refactors numerically, with no allocation.
+//! Sparse Cholesky (faer). Once per problem structure: the block pattern of H is ordered on the
+//! block graph (AMD or nested dissection, whichever factors with fewer flops), expanded into
+//! the scalar CSC triangle of P·H·Pᵀ that faer reads, and analysed symbolically (supernodal
+//! whenever the blocks are dense, else faer's choice). Every iteration only scatters the block
+//! values (plus the damping diagonal) into the CSC value array and refactors numerically, with
+//! no allocation.
 
 use std::sync::Arc;
 
@@ -10,9 +12,10 @@ use faer::dyn_stack::{MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltError;
 use faer::reborrow::Reborrow;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    factorize_symbolic_cholesky, simplicial, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -93,6 +96,45 @@ pub enum OrderingKind {
     NestedDissection,
 }
 
+/// Estimated factorisation work of a block order: the block elimination tree's column counts
+/// (faer's symbolic pre-factorisation on the permuted block graph), weighted by block sizes.
+fn block_flop_estimate(s: &BlockStructure, block_order: &[usize]) -> f64 {
+    let nb = s.block_count();
+    let mut block_inverse = vec![0usize; nb];
+    for (position, &b) in block_order.iter().enumerate() {
+        block_inverse[b] = position;
+    }
+    let block_entries: Vec<(usize, usize, usize)> =
+        s.entries.iter().map(|e| (e.row, e.col, 0)).collect();
+    let graph = PermutedPattern::new(
+        nb,
+        &block_entries,
+        block_order.to_vec(),
+        block_inverse,
+        Side::Upper,
+    );
+    let mut etree = vec![0isize; nb];
+    let mut col_counts = vec![0usize; nb];
+    let mut buffer = faer::dyn_stack::MemBuffer::new(
+        simplicial::prefactorize_symbolic_cholesky_scratch::<usize>(nb, block_entries.len()),
+    );
+    simplicial::prefactorize_symbolic_cholesky(
+        &mut etree,
+        &mut col_counts,
+        graph.pattern.rb(),
+        MemStack::new(&mut buffer),
+    );
+    let mean = s.dimension() as f64 / nb.max(1) as f64;
+    block_order
+        .iter()
+        .zip(&col_counts)
+        .map(|(&b, &count)| {
+            let rows = count as f64 * mean;
+            s.block_sizes[b] as f64 * rows * rows
+        })
+        .sum()
+}
+
 /// Σ (column count)² of the factor: proportional to the numeric factorisation's work.
 fn factor_flops(symbolic: &SymbolicCholesky<usize>) -> f64 {
     match symbolic.raw() {
@@ -155,6 +197,17 @@ impl SparseCholesky {
     /// (so numeric factorisations need no permutation pass) and runs the symbolic
     /// factorisation.
     pub fn new(structure: &Arc<BlockStructure>) -> Result<Self, LinearSolverError> {
+        Self::with_orderings(
+            structure,
+            &[OrderingKind::Amd, OrderingKind::NestedDissection],
+        )
+    }
+
+    /// Like [`SparseCholesky::new`], choosing among the given orderings only.
+    pub fn with_orderings(
+        structure: &Arc<BlockStructure>,
+        candidates: &[OrderingKind],
+    ) -> Result<Self, LinearSolverError> {
         let s = structure;
         let n = s.dimension();
         // Upper-triangle scalar entries (row, col, source index in the block values).
@@ -173,36 +226,51 @@ impl SparseCholesky {
                 }
             }
         }
+        // Dense blocks make natural supernodes: measured on the pose graphs, the supernodal
+        // factorisation beats the simplicial one faer's flop heuristic picks for them
+        // (parking-garage 3.5 ms vs 11 ms, M3500 2.5 ms vs 3.7 ms per factorisation).
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: if s.block_sizes.iter().any(|&b| b >= 2) {
+                SupernodalThreshold::FORCE_SUPERNODAL
+            } else {
+                SupernodalThreshold::AUTO
+            },
+            ..CholeskySymbolicParams::default()
+        };
         let adjacency = ordering::block_adjacency(s);
-        let mut best: Option<(PermutedPattern, SymbolicCholesky<usize>, f64, OrderingKind)> = None;
-        for kind in [OrderingKind::Amd, OrderingKind::NestedDissection] {
+        // Choose the ordering on the block graph (cheap), then analyse only the winner.
+        let mut best: Option<(Vec<usize>, f64, OrderingKind)> = None;
+        for &kind in candidates {
             let block_order = match kind {
                 OrderingKind::Amd => ordering::block_amd(&adjacency)?,
                 OrderingKind::NestedDissection => ordering::nested_dissection(&adjacency)?,
             };
-            let (forward, inverse) = ordering::expand(s, &block_order);
-            let permuted = PermutedPattern::new(n, &entries, forward, inverse, Side::Upper);
-            let symbolic = factorize_symbolic_cholesky(
-                permuted.pattern.rb(),
-                Side::Upper,
-                SymmetricOrdering::Identity,
-                CholeskySymbolicParams::default(),
-            )
-            .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
-            let flops = factor_flops(&symbolic);
-            if best.as_ref().is_none_or(|(_, _, f, _)| flops < *f) {
-                best = Some((permuted, symbolic, flops, kind));
+            let estimate = block_flop_estimate(s, &block_order);
+            if best.as_ref().is_none_or(|(_, f, _)| estimate < *f) {
+                best = Some((block_order, estimate, kind));
             }
         }
-        let (permuted, symbolic, flops, ordering_kind) =
+        let (block_order, _, ordering_kind) =
             best.ok_or_else(|| LinearSolverError::Symbolic("no ordering computed".into()))?;
+        let (forward, inverse) = ordering::expand(s, &block_order);
         // faer's supernodal factorisation reads the lower triangle, the simplicial one the
         // upper: store the side it reads so no transposition happens per factorisation.
+        // (faer's symbolic analysis with the identity ordering reads the upper triangle.)
+        let first_side = Side::Upper;
+        let permuted = PermutedPattern::new(n, &entries, forward, inverse, first_side);
+        let symbolic = factorize_symbolic_cholesky(
+            permuted.pattern.rb(),
+            first_side,
+            SymmetricOrdering::Identity,
+            params,
+        )
+        .map_err(|e| LinearSolverError::Symbolic(format!("{e:?}")))?;
+        let flops = factor_flops(&symbolic);
         let side = match symbolic.raw() {
             SymbolicCholeskyRaw::Supernodal(_) => Side::Lower,
             SymbolicCholeskyRaw::Simplicial(_) => Side::Upper,
         };
-        let permuted = if side == Side::Upper {
+        let permuted = if side == first_side {
             permuted
         } else {
             PermutedPattern::new(n, &entries, permuted.forward, permuted.inverse, side)
@@ -334,5 +402,87 @@ impl LinearSolver for SparseCholesky {
 
     fn name(&self) -> &'static str {
         "sparse-cholesky"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 12×10 grid of 3-dimensional blocks with 4-neighbour couplings, diagonally dominant.
+    fn grid_matrix() -> BlockSparseMatrix {
+        let (w, h) = (12, 10);
+        let mut pairs = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let v = y * w + x;
+                if x + 1 < w {
+                    pairs.push((v, v + 1));
+                }
+                if y + 1 < h {
+                    pairs.push((v, v + w));
+                }
+            }
+        }
+        let structure = Arc::new(BlockStructure::new(
+            vec![3; w * h],
+            vec![false; w * h],
+            &mut pairs,
+        ));
+        let mut m = BlockSparseMatrix::zeros(structure.clone());
+        for (k, e) in structure.entries.iter().enumerate() {
+            for i in 0..3 {
+                for j in 0..3 {
+                    let v = if e.row == e.col {
+                        if i == j {
+                            20.0 + (k % 7) as f64
+                        } else {
+                            0.5
+                        }
+                    } else {
+                        ((k * 7 + i * 3 + j) % 11) as f64 / 11.0 - 0.5
+                    };
+                    m.values[e.offset + i * 3 + j] = v;
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn every_ordering_solves_a_grid_exactly() {
+        let m = grid_matrix();
+        let n = m.dimension();
+        let rhs: Vec<f64> = (0..n).map(|i| ((i * 13) % 17) as f64 - 8.0).collect();
+        let dense = m.to_dense();
+        let expected = dense
+            .cholesky()
+            .expect("spd")
+            .solve(&nalgebra::DVector::from_vec(rhs.clone()));
+        for kind in [OrderingKind::Amd, OrderingKind::NestedDissection] {
+            let mut solver =
+                SparseCholesky::with_orderings(&m.structure, &[kind]).expect("analysis");
+            assert_eq!(solver.ordering(), kind);
+            assert!(solver.factor_flops() > 0.0);
+            let mut out = vec![0.0; n];
+            for _ in 0..2 {
+                solver
+                    .factorize_and_solve(&m, None, &rhs, &mut out)
+                    .expect("solve");
+                for i in 0..n {
+                    assert!((out[i] - expected[i]).abs() < 1e-10, "{kind:?} {i}");
+                }
+            }
+            assert_eq!(solver.symbolic_factorizations(), 1);
+            assert_eq!(solver.numeric_factorizations(), 2);
+        }
+        let best = SparseCholesky::new(&m.structure).expect("analysis");
+        let amd = SparseCholesky::with_orderings(&m.structure, &[OrderingKind::Amd]).expect("amd");
+        let nd = SparseCholesky::with_orderings(&m.structure, &[OrderingKind::NestedDissection])
+            .expect("nd");
+        assert_eq!(
+            best.factor_flops(),
+            amd.factor_flops().min(nd.factor_flops())
+        );
     }
 }
