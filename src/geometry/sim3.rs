@@ -581,8 +581,10 @@ mod tests {
 
         #[test]
         fn g2o_exp_agrees_away_from_its_small_value_branches(
-            d in direction(), a in 1e-3..(PI - 1e-3), u in translation(),
-            sigma in prop_oneof![-2.0..-1e-3f64, 1e-3..2.0f64],
+            // g2o's closed forms divide by θ² + σ², so they lose about eps/(θ² + σ²) of
+            // relative accuracy: stay at θ, |σ| ≥ 1e-2 for a 1e-9 comparison.
+            d in direction(), a in 1e-2..(PI - 1e-3), u in translation(),
+            sigma in prop_oneof![-2.0..-1e-2f64, 1e-2..2.0f64],
         ) {
             let x = tangent(&(d * a), &u, sigma);
             let g2o = Sim3::exp_g2o(&x);
