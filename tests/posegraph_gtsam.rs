@@ -8,7 +8,9 @@
 //! - torus3D, cubicle and city10000 must reach the converged GTSAM optima (tight-tolerance LM)
 //!   of `tests/posegraph_gtsam_reference.json` (written by
 //!   `bench/posegraph_vs_gtsam_reference.py`);
-//! - Gauss-Newton from the odometry start on torus3D and cubicle: its first iterate must equal
+//! - Gauss-Newton from the odometry start on torus3D and cubicle: with GTSAM's stop rule
+//!   (`stop_on_cost_increase`) it must end `Diverged` (the first step raises the cost), the
+//!   step unapplied; with g2o's always-step rule its first iterate must equal
 //!   GTSAM's (the cost rises, which is where GTSAM's GN stops); the full run must end without
 //!   panic or NaN, and unless it reports `Diverged` / `LinearSolverFailure` it must have
 //!   reached the LM optimum (the engine's g2o-style GN keeps stepping and does converge there).
@@ -239,6 +241,36 @@ fn gauss_newton_from_odometry_on_torus3d_and_cubicle() {
             "{file}: the first GN step raises the cost"
         );
 
+        // With GTSAM's rule (stop when the error increases) GN stops at once, reporting
+        // divergence, with the step not applied.
+        let mut built = graph
+            .build_problem(ResidualConvention::Log)
+            .expect("problem builds");
+        let mut gtsam_rule = SolverOptions::new(Method::GaussNewton, Schedule::G2o);
+        gtsam_rule.stop_on_cost_increase = true;
+        let report = solve_simple(&mut built.problem, &gtsam_rule).expect("solve runs");
+        assert_eq!(
+            report.termination,
+            Termination::Diverged,
+            "{file}: GN, GTSAM's rule"
+        );
+        assert_eq!(
+            report.successful_steps, 0,
+            "{file}: the diverging step is not applied"
+        );
+        assert_eq!(
+            report.final_cost, report.initial_cost,
+            "{file}: estimate unchanged"
+        );
+        let all_finite = built
+            .problem
+            .parameter_blocks()
+            .iter()
+            .all(|b| b.values.iter().all(|v| v.is_finite()));
+        assert!(all_finite, "{file}: parameters stay finite");
+
+        // g2o's GN always takes its step: it climbs first, then must either report a failure
+        // or recover to the optimum — never return NaN.
         let outcome = solve_file(
             &dir,
             file,

@@ -56,6 +56,10 @@ pub struct G2oArgs {
     /// Wall-clock budget in seconds.
     #[arg(long)]
     pub max_time: Option<f64>,
+    /// Gauss-Newton: stop with `diverged` (step not applied) when a step raises the cost,
+    /// as GTSAM's Gauss-Newton does; by default GN always takes its step, as g2o's.
+    #[arg(long)]
+    pub stop_on_cost_increase: bool,
     /// Write the optimised graph to this g2o file.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -122,6 +126,7 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
     if let Some(seconds) = args.max_time {
         options.max_time = Some(Duration::from_secs_f64(seconds.max(0.0)));
     }
+    options.stop_on_cost_increase = args.stop_on_cost_increase;
     let mut built = graph.build_problem(args.residual)?;
     if !args.json {
         say!(

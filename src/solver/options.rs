@@ -209,6 +209,10 @@ pub struct SolverOptions {
     /// Ceres: consecutive invalid steps (failed solves, non-positive model decrease) before
     /// the solve gives up.
     pub max_consecutive_invalid_steps: usize,
+    /// Gauss-Newton: a step that raises the cost ends the solve with `Diverged` and is not
+    /// applied — GTSAM's Gauss-Newton rule (it stops when the error increases). Off by default
+    /// in both schedules: g2o's GN always takes its step.
+    pub stop_on_cost_increase: bool,
 }
 
 impl SolverOptions {
@@ -240,6 +244,7 @@ impl SolverOptions {
                 max_lm_diagonal: 1e32,
                 jacobi_scaling: false,
                 max_consecutive_invalid_steps: 5,
+                stop_on_cost_increase: false,
             },
             Schedule::Ceres => SolverOptions {
                 method,
@@ -262,6 +267,7 @@ impl SolverOptions {
                 max_lm_diagonal: 1e32,
                 jacobi_scaling: true,
                 max_consecutive_invalid_steps: 5,
+                stop_on_cost_increase: false,
             },
         }
     }

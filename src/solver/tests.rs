@@ -162,6 +162,19 @@ fn rosenbrock_every_method() {
 }
 
 #[test]
+fn gauss_newton_with_the_gtsam_rule_stops_on_a_cost_increase_without_stepping() {
+    // From (-1.2, 1) the first Gauss-Newton step on Rosenbrock raises the cost.
+    let (mut p, id) = rosenbrock_problem();
+    let mut options = SolverOptions::new(Method::GaussNewton, Schedule::G2o);
+    options.stop_on_cost_increase = true;
+    let report = solve_simple(&mut p, &options).expect("solve");
+    assert_eq!(report.termination, Termination::Diverged);
+    assert_eq!((report.successful_steps, report.rejected_steps), (0, 1));
+    assert_eq!(report.final_cost, report.initial_cost);
+    assert_eq!(p.parameters(id), &[-1.2, 1.0]);
+}
+
+#[test]
 fn exponential_fit_every_method() {
     for options in all_configurations() {
         let (mut p, id) = exp_problem([1.0, 0.0], false);

@@ -1,7 +1,8 @@
 //! Gauss-Newton as g2o runs it: linearise, solve `H·Δ = −g`, always take the step. A failed
 //! solve (not positive definite) ends the solve with `LinearSolverFailure` WITHOUT applying
 //! anything (g2o would apply whatever is in its buffer); a non-finite or exploding trial ends it
-//! with `Diverged`, also without applying it.
+//! with `Diverged`, also without applying it. With `stop_on_cost_increase` (GTSAM's
+//! rule, off by default) a step that raises the cost also ends the solve with `Diverged`, unapplied.
 
 use super::Engine;
 use crate::solver::options::Schedule;
@@ -42,6 +43,18 @@ pub(crate) fn run(engine: &mut Engine<'_, '_, '_, '_>) -> Termination {
             return Termination::Diverged;
         };
         let old_cost = engine.cost;
+        if options.stop_on_cost_increase && trial.cost > old_cost {
+            engine.rejected_steps += 1;
+            engine.end_iteration(
+                old_cost - trial.cost,
+                gradient_max_norm,
+                step_norm,
+                0.0,
+                f64::NAN,
+                false,
+            );
+            return Termination::Diverged;
+        }
         let parameters_converged = engine.parameter_tolerance_reached();
         engine.accept_trial(trial);
         let change = old_cost - engine.cost;
