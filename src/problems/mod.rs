@@ -4,4 +4,5 @@
 //!
 //! Not yet implemented: filled by the SLAM-problems issue.
 
+pub mod bal;
 pub mod posegraph;
