@@ -6,11 +6,13 @@
 
 pub mod dense;
 mod ordering;
+pub mod schur;
 pub mod sparse;
 
 use std::sync::Arc;
 
 pub use dense::DenseCholesky;
+pub use schur::{SchurComplement, SchurFactorization};
 pub use sparse::{OrderingKind, SparseCholesky};
 
 /// A linear solve failed.
@@ -286,8 +288,14 @@ pub fn make_linear_solver(
     match kind {
         K::DenseCholesky => Ok(Box::new(DenseCholesky::new(structure.dimension()))),
         K::SparseCholesky => Ok(Box::new(SparseCholesky::new(structure)?)),
-        K::DenseSchur => Err(LinearSolverError::Unsupported("dense-schur")),
-        K::SparseSchur => Err(LinearSolverError::Unsupported("sparse-schur")),
+        K::DenseSchur => Ok(Box::new(SchurComplement::new(
+            structure,
+            SchurFactorization::Dense,
+        )?)),
+        K::SparseSchur => Ok(Box::new(SchurComplement::new(
+            structure,
+            SchurFactorization::Sparse,
+        )?)),
     }
 }
 

@@ -1,0 +1,410 @@
+//! The Schur complement solver for bundle adjustment: the marginalizable blocks (points, 3-dof)
+//! are eliminated and the reduced camera system `S = B − E C⁻¹ Eᵀ` is accumulated point by
+//! point (`S_ij −= E_ip C_p⁻¹ E_jpᵀ` over the cameras i, j seeing point p), with the damping
+//! added to both B and C before elimination; `S` is factored densely (`dense-schur`) or by the
+//! sparse Cholesky with its symbolic analysis done once (`sparse-schur`), and the points are
+//! recovered by back-substitution `Δz_p = C_p⁻¹ (w_p − Σ_i E_ipᵀ Δy_i)`.
+//!
+//! All index maps (where each coupling block of H lives, where each camera pair of a point
+//! lands in S) are computed once per structure; `factorize` and `solve` allocate nothing.
+
+use std::sync::Arc;
+
+use nalgebra::Matrix3;
+
+use super::{
+    BlockSparseMatrix, BlockStructure, DenseCholesky, LinearSolver, LinearSolverError,
+    SparseCholesky,
+};
+
+/// Size of an eliminated block (a 3-D point).
+const POINT_DOF: usize = 3;
+
+/// How the reduced camera system is factored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SchurFactorization {
+    /// Dense Cholesky of S (a few hundred cameras at most).
+    Dense,
+    /// Sparse Cholesky of S with a symbolic factorisation reused across iterations.
+    Sparse,
+}
+
+impl SchurFactorization {
+    /// The linear solver's name (`dense-schur`, `sparse-schur`).
+    pub fn solver_name(self) -> &'static str {
+        match self {
+            SchurFactorization::Dense => "dense-schur",
+            SchurFactorization::Sparse => "sparse-schur",
+        }
+    }
+}
+
+/// One camera–point coupling: the block `E_ip` of H and where its `F = E_ip C_p⁻¹` is kept.
+#[derive(Clone, Copy, Debug)]
+struct Coupling {
+    /// Reduced (camera) block index in S.
+    camera: usize,
+    /// Offset of the coupling block's values in H.
+    h_offset: usize,
+    /// True when H stores the block as `point × camera` (the point block comes first).
+    transposed: bool,
+    /// Offset of `F = E C⁻¹` (`camera_size × 3`, row-major) in the F buffer.
+    f_offset: usize,
+}
+
+/// One eliminated point block.
+#[derive(Clone, Copy, Debug)]
+struct EliminatedBlock {
+    /// Offset of its diagonal block `C_p` in H.
+    h_diagonal: usize,
+    /// Scalar offset in the full system.
+    offset: usize,
+    /// Its couplings: `couplings[start..end]`.
+    start: usize,
+    end: usize,
+    /// Its camera pairs (i ≤ j in coupling order): `pair_targets[pairs_start..]`.
+    pairs_start: usize,
+}
+
+/// The Schur complement linear solver.
+#[derive(Debug)]
+pub struct SchurComplement {
+    kind: SchurFactorization,
+    /// Full-system scalar offset of each reduced block.
+    reduced_full_offsets: Vec<usize>,
+    /// (H offset, S offset, length) runs copying B into S.
+    b_copies: Vec<(usize, usize, usize)>,
+    /// (full scalar index, S value index) of each diagonal entry of B (for the damping).
+    b_diagonal: Vec<(usize, usize)>,
+    eliminated: Vec<EliminatedBlock>,
+    couplings: Vec<Coupling>,
+    /// For every eliminated block, for every pair (a ≤ b) of its couplings: offset of the S
+    /// block (camera_a, camera_b) and whether S stores it transposed (camera_a > camera_b).
+    pair_targets: Vec<(usize, bool)>,
+    /// `E C⁻¹` of every coupling.
+    f_values: Vec<f64>,
+    /// `C_p⁻¹` of every eliminated block.
+    c_inverse: Vec<Matrix3<f64>>,
+    s: BlockSparseMatrix,
+    reduced_rhs: Vec<f64>,
+    reduced_solution: Vec<f64>,
+    inner: Box<dyn LinearSolver>,
+    factorized: bool,
+}
+
+impl SchurComplement {
+    /// Analyses `structure` (whose `marginalizable` blocks are eliminated) and builds the
+    /// reduced system's structure and its factorisation (symbolic analysis happens here).
+    ///
+    /// Errors when no block is marginalizable, when an eliminated block is not 3-dimensional
+    /// or when two eliminated blocks are coupled (the elimination would not be block-diagonal).
+    pub fn new(
+        structure: &Arc<BlockStructure>,
+        kind: SchurFactorization,
+    ) -> Result<Self, LinearSolverError> {
+        let s = structure;
+        let name = kind.solver_name();
+        let n_blocks = s.block_count();
+        let mut reduced_index = vec![usize::MAX; n_blocks];
+        let mut reduced_sizes = Vec::new();
+        let mut reduced_full_offsets = Vec::new();
+        for (b, index) in reduced_index.iter_mut().enumerate() {
+            if !s.marginalizable[b] {
+                *index = reduced_sizes.len();
+                reduced_sizes.push(s.block_sizes[b]);
+                reduced_full_offsets.push(s.block_offsets[b]);
+            } else if s.block_sizes[b] != POINT_DOF {
+                return Err(LinearSolverError::Symbolic(format!(
+                    "{name}: eliminated block {b} has size {}, only {POINT_DOF} is supported",
+                    s.block_sizes[b]
+                )));
+            }
+        }
+        if reduced_sizes.len() == n_blocks {
+            return Err(LinearSolverError::Symbolic(format!(
+                "{name}: no marginalizable block to eliminate"
+            )));
+        }
+        // couplings per eliminated block, and B's pattern
+        let mut point_couplings: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); n_blocks];
+        let mut b_pairs = Vec::new();
+        let mut b_entries = Vec::new();
+        for e in &s.entries {
+            let (row_m, col_m) = (s.marginalizable[e.row], s.marginalizable[e.col]);
+            match (row_m, col_m) {
+                (false, false) => {
+                    b_entries.push(*e);
+                    if e.row != e.col {
+                        b_pairs.push((reduced_index[e.row], reduced_index[e.col]));
+                    }
+                }
+                (true, true) => {
+                    if e.row != e.col {
+                        return Err(LinearSolverError::Symbolic(format!(
+                            "{name}: eliminated blocks {} and {} are coupled",
+                            e.row, e.col
+                        )));
+                    }
+                }
+                (false, true) => {
+                    point_couplings[e.col].push((reduced_index[e.row], e.offset, false))
+                }
+                (true, false) => {
+                    point_couplings[e.row].push((reduced_index[e.col], e.offset, true))
+                }
+            }
+        }
+        let mut pairs = b_pairs;
+        for list in &point_couplings {
+            for (a, &(ca, _, _)) in list.iter().enumerate() {
+                for &(cb, _, _) in &list[a + 1..] {
+                    pairs.push((ca, cb));
+                }
+            }
+        }
+        let s_structure = Arc::new(BlockStructure::new(
+            reduced_sizes.clone(),
+            vec![false; reduced_sizes.len()],
+            &mut pairs,
+        ));
+        let find = |r: usize, c: usize| -> Result<usize, LinearSolverError> {
+            s_structure
+                .find(r, c)
+                .map(|i| s_structure.entries[i].offset)
+                .ok_or_else(|| LinearSolverError::Symbolic("Schur pattern is incomplete".into()))
+        };
+        let mut b_copies = Vec::with_capacity(b_entries.len());
+        for e in &b_entries {
+            let len = s.block_sizes[e.row] * s.block_sizes[e.col];
+            b_copies.push((
+                e.offset,
+                find(reduced_index[e.row], reduced_index[e.col])?,
+                len,
+            ));
+        }
+        let mut b_diagonal = Vec::new();
+        for (k, &size) in reduced_sizes.iter().enumerate() {
+            let off = find(k, k)?;
+            for i in 0..size {
+                b_diagonal.push((reduced_full_offsets[k] + i, off + i * size + i));
+            }
+        }
+        let mut eliminated = Vec::new();
+        let mut couplings = Vec::new();
+        let mut pair_targets = Vec::new();
+        let mut f_len = 0;
+        for (b, list) in point_couplings.iter().enumerate() {
+            if !s.marginalizable[b] {
+                continue;
+            }
+            let start = couplings.len();
+            let pairs_start = pair_targets.len();
+            for &(camera, h_offset, transposed) in list {
+                couplings.push(Coupling {
+                    camera,
+                    h_offset,
+                    transposed,
+                    f_offset: f_len,
+                });
+                f_len += reduced_sizes[camera] * POINT_DOF;
+            }
+            for a in 0..list.len() {
+                for c in a..list.len() {
+                    let (ca, cb) = (list[a].0, list[c].0);
+                    let target = find(ca.min(cb), ca.max(cb))?;
+                    pair_targets.push((target, ca > cb));
+                }
+            }
+            eliminated.push(EliminatedBlock {
+                h_diagonal: s.entries[s.diagonal_entries[b]].offset,
+                offset: s.block_offsets[b],
+                start,
+                end: couplings.len(),
+                pairs_start,
+            });
+        }
+        let inner: Box<dyn LinearSolver> = match kind {
+            SchurFactorization::Dense => Box::new(DenseCholesky::new(s_structure.dimension())),
+            SchurFactorization::Sparse => Box::new(SparseCholesky::new(&s_structure)?),
+        };
+        let reduced_dimension = s_structure.dimension();
+        let n_eliminated = eliminated.len();
+        Ok(Self {
+            kind,
+            reduced_full_offsets,
+            b_copies,
+            b_diagonal,
+            eliminated,
+            couplings,
+            pair_targets,
+            f_values: vec![0.0; f_len],
+            c_inverse: vec![Matrix3::zeros(); n_eliminated],
+            s: BlockSparseMatrix::zeros(s_structure),
+            reduced_rhs: vec![0.0; reduced_dimension],
+            reduced_solution: vec![0.0; reduced_dimension],
+            inner,
+            factorized: false,
+        })
+    }
+
+    /// The reduced camera system of the last factorisation (tests, diagnostics).
+    pub fn reduced_system(&self) -> &BlockSparseMatrix {
+        &self.s
+    }
+
+    /// Number of eliminated blocks.
+    pub fn eliminated_blocks(&self) -> usize {
+        self.eliminated.len()
+    }
+
+    /// Element `(i, k)` of coupling `E` (camera row i, point column k) from H's values.
+    #[inline]
+    fn coupling_value(h: &[f64], c: &Coupling, camera_size: usize, i: usize, k: usize) -> f64 {
+        if c.transposed {
+            h[c.h_offset + k * camera_size + i]
+        } else {
+            h[c.h_offset + i * POINT_DOF + k]
+        }
+    }
+}
+
+impl LinearSolver for SchurComplement {
+    fn factorize(
+        &mut self,
+        h: &BlockSparseMatrix,
+        damping: Option<&[f64]>,
+    ) -> Result<(), LinearSolverError> {
+        self.factorized = false;
+        let hv = &h.values;
+        let sizes = &self.s.structure.block_sizes;
+        let sv = &mut self.s.values;
+        sv.iter_mut().for_each(|v| *v = 0.0);
+        for &(from, to, len) in &self.b_copies {
+            sv[to..to + len].copy_from_slice(&hv[from..from + len]);
+        }
+        if let Some(d) = damping {
+            for &(full, at) in &self.b_diagonal {
+                sv[at] += d[full];
+            }
+        }
+        for (p, block) in self.eliminated.iter().enumerate() {
+            let mut c = Matrix3::from_row_slice(&hv[block.h_diagonal..block.h_diagonal + 9]);
+            if let Some(d) = damping {
+                for k in 0..POINT_DOF {
+                    c[(k, k)] += d[block.offset + k];
+                }
+            }
+            let c_inv = c.cholesky().map(|ch| ch.inverse()).ok_or(
+                LinearSolverError::NotPositiveDefinite {
+                    column: block.offset,
+                },
+            )?;
+            self.c_inverse[p] = c_inv;
+            let couplings = &self.couplings[block.start..block.end];
+            // F = E C⁻¹ for every camera of this point
+            for cp in couplings {
+                let n = sizes[cp.camera];
+                for i in 0..n {
+                    let e = [
+                        Self::coupling_value(hv, cp, n, i, 0),
+                        Self::coupling_value(hv, cp, n, i, 1),
+                        Self::coupling_value(hv, cp, n, i, 2),
+                    ];
+                    for k in 0..POINT_DOF {
+                        self.f_values[cp.f_offset + i * POINT_DOF + k] =
+                            e[0] * c_inv[(0, k)] + e[1] * c_inv[(1, k)] + e[2] * c_inv[(2, k)];
+                    }
+                }
+            }
+            // S_ab −= F_a E_bᵀ
+            let mut pair = block.pairs_start;
+            for (a, ca) in couplings.iter().enumerate() {
+                let na = sizes[ca.camera];
+                for cb in &couplings[a..] {
+                    let nb = sizes[cb.camera];
+                    let (target, transposed) = self.pair_targets[pair];
+                    pair += 1;
+                    for i in 0..na {
+                        let f = &self.f_values[ca.f_offset + i * POINT_DOF..][..POINT_DOF];
+                        for j in 0..nb {
+                            let value = f[0] * Self::coupling_value(hv, cb, nb, j, 0)
+                                + f[1] * Self::coupling_value(hv, cb, nb, j, 1)
+                                + f[2] * Self::coupling_value(hv, cb, nb, j, 2);
+                            if transposed {
+                                sv[target + j * na + i] -= value;
+                            } else {
+                                sv[target + i * nb + j] -= value;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        self.inner.factorize(&self.s, None)?;
+        self.factorized = true;
+        Ok(())
+    }
+
+    fn solve(&mut self, rhs: &[f64], out: &mut [f64]) -> Result<(), LinearSolverError> {
+        if !self.factorized {
+            return Err(LinearSolverError::NotFactorized);
+        }
+        let sizes = &self.s.structure.block_sizes;
+        let s_offsets = &self.s.structure.block_offsets;
+        // v − Σ_p F_p w_p
+        for (k, &full) in self.reduced_full_offsets.iter().enumerate() {
+            let n = sizes[k];
+            self.reduced_rhs[s_offsets[k]..s_offsets[k] + n].copy_from_slice(&rhs[full..full + n]);
+        }
+        for block in &self.eliminated {
+            let w = &rhs[block.offset..block.offset + POINT_DOF];
+            for cp in &self.couplings[block.start..block.end] {
+                let n = sizes[cp.camera];
+                let base = s_offsets[cp.camera];
+                for i in 0..n {
+                    let f = &self.f_values[cp.f_offset + i * POINT_DOF..][..POINT_DOF];
+                    self.reduced_rhs[base + i] -= f[0] * w[0] + f[1] * w[1] + f[2] * w[2];
+                }
+            }
+        }
+        self.inner
+            .solve(&self.reduced_rhs, &mut self.reduced_solution)?;
+        for (k, &full) in self.reduced_full_offsets.iter().enumerate() {
+            let n = sizes[k];
+            out[full..full + n]
+                .copy_from_slice(&self.reduced_solution[s_offsets[k]..s_offsets[k] + n]);
+        }
+        // Δz_p = C⁻¹ w_p − Σ_i F_ipᵀ Δy_i
+        for (p, block) in self.eliminated.iter().enumerate() {
+            let w = &rhs[block.offset..block.offset + POINT_DOF];
+            let c_inv = &self.c_inverse[p];
+            let mut z = [0.0; POINT_DOF];
+            for (k, zk) in z.iter_mut().enumerate() {
+                *zk = c_inv[(k, 0)] * w[0] + c_inv[(k, 1)] * w[1] + c_inv[(k, 2)] * w[2];
+            }
+            for cp in &self.couplings[block.start..block.end] {
+                let n = sizes[cp.camera];
+                let y = &self.reduced_solution[s_offsets[cp.camera]..s_offsets[cp.camera] + n];
+                for (i, yi) in y.iter().enumerate() {
+                    let f = &self.f_values[cp.f_offset + i * POINT_DOF..][..POINT_DOF];
+                    z[0] -= f[0] * yi;
+                    z[1] -= f[1] * yi;
+                    z[2] -= f[2] * yi;
+                }
+            }
+            out[block.offset..block.offset + POINT_DOF].copy_from_slice(&z);
+        }
+        if out.iter().any(|v| !v.is_finite()) {
+            return Err(LinearSolverError::NonFinite);
+        }
+        Ok(())
+    }
+
+    fn symbolic_factorizations(&self) -> usize {
+        self.inner.symbolic_factorizations()
+    }
+
+    fn name(&self) -> &'static str {
+        self.kind.solver_name()
+    }
+}

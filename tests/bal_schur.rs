@@ -1,0 +1,212 @@
+//! The Schur complement solvers (dense-schur, sparse-schur) give the same damped step as plain
+//! sparse and dense Cholesky of the full system on small synthetic bundle adjustments: with the
+//! point blocks after the cameras (the `BalProblem::to_problem` layout), with the points first
+//! (the couplings stored transposed) and with a fixed camera.
+
+use std::sync::Arc;
+
+use slamopt::problems::bal::{BalObservation, BalProblem, BalReprojection};
+use slamopt::solver::linear::{
+    DenseCholesky, LinearSolver, SchurComplement, SchurFactorization, SparseCholesky,
+};
+use slamopt::solver::linearization::Linearizer;
+use slamopt::solver::{Euclidean, Information, Problem, RobustKernel};
+
+/// A deterministic pseudo-random generator in [-0.5, 0.5).
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+}
+
+/// Cameras on a ring looking at points near the origin (BAL cameras look down −z), with
+/// observations from the true projection plus noise and then perturbed parameters.
+fn synthetic_ba(cameras: usize, points: usize, seed: u64) -> BalProblem {
+    let mut rng = Lcg(seed);
+    let mut cams = Vec::new();
+    for c in 0..cameras {
+        let angle = 0.4 * rng.next();
+        cams.push([
+            0.1 * rng.next(),
+            angle,
+            0.1 * rng.next(),
+            0.5 * rng.next(),
+            0.5 * rng.next(),
+            -8.0 - c as f64 * 0.3,
+            500.0 + 50.0 * rng.next(),
+            -0.05 * rng.next(),
+            0.01 * rng.next(),
+        ]);
+    }
+    let pts: Vec<[f64; 3]> = (0..points)
+        .map(|_| [4.0 * rng.next(), 4.0 * rng.next(), 2.0 * rng.next()])
+        .collect();
+    let mut observations = Vec::new();
+    for p in 0..points {
+        // each point is seen by 2..=cameras cameras, starting at a varying camera
+        let count = 2 + p % (cameras - 1);
+        for k in 0..count {
+            observations.push(BalObservation {
+                camera: (p + k) % cameras,
+                point: p,
+                observed: [0.0, 0.0],
+            });
+        }
+    }
+    let mut bal = BalProblem {
+        cameras: cams,
+        points: pts,
+        observations,
+    };
+    for k in 0..bal.observations.len() {
+        let r = bal.observation_residual(&bal.observations[k]);
+        bal.observations[k].observed = [r[0] + rng.next(), r[1] + rng.next()];
+    }
+    for cam in &mut bal.cameras {
+        for v in cam.iter_mut().take(6) {
+            *v += 0.01 * rng.next();
+        }
+    }
+    for p in &mut bal.points {
+        for v in p.iter_mut() {
+            *v += 0.05 * rng.next();
+        }
+    }
+    bal
+}
+
+/// The same problem with the point blocks added before the camera blocks.
+fn points_first(bal: &BalProblem) -> Problem {
+    let mut problem = Problem::new();
+    let points: Vec<_> = bal
+        .points
+        .iter()
+        .map(|p| {
+            let id = problem
+                .add_parameter_block(p, Arc::new(Euclidean(3)))
+                .expect("point");
+            problem.set_marginalizable(id, true);
+            id
+        })
+        .collect();
+    let cameras: Vec<_> = bal
+        .cameras
+        .iter()
+        .map(|c| {
+            problem
+                .add_parameter_block(c, Arc::new(Euclidean(9)))
+                .expect("camera")
+        })
+        .collect();
+    for o in &bal.observations {
+        problem
+            .add_residual_block(
+                Box::new(BalReprojection::new(o.observed)),
+                Information::Identity,
+                RobustKernel::None,
+                &[cameras[o.camera], points[o.point]],
+            )
+            .expect("residual");
+    }
+    problem
+}
+
+/// Linearises `problem` and checks that all solvers agree on `(H + D)⁻¹ g` for two dampings.
+fn assert_same_steps(problem: &Problem) {
+    let mut lin = Linearizer::new(problem);
+    let mut x = vec![0.0; lin.ambient_dimension()];
+    lin.gather(problem, &mut x);
+    lin.linearize(problem, &x).expect("linearises");
+    let h = &lin.hessian;
+    let n = h.dimension();
+    let mut diagonal = vec![0.0; n];
+    h.diagonal(&mut diagonal);
+    let structure = lin.structure().clone();
+    let mut solvers: Vec<Box<dyn LinearSolver>> = vec![
+        Box::new(SparseCholesky::new(&structure).expect("sparse")),
+        Box::new(DenseCholesky::new(n)),
+        Box::new(SchurComplement::new(&structure, SchurFactorization::Dense).expect("schur")),
+        Box::new(SchurComplement::new(&structure, SchurFactorization::Sparse).expect("schur")),
+    ];
+    for scale in [1e-4, 1.0] {
+        let damping: Vec<f64> = diagonal.iter().map(|d| scale * d.max(1e-6)).collect();
+        let mut steps = Vec::new();
+        for solver in solvers.iter_mut() {
+            let mut step = vec![0.0; n];
+            solver
+                .factorize_and_solve(h, Some(&damping), &lin.gradient, &mut step)
+                .unwrap_or_else(|e| panic!("{}: {e}", solver.name()));
+            steps.push((solver.name(), step));
+        }
+        let reference = &steps[0].1;
+        let norm = reference.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(norm > 0.0);
+        for (name, step) in &steps[1..] {
+            let diff = step
+                .iter()
+                .zip(reference)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+            assert!(
+                diff <= 1e-8 * norm,
+                "{name} vs sparse-cholesky at damping scale {scale}: |Δ| {diff:e}, |step| {norm:e}"
+            );
+        }
+        // and the step really solves the damped system
+        let mut hx = vec![0.0; n];
+        h.multiply(reference, &mut hx);
+        for i in 0..n {
+            hx[i] += damping[i] * reference[i];
+        }
+        let residual = hx
+            .iter()
+            .zip(&lin.gradient)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        let g_norm = lin.gradient.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(residual <= 1e-8 * g_norm, "{residual:e} vs {g_norm:e}");
+    }
+    assert_eq!(solvers[3].symbolic_factorizations(), 1);
+}
+
+#[test]
+fn schur_and_cholesky_give_the_same_step_cameras_first() {
+    let bal = synthetic_ba(5, 40, 11);
+    let built = bal.to_problem().expect("builds");
+    assert_same_steps(&built.problem);
+}
+
+#[test]
+fn schur_and_cholesky_give_the_same_step_points_first() {
+    let bal = synthetic_ba(4, 25, 23);
+    assert_same_steps(&points_first(&bal));
+}
+
+#[test]
+fn schur_and_cholesky_give_the_same_step_with_a_fixed_camera() {
+    let bal = synthetic_ba(6, 30, 5);
+    let mut built = bal.to_problem().expect("builds");
+    built.problem.set_fixed(built.camera_blocks[0], true);
+    assert_same_steps(&built.problem);
+}
+
+#[test]
+fn schur_needs_marginalizable_blocks() {
+    let bal = synthetic_ba(3, 10, 1);
+    let mut built = bal.to_problem().expect("builds");
+    for id in built.point_blocks.clone() {
+        built.problem.set_marginalizable(id, false);
+    }
+    let lin = Linearizer::new(&built.problem);
+    let err = SchurComplement::new(lin.structure(), SchurFactorization::Sparse)
+        .expect_err("nothing to eliminate");
+    assert!(err.to_string().contains("sparse-schur"), "{err}");
+}
