@@ -5,6 +5,7 @@
 
 mod eval;
 mod solve;
+mod solve_bal;
 
 use clap::{Parser, Subcommand};
 
@@ -48,6 +49,9 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || cause
                 .downcast_ref::<slamopt::problems::posegraph::PoseGraphError>()
                 .is_some_and(slamopt::problems::posegraph::PoseGraphError::is_bad_input)
+            || cause
+                .downcast_ref::<slamopt::problems::bal::BalError>()
+                .is_some_and(slamopt::problems::bal::BalError::is_bad_input)
     });
     if bad_input {
         2

@@ -28,6 +28,8 @@ macro_rules! say {
 pub enum SolveCommand {
     /// A g2o pose graph (VERTEX_SE3:QUAT / EDGE_SE3:QUAT or VERTEX_SE2 / EDGE_SE2).
     G2o(G2oArgs),
+    /// A BAL bundle-adjustment problem (`problem-*.txt`).
+    Bal(super::solve_bal::BalArgs),
 }
 
 /// Arguments of `slamopt solve g2o`.
@@ -93,6 +95,7 @@ struct SolveJson {
 pub fn run(cmd: SolveCommand) -> anyhow::Result<()> {
     match cmd {
         SolveCommand::G2o(args) => run_g2o(&args),
+        SolveCommand::Bal(args) => super::solve_bal::run_bal(&args),
     }
 }
 

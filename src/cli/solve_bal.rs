@@ -1,0 +1,237 @@
+//! `slamopt solve bal FILE`: read a BAL `problem-*.txt`, run bundle adjustment with the
+//! configured method, schedule and linear solver (default: LM, Ceres schedule, sparse-schur),
+//! print a Ceres-like per-iteration table and a summary (time in residuals, Jacobians, linear
+//! solver; observations behind their camera before and after), or one JSON object with
+//! `--json`; optionally write the optimised problem as BAL.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+use serde::Serialize;
+
+use slamopt::problems::bal::BalProblem;
+use slamopt::solver::{
+    solve, IterationSummary, LinearSolverKind, Method, Schedule, SolveControl, SolverOptions,
+};
+
+/// Prints a line on stdout, ignoring write errors (a closed pipe is not a failure).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
+/// Arguments of `slamopt solve bal`.
+#[derive(Debug, Args)]
+pub struct BalArgs {
+    /// The BAL file (`problem-<cameras>-<points>-pre.txt`).
+    pub file: PathBuf,
+    /// gauss-newton|gn, levenberg-marquardt|lm, dogleg|dl, subspace-dogleg|sdl.
+    #[arg(long, default_value = "lm")]
+    pub method: Method,
+    /// ceres (default) or g2o.
+    #[arg(long, default_value = "ceres")]
+    pub schedule: Schedule,
+    /// dense-schur, sparse-schur, sparse-cholesky or dense-cholesky.
+    #[arg(long, default_value = "sparse-schur")]
+    pub linear: LinearSolverKind,
+    /// Worker threads; the engine is single-threaded, so only 1 is accepted.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// Iteration limit (Ceres' default of 50).
+    #[arg(long, default_value_t = 50)]
+    pub max_iters: usize,
+    /// Relative function tolerance (default: the schedule's; Ceres' is 1e-6).
+    #[arg(long)]
+    pub function_tolerance: Option<f64>,
+    /// Wall-clock budget in seconds.
+    #[arg(long)]
+    pub max_time: Option<f64>,
+    /// Write the optimised problem to this BAL file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object on stdout and nothing else.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The `--json` object.
+#[derive(Debug, Serialize)]
+struct BalSolveJson {
+    file: String,
+    cameras: usize,
+    points: usize,
+    observations: usize,
+    initial_cost: f64,
+    final_cost: f64,
+    behind_camera_initial: usize,
+    behind_camera_final: usize,
+    iterations: usize,
+    successful_steps: usize,
+    rejected_steps: usize,
+    termination: String,
+    time_s: f64,
+    time_linear_solve_s: f64,
+    time_jacobian_s: f64,
+    time_residual_s: f64,
+    method: String,
+    schedule: String,
+    linear_solver: String,
+    threads: usize,
+}
+
+/// Runs `slamopt solve bal`.
+pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
+    if args.threads != 1 {
+        return Err(super::BadInput(format!(
+            "--threads {}: only single-threaded solving (--threads 1) is implemented",
+            args.threads
+        ))
+        .into());
+    }
+    if args.method == Method::SubspaceDogleg && args.schedule != Schedule::Ceres {
+        return Err(super::BadInput(format!(
+            "--method subspace-dogleg exists only with --schedule ceres (got {})",
+            args.schedule
+        ))
+        .into());
+    }
+    let mut bal = BalProblem::read(&args.file)?;
+    let mut options = SolverOptions::new(args.method, args.schedule)
+        .with_linear_solver(args.linear)
+        .with_max_iterations(args.max_iters);
+    if let Some(ftol) = args.function_tolerance {
+        options.function_tolerance = ftol;
+    }
+    if let Some(seconds) = args.max_time {
+        options.max_time = Some(Duration::from_secs_f64(seconds.max(0.0)));
+    }
+    let behind_initial = bal.behind_camera_count();
+    let mut built = bal.to_problem()?;
+    if !args.json {
+        say!(
+            "{}: {} cameras, {} points, {} observations ({} behind their camera, kept in the objective)",
+            args.file.display(),
+            bal.cameras.len(),
+            bal.points.len(),
+            bal.observations.len(),
+            behind_initial
+        );
+        say!(
+            "{:>4} {:>14} {:>11} {:>10} {:>10} {:>10} {:>12} {:>4} {:>10} {:>10}",
+            "iter",
+            "cost",
+            "cost_change",
+            "|gradient|",
+            "|step|",
+            "tr_ratio",
+            "tr_radius/λ",
+            "acc",
+            "iter_time",
+            "total_time"
+        );
+        say!(
+            "{:>4} {:>14.6e} {:>11.2e} {:>10} {:>10.2e} {:>10} {:>12} {:>4} {:>10} {:>10}",
+            0,
+            bal.cost(),
+            0.0,
+            "-",
+            0.0,
+            "-",
+            "-",
+            "-",
+            "-",
+            "-"
+        );
+    }
+    let mut total = Duration::ZERO;
+    let quiet = args.json;
+    let mut print_row = |s: &IterationSummary| {
+        total += s.iteration_time;
+        if quiet {
+            return;
+        }
+        say!(
+            "{:>4} {:>14.6e} {:>11.2e} {:>10.2e} {:>10.2e} {:>10.2e} {:>12.2e} {:>4} {:>10.2e} {:>10.2e}",
+            s.iteration,
+            s.cost,
+            s.cost_change,
+            s.gradient_max_norm,
+            s.step_norm,
+            s.rho,
+            s.lambda_or_radius,
+            if s.step_accepted { "yes" } else { "no" },
+            s.iteration_time.as_secs_f64(),
+            total.as_secs_f64(),
+        );
+    };
+    let mut control = SolveControl::with_observer(&mut print_row);
+    let report = solve(&mut built.problem, &options, &mut control)?;
+    bal.update_from_problem(&built);
+    if let Some(out) = &args.out {
+        bal.write(out)?;
+    }
+    let summary = BalSolveJson {
+        file: args.file.display().to_string(),
+        cameras: bal.cameras.len(),
+        points: bal.points.len(),
+        observations: bal.observations.len(),
+        initial_cost: report.initial_cost,
+        final_cost: report.final_cost,
+        behind_camera_initial: behind_initial,
+        behind_camera_final: bal.behind_camera_count(),
+        iterations: report.iterations,
+        successful_steps: report.successful_steps,
+        rejected_steps: report.rejected_steps,
+        termination: report.termination.to_string(),
+        time_s: report.time.total.as_secs_f64(),
+        time_linear_solve_s: report.time.linear_solve.as_secs_f64(),
+        time_jacobian_s: report.time.jacobian_evaluation.as_secs_f64(),
+        time_residual_s: report.time.residual_evaluation.as_secs_f64(),
+        method: report.method.to_string(),
+        schedule: report.schedule.to_string(),
+        linear_solver: report.linear_solver.to_string(),
+        threads: args.threads,
+    };
+    if args.json {
+        let mut stdout = std::io::stdout().lock();
+        serde_json::to_writer(&mut stdout, &summary)?;
+        writeln!(stdout)?;
+    } else {
+        say!();
+        say!(
+            "method {} (schedule {}, linear solver {}), {} thread",
+            summary.method,
+            summary.schedule,
+            summary.linear_solver,
+            summary.threads
+        );
+        say!(
+            "cost (½Σr², exact BAL objective) {:.9e} → {:.9e}",
+            summary.initial_cost,
+            summary.final_cost
+        );
+        say!(
+            "iterations {} ({} successful, {} rejected), termination {}",
+            summary.iterations,
+            summary.successful_steps,
+            summary.rejected_steps,
+            summary.termination
+        );
+        say!(
+            "time {:.4} s (residuals {:.4} s, jacobians {:.4} s, linear solver {:.4} s)",
+            summary.time_s,
+            summary.time_residual_s,
+            summary.time_jacobian_s,
+            summary.time_linear_solve_s
+        );
+        say!(
+            "observations behind their camera: {} initially, {} finally",
+            summary.behind_camera_initial,
+            summary.behind_camera_final
+        );
+    }
+    Ok(())
+}
