@@ -10,7 +10,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, SMatrix};
 
 use super::{
     BlockSparseMatrix, BlockStructure, DenseCholesky, LinearSolver, LinearSolverError,
@@ -81,7 +81,9 @@ pub struct SchurComplement {
     /// For every eliminated block, for every pair (a ≤ b) of its couplings: offset of the S
     /// block (camera_a, camera_b) and whether S stores it transposed (camera_a > camera_b).
     pair_targets: Vec<(usize, bool)>,
-    /// `E C⁻¹` of every coupling.
+    /// `E` of every coupling (camera rows × 3, row-major), copied out of H.
+    e_values: Vec<f64>,
+    /// `E C⁻¹` of every coupling, same layout.
     f_values: Vec<f64>,
     /// `C_p⁻¹` of every eliminated block.
     c_inverse: Vec<Matrix3<f64>>,
@@ -237,6 +239,7 @@ impl SchurComplement {
             eliminated,
             couplings,
             pair_targets,
+            e_values: vec![0.0; f_len],
             f_values: vec![0.0; f_len],
             c_inverse: vec![Matrix3::zeros(); n_eliminated],
             s: BlockSparseMatrix::zeros(s_structure),
@@ -256,14 +259,44 @@ impl SchurComplement {
     pub fn eliminated_blocks(&self) -> usize {
         self.eliminated.len()
     }
+}
 
-    /// Element `(i, k)` of coupling `E` (camera row i, point column k) from H's values.
-    #[inline]
-    fn coupling_value(h: &[f64], c: &Coupling, camera_size: usize, i: usize, k: usize) -> f64 {
-        if c.transposed {
-            h[c.h_offset + k * camera_size + i]
-        } else {
-            h[c.h_offset + i * POINT_DOF + k]
+/// `out −= F_a E_bᵀ` for fixed block sizes (`F_a`: NA×3, `E_b`: NB×3, row-major); `out` is
+/// the S block `(a, b)` (NA×NB row-major) or, when `transposed`, the block `(b, a)`.
+#[inline]
+fn subtract_fixed<const NA: usize, const NB: usize>(
+    f: &[f64],
+    e: &[f64],
+    out: &mut [f64],
+    transposed: bool,
+) {
+    let fa = SMatrix::<f64, NA, POINT_DOF>::from_row_slice(f);
+    let eb = SMatrix::<f64, NB, POINT_DOF>::from_row_slice(e);
+    if transposed {
+        // out is NB×NA row-major = NA×NB column-major
+        let m = fa * eb.transpose();
+        for (o, v) in out.iter_mut().zip(m.iter()) {
+            *o -= v;
+        }
+    } else {
+        // out is NA×NB row-major = NB×NA column-major
+        let m = eb * fa.transpose();
+        for (o, v) in out.iter_mut().zip(m.iter()) {
+            *o -= v;
+        }
+    }
+}
+
+/// [`subtract_fixed`] for any block sizes.
+fn subtract_dynamic(f: &[f64], e: &[f64], na: usize, nb: usize, out: &mut [f64], transposed: bool) {
+    for (i, fr) in f.chunks_exact(POINT_DOF).enumerate() {
+        for (j, er) in e.chunks_exact(POINT_DOF).enumerate() {
+            let value = fr[0] * er[0] + fr[1] * er[1] + fr[2] * er[2];
+            if transposed {
+                out[j * na + i] -= value;
+            } else {
+                out[i * nb + j] -= value;
+            }
         }
     }
 }
@@ -301,18 +334,25 @@ impl LinearSolver for SchurComplement {
             )?;
             self.c_inverse[p] = c_inv;
             let couplings = &self.couplings[block.start..block.end];
-            // F = E C⁻¹ for every camera of this point
+            // E (camera rows × 3, row-major) and F = E C⁻¹ for every camera of this point
             for cp in couplings {
                 let n = sizes[cp.camera];
-                for i in 0..n {
-                    let e = [
-                        Self::coupling_value(hv, cp, n, i, 0),
-                        Self::coupling_value(hv, cp, n, i, 1),
-                        Self::coupling_value(hv, cp, n, i, 2),
-                    ];
+                let e = &mut self.e_values[cp.f_offset..cp.f_offset + n * POINT_DOF];
+                if cp.transposed {
                     for k in 0..POINT_DOF {
-                        self.f_values[cp.f_offset + i * POINT_DOF + k] =
-                            e[0] * c_inv[(0, k)] + e[1] * c_inv[(1, k)] + e[2] * c_inv[(2, k)];
+                        for i in 0..n {
+                            e[i * POINT_DOF + k] = hv[cp.h_offset + k * n + i];
+                        }
+                    }
+                } else {
+                    e.copy_from_slice(&hv[cp.h_offset..cp.h_offset + n * POINT_DOF]);
+                }
+                let f = &mut self.f_values[cp.f_offset..cp.f_offset + n * POINT_DOF];
+                for (e_row, f_row) in e.chunks_exact(POINT_DOF).zip(f.chunks_exact_mut(POINT_DOF)) {
+                    for k in 0..POINT_DOF {
+                        f_row[k] = e_row[0] * c_inv[(0, k)]
+                            + e_row[1] * c_inv[(1, k)]
+                            + e_row[2] * c_inv[(2, k)];
                     }
                 }
             }
@@ -320,22 +360,17 @@ impl LinearSolver for SchurComplement {
             let mut pair = block.pairs_start;
             for (a, ca) in couplings.iter().enumerate() {
                 let na = sizes[ca.camera];
+                let f = &self.f_values[ca.f_offset..ca.f_offset + na * POINT_DOF];
                 for cb in &couplings[a..] {
                     let nb = sizes[cb.camera];
+                    let e = &self.e_values[cb.f_offset..cb.f_offset + nb * POINT_DOF];
                     let (target, transposed) = self.pair_targets[pair];
                     pair += 1;
-                    for i in 0..na {
-                        let f = &self.f_values[ca.f_offset + i * POINT_DOF..][..POINT_DOF];
-                        for j in 0..nb {
-                            let value = f[0] * Self::coupling_value(hv, cb, nb, j, 0)
-                                + f[1] * Self::coupling_value(hv, cb, nb, j, 1)
-                                + f[2] * Self::coupling_value(hv, cb, nb, j, 2);
-                            if transposed {
-                                sv[target + j * na + i] -= value;
-                            } else {
-                                sv[target + i * nb + j] -= value;
-                            }
-                        }
+                    let out = &mut sv[target..target + na * nb];
+                    match (na, nb) {
+                        (9, 9) => subtract_fixed::<9, 9>(f, e, out, transposed),
+                        (6, 6) => subtract_fixed::<6, 6>(f, e, out, transposed),
+                        _ => subtract_dynamic(f, e, na, nb, out, transposed),
                     }
                 }
             }
