@@ -275,13 +275,13 @@ fn subtract_fixed<const NA: usize, const NB: usize>(
     if transposed {
         // out is NB×NA row-major = NA×NB column-major
         let m = fa * eb.transpose();
-        for (o, v) in out.iter_mut().zip(m.iter()) {
+        for (o, v) in out.iter_mut().zip(m.as_slice()) {
             *o -= v;
         }
     } else {
         // out is NA×NB row-major = NB×NA column-major
         let m = eb * fa.transpose();
-        for (o, v) in out.iter_mut().zip(m.iter()) {
+        for (o, v) in out.iter_mut().zip(m.as_slice()) {
             *o -= v;
         }
     }
