@@ -428,7 +428,7 @@ fn angle_axis_rotate_with_jacobians(
         )
     };
     let rotation = Matrix3::identity() + omega_hat * a + omega_hat2 * b;
-    let rotated = angle_axis_rotate(omega, x);
+    let rotated = rotation * x;
     let left_jacobian = Matrix3::identity() + omega_hat * b + omega_hat2 * c;
     let d_rotated_d_omega = -skew(&rotated) * left_jacobian;
     (rotated, d_rotated_d_omega, rotation)

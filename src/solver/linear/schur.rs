@@ -261,6 +261,29 @@ impl SchurComplement {
     }
 }
 
+/// The inverse of a symmetric 3×3 matrix (upper triangle used) by cofactors, or `None` unless
+/// it is positive definite (Sylvester's criterion on the leading minors, relative to the
+/// diagonal's scale so that a numerically singular block is rejected too).
+fn symmetric_positive_definite_inverse(c: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let (a, b, d) = (c[(0, 0)], c[(0, 1)], c[(0, 2)]);
+    let (e, f, i) = (c[(1, 1)], c[(1, 2)], c[(2, 2)]);
+    let scale = a.abs().max(e.abs()).max(i.abs());
+    let minor2 = a * e - b * b;
+    // cofactors of the symmetric matrix [[a, b, d], [b, e, f], [d, f, i]]
+    let c00 = e * i - f * f;
+    let c01 = d * f - b * i;
+    let c02 = b * f - d * e;
+    let c11 = a * i - d * d;
+    let c12 = b * d - a * f;
+    let det = a * c00 + b * c01 + d * c02;
+    let tiny = 1e-14 * scale;
+    if !(a > tiny && minor2 > tiny * scale && det > tiny * scale * scale && det.is_finite()) {
+        return None;
+    }
+    let inv_det = 1.0 / det;
+    Some(Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, minor2) * inv_det)
+}
+
 /// `out −= F_a E_bᵀ` for fixed block sizes (`F_a`: NA×3, `E_b`: NB×3, row-major); `out` is
 /// the S block `(a, b)` (NA×NB row-major) or, when `transposed`, the block `(b, a)`.
 #[inline]
@@ -327,7 +350,7 @@ impl LinearSolver for SchurComplement {
                     c[(k, k)] += d[block.offset + k];
                 }
             }
-            let c_inv = c.cholesky().map(|ch| ch.inverse()).ok_or(
+            let c_inv = symmetric_positive_definite_inverse(&c).ok_or(
                 LinearSolverError::NotPositiveDefinite {
                     column: block.offset,
                 },
@@ -441,5 +464,23 @@ impl LinearSolver for SchurComplement {
 
     fn name(&self) -> &'static str {
         self.kind.solver_name()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn three_by_three_inverse_matches_and_rejects_indefinite() {
+        let c = Matrix3::new(4.0, 1.0, -0.5, 1.0, 3.0, 0.25, -0.5, 0.25, 2.0);
+        let inv = symmetric_positive_definite_inverse(&c).expect("positive definite");
+        let identity = c * inv;
+        assert!((identity - Matrix3::identity()).norm() < 1e-14);
+        let indefinite = Matrix3::new(1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        assert!(symmetric_positive_definite_inverse(&indefinite).is_none());
+        let singular = Matrix3::new(1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        assert!(symmetric_positive_definite_inverse(&singular).is_none());
+        assert!(symmetric_positive_definite_inverse(&Matrix3::zeros()).is_none());
     }
 }
