@@ -81,7 +81,7 @@ pub struct SchurComplement {
     /// For every eliminated block, for every pair (a ≤ b) of its couplings: offset of the S
     /// block (camera_a, camera_b) and whether S stores it transposed (camera_a > camera_b).
     pair_targets: Vec<(usize, bool)>,
-    /// `E` of every coupling (camera rows × 3, row-major), copied out of H.
+    /// `E` (camera rows × 3, row-major) of every coupling that H stores point-first.
     e_values: Vec<f64>,
     /// `E C⁻¹` of every coupling, same layout.
     f_values: Vec<f64>,
@@ -357,20 +357,25 @@ impl LinearSolver for SchurComplement {
             )?;
             self.c_inverse[p] = c_inv;
             let couplings = &self.couplings[block.start..block.end];
-            // E (camera rows × 3, row-major) and F = E C⁻¹ for every camera of this point
+            // E (camera rows × 3, row-major: read in place from H when stored camera-first,
+            // else transposed into the E buffer) and F = E C⁻¹ for every camera of this point
             for cp in couplings {
                 let n = sizes[cp.camera];
-                let e = &mut self.e_values[cp.f_offset..cp.f_offset + n * POINT_DOF];
+                let len = n * POINT_DOF;
                 if cp.transposed {
+                    let e = &mut self.e_values[cp.f_offset..cp.f_offset + len];
                     for k in 0..POINT_DOF {
                         for i in 0..n {
                             e[i * POINT_DOF + k] = hv[cp.h_offset + k * n + i];
                         }
                     }
-                } else {
-                    e.copy_from_slice(&hv[cp.h_offset..cp.h_offset + n * POINT_DOF]);
                 }
-                let f = &mut self.f_values[cp.f_offset..cp.f_offset + n * POINT_DOF];
+                let e = if cp.transposed {
+                    &self.e_values[cp.f_offset..cp.f_offset + len]
+                } else {
+                    &hv[cp.h_offset..cp.h_offset + len]
+                };
+                let f = &mut self.f_values[cp.f_offset..cp.f_offset + len];
                 for (e_row, f_row) in e.chunks_exact(POINT_DOF).zip(f.chunks_exact_mut(POINT_DOF)) {
                     for k in 0..POINT_DOF {
                         f_row[k] = e_row[0] * c_inv[(0, k)]
@@ -386,7 +391,11 @@ impl LinearSolver for SchurComplement {
                 let f = &self.f_values[ca.f_offset..ca.f_offset + na * POINT_DOF];
                 for cb in &couplings[a..] {
                     let nb = sizes[cb.camera];
-                    let e = &self.e_values[cb.f_offset..cb.f_offset + nb * POINT_DOF];
+                    let e = if cb.transposed {
+                        &self.e_values[cb.f_offset..cb.f_offset + nb * POINT_DOF]
+                    } else {
+                        &hv[cb.h_offset..cb.h_offset + nb * POINT_DOF]
+                    };
                     let (target, transposed) = self.pair_targets[pair];
                     pair += 1;
                     let out = &mut sv[target..target + na * nb];
@@ -419,9 +428,10 @@ impl LinearSolver for SchurComplement {
             for cp in &self.couplings[block.start..block.end] {
                 let n = sizes[cp.camera];
                 let base = s_offsets[cp.camera];
-                for i in 0..n {
-                    let f = &self.f_values[cp.f_offset + i * POINT_DOF..][..POINT_DOF];
-                    self.reduced_rhs[base + i] -= f[0] * w[0] + f[1] * w[1] + f[2] * w[2];
+                let f = &self.f_values[cp.f_offset..cp.f_offset + n * POINT_DOF];
+                let r = &mut self.reduced_rhs[base..base + n];
+                for (ri, fr) in r.iter_mut().zip(f.chunks_exact(POINT_DOF)) {
+                    *ri -= fr[0] * w[0] + fr[1] * w[1] + fr[2] * w[2];
                 }
             }
         }
@@ -443,11 +453,11 @@ impl LinearSolver for SchurComplement {
             for cp in &self.couplings[block.start..block.end] {
                 let n = sizes[cp.camera];
                 let y = &self.reduced_solution[s_offsets[cp.camera]..s_offsets[cp.camera] + n];
-                for (i, yi) in y.iter().enumerate() {
-                    let f = &self.f_values[cp.f_offset + i * POINT_DOF..][..POINT_DOF];
-                    z[0] -= f[0] * yi;
-                    z[1] -= f[1] * yi;
-                    z[2] -= f[2] * yi;
+                let f = &self.f_values[cp.f_offset..cp.f_offset + n * POINT_DOF];
+                for (yi, fr) in y.iter().zip(f.chunks_exact(POINT_DOF)) {
+                    z[0] -= fr[0] * yi;
+                    z[1] -= fr[1] * yi;
+                    z[2] -= fr[2] * yi;
                 }
             }
             out[block.offset..block.offset + POINT_DOF].copy_from_slice(&z);
