@@ -1,7 +1,8 @@
 //! Bundle adjustment on the real BAL problems of `$SLAMOPT_DATA/bal` with the engine and the
 //! Schur complement solvers: Trafalgar 21-11315 with LM (Ceres schedule) reaches Ceres'
 //! 30378.65 (± 0.01 %) within 10 iterations on dense-schur and sparse-schur, dogleg and
-//! subspace dogleg reach ≤ 30378.65, Ladybug 49-7776 ends below 13409 with LM. Skips with a
+//! subspace dogleg reach ≤ 30378.65, Ladybug 49-7776 ends below 13409 with LM, Trafalgar 39 with
+//! LM matches the Ceres cost recorded in `tests/data/ceres_bal_reference.json`. Skips with a
 //! printed reason when the data is absent.
 
 use std::path::PathBuf;
@@ -80,4 +81,34 @@ fn ladybug_49_lm_ends_below_13409() {
     );
     assert!(cost < 13409.0, "final cost {cost}");
     assert!((exact - cost).abs() < 1e-9 * cost, "{exact} vs {cost}");
+}
+
+#[test]
+fn trafalgar_39_lm_matches_the_recorded_ceres_cost() {
+    let Some(path) = bal_file("problem-39-18060-pre.txt") else {
+        return;
+    };
+    // written by bench/bal_vs_ceres.py --write-reference
+    let reference: serde_json::Value =
+        serde_json::from_str(include_str!("data/ceres_bal_reference.json"))
+            .expect("valid reference JSON");
+    let runs = reference["problems"]["problem-39-18060-pre.txt"]["runs"]
+        .as_array()
+        .expect("runs");
+    let ceres_lm = runs
+        .iter()
+        .find(|r| r["method"] == "lm" && r["linear_solver"] == "SPARSE_SCHUR")
+        .and_then(|r| r["exact_final_cost"].as_f64())
+        .expect("Ceres LM sparse-schur run");
+    let bal = BalProblem::read(&path).expect("valid BAL file");
+    let (cost, _, iterations) = run(
+        &bal,
+        Method::LevenbergMarquardt,
+        LinearSolverKind::SparseSchur,
+    );
+    assert!(
+        ((cost - ceres_lm) / ceres_lm).abs() < 1e-5,
+        "slamopt {cost} vs Ceres {ceres_lm}"
+    );
+    assert!(iterations <= 50, "{iterations} iterations");
 }
