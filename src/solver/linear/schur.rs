@@ -250,7 +250,9 @@ impl SchurComplement {
         })
     }
 
-    /// The reduced camera system of the last factorisation (tests, diagnostics).
+    /// The reduced camera system of the last factorisation (tests, diagnostics). Like H, only
+    /// the upper triangle of its diagonal blocks is meaningful (the factorisations read only
+    /// that).
     pub fn reduced_system(&self) -> &BlockSparseMatrix {
         &self.s
     }
