@@ -87,6 +87,8 @@ pub struct SchurComplement {
     f_values: Vec<f64>,
     /// `C_p⁻¹` of every eliminated block.
     c_inverse: Vec<Matrix3<f64>>,
+    /// The common size of all reduced blocks, if they share one (selects fixed-size code).
+    uniform_camera_size: Option<usize>,
     s: BlockSparseMatrix,
     reduced_rhs: Vec<f64>,
     reduced_solution: Vec<f64>,
@@ -230,6 +232,10 @@ impl SchurComplement {
             SchurFactorization::Sparse => Box::new(SparseCholesky::new(&s_structure)?),
         };
         let reduced_dimension = s_structure.dimension();
+        let uniform_camera_size = match reduced_sizes.first() {
+            Some(&first) if reduced_sizes.iter().all(|&n| n == first) => Some(first),
+            _ => None,
+        };
         let n_eliminated = eliminated.len();
         Ok(Self {
             kind,
@@ -242,6 +248,7 @@ impl SchurComplement {
             e_values: vec![0.0; f_len],
             f_values: vec![0.0; f_len],
             c_inverse: vec![Matrix3::zeros(); n_eliminated],
+            uniform_camera_size,
             s: BlockSparseMatrix::zeros(s_structure),
             reduced_rhs: vec![0.0; reduced_dimension],
             reduced_solution: vec![0.0; reduced_dimension],
@@ -286,33 +293,56 @@ fn symmetric_positive_definite_inverse(c: &Matrix3<f64>) -> Option<Matrix3<f64>>
     Some(Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, minor2) * inv_det)
 }
 
-/// `out −= F_a E_bᵀ` for fixed block sizes (`F_a`: NA×3, `E_b`: NB×3, row-major); `out` is
-/// the S block `(a, b)` (NA×NB row-major) or, when `transposed`, the block `(b, a)`.
+/// `E` of a coupling (camera rows × 3, row-major): in place in H, or from the E buffer when H
+/// stores the block point-first.
 #[inline]
-fn subtract_fixed<const NA: usize, const NB: usize>(
-    f: &[f64],
-    e: &[f64],
-    out: &mut [f64],
-    transposed: bool,
-) {
-    let fa = SMatrix::<f64, NA, POINT_DOF>::from_row_slice(f);
-    let eb = SMatrix::<f64, NB, POINT_DOF>::from_row_slice(e);
-    if transposed {
-        // out is NB×NA row-major = NA×NB column-major
-        let m = fa * eb.transpose();
-        for (o, v) in out.iter_mut().zip(m.as_slice()) {
-            *o -= v;
-        }
+fn coupling_e<'a>(c: &Coupling, n: usize, e_values: &'a [f64], hv: &'a [f64]) -> &'a [f64] {
+    if c.transposed {
+        &e_values[c.f_offset..c.f_offset + n * POINT_DOF]
     } else {
-        // out is NA×NB row-major = NB×NA column-major
-        let m = eb * fa.transpose();
-        for (o, v) in out.iter_mut().zip(m.as_slice()) {
-            *o -= v;
+        &hv[c.h_offset..c.h_offset + n * POINT_DOF]
+    }
+}
+
+/// `S_ab −= F_a E_bᵀ` over all camera pairs of one point when every camera block has size
+/// `N` (fixed-size products; `F_a` loaded once per camera). The S block `(a, b)` is N×N
+/// row-major, or the block `(b, a)` when the pair's target is marked transposed.
+#[inline]
+fn subtract_point_fixed<const N: usize>(
+    couplings: &[Coupling],
+    pairs: &[(usize, bool)],
+    f_values: &[f64],
+    e_values: &[f64],
+    hv: &[f64],
+    sv: &mut [f64],
+) {
+    let mut pair = 0;
+    for (a, ca) in couplings.iter().enumerate() {
+        let fa = SMatrix::<f64, N, POINT_DOF>::from_row_slice(
+            &f_values[ca.f_offset..ca.f_offset + N * POINT_DOF],
+        );
+        let fa_t = fa.transpose();
+        for cb in &couplings[a..] {
+            let eb = SMatrix::<f64, N, POINT_DOF>::from_row_slice(coupling_e(cb, N, e_values, hv));
+            let (target, transposed) = pairs[pair];
+            pair += 1;
+            let out = &mut sv[target..target + N * N];
+            // row-major out (a, b) is column-major (E_b F_aᵀ); row-major (b, a) is column-major
+            // (F_a E_bᵀ)
+            let m = if transposed {
+                fa * eb.transpose()
+            } else {
+                eb * fa_t
+            };
+            for (o, v) in out.iter_mut().zip(m.as_slice()) {
+                *o -= v;
+            }
         }
     }
 }
 
-/// [`subtract_fixed`] for any block sizes.
+/// `out −= F_a E_bᵀ` for any block sizes (`F_a`: na×3, `E_b`: nb×3, row-major); `out` is the
+/// S block `(a, b)` (na×nb row-major) or, when `transposed`, the block `(b, a)`.
 fn subtract_dynamic(f: &[f64], e: &[f64], na: usize, nb: usize, out: &mut [f64], transposed: bool) {
     for (i, fr) in f.chunks_exact(POINT_DOF).enumerate() {
         for (j, er) in e.chunks_exact(POINT_DOF).enumerate() {
@@ -387,24 +417,37 @@ impl LinearSolver for SchurComplement {
                 }
             }
             // S_ab −= F_a E_bᵀ
-            let mut pair = block.pairs_start;
-            for (a, ca) in couplings.iter().enumerate() {
-                let na = sizes[ca.camera];
-                let f = &self.f_values[ca.f_offset..ca.f_offset + na * POINT_DOF];
-                for cb in &couplings[a..] {
-                    let nb = sizes[cb.camera];
-                    let e = if cb.transposed {
-                        &self.e_values[cb.f_offset..cb.f_offset + nb * POINT_DOF]
-                    } else {
-                        &hv[cb.h_offset..cb.h_offset + nb * POINT_DOF]
-                    };
-                    let (target, transposed) = self.pair_targets[pair];
-                    pair += 1;
-                    let out = &mut sv[target..target + na * nb];
-                    match (na, nb) {
-                        (9, 9) => subtract_fixed::<9, 9>(f, e, out, transposed),
-                        (6, 6) => subtract_fixed::<6, 6>(f, e, out, transposed),
-                        _ => subtract_dynamic(f, e, na, nb, out, transposed),
+            let pairs = &self.pair_targets[block.pairs_start..];
+            match self.uniform_camera_size {
+                Some(9) => subtract_point_fixed::<9>(
+                    couplings,
+                    pairs,
+                    &self.f_values,
+                    &self.e_values,
+                    hv,
+                    sv,
+                ),
+                Some(6) => subtract_point_fixed::<6>(
+                    couplings,
+                    pairs,
+                    &self.f_values,
+                    &self.e_values,
+                    hv,
+                    sv,
+                ),
+                _ => {
+                    let mut pair = 0;
+                    for (a, ca) in couplings.iter().enumerate() {
+                        let na = sizes[ca.camera];
+                        let f = &self.f_values[ca.f_offset..ca.f_offset + na * POINT_DOF];
+                        for cb in &couplings[a..] {
+                            let nb = sizes[cb.camera];
+                            let e = coupling_e(cb, nb, &self.e_values, hv);
+                            let (target, transposed) = pairs[pair];
+                            pair += 1;
+                            let out = &mut sv[target..target + na * nb];
+                            subtract_dynamic(f, e, na, nb, out, transposed);
+                        }
                     }
                 }
             }
