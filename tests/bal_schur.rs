@@ -1,7 +1,8 @@
 //! The Schur complement solvers (dense-schur, sparse-schur) give the same damped step as plain
 //! sparse and dense Cholesky of the full system on small synthetic bundle adjustments: with the
 //! point blocks after the cameras (the `BalProblem::to_problem` layout), with the points first
-//! (the couplings stored transposed) and with a fixed camera.
+//! (the couplings stored transposed), with a fixed camera, and with mixed reduced block sizes
+//! (the generic elimination path).
 
 use std::sync::Arc;
 
@@ -209,4 +210,67 @@ fn schur_needs_marginalizable_blocks() {
     let err = SchurComplement::new(lin.structure(), SchurFactorization::Sparse)
         .expect_err("nothing to eliminate");
     assert!(err.to_string().contains("sparse-schur"), "{err}");
+}
+
+/// A linear residual `e = x_a + M·p − c` tying a 2-D block to a point (so that the reduced
+/// blocks have mixed sizes and the generic elimination path is used).
+#[derive(Debug)]
+struct TieToPoint {
+    target: [f64; 2],
+}
+
+impl slamopt::solver::ResidualFunction for TieToPoint {
+    fn residual_size(&self) -> usize {
+        2
+    }
+
+    fn evaluate(
+        &self,
+        params: &[&[f64]],
+        residual: &mut [f64],
+        jacobians: Option<slamopt::solver::JacobianSlots<'_, '_>>,
+    ) -> bool {
+        let (a, p) = (params[0], params[1]);
+        residual[0] = a[0] + 0.5 * p[0] - 0.25 * p[2] - self.target[0];
+        residual[1] = a[1] + 0.75 * p[1] + 0.1 * p[2] - self.target[1];
+        if let Some(slots) = jacobians {
+            if let Some(Some(j)) = slots.get_mut(0) {
+                j.copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+            }
+            if let Some(Some(j)) = slots.get_mut(1) {
+                j.copy_from_slice(&[0.5, 0.0, -0.25, 0.0, 0.75, 0.1]);
+            }
+        }
+        true
+    }
+}
+
+#[test]
+fn schur_and_cholesky_give_the_same_step_with_mixed_block_sizes() {
+    let bal = synthetic_ba(4, 20, 31);
+    let mut built = bal.to_problem().expect("builds");
+    for (k, point) in built
+        .point_blocks
+        .clone()
+        .into_iter()
+        .enumerate()
+        .step_by(3)
+    {
+        let extra = built
+            .problem
+            .add_parameter_block(&[0.1 * k as f64, -0.2], Arc::new(Euclidean(2)))
+            .expect("2-D block");
+        built
+            .problem
+            .add_residual_block(
+                Box::new(TieToPoint {
+                    target: [1.0, -1.0],
+                }),
+                Information::Identity,
+                RobustKernel::None,
+                &[extra, point],
+            )
+            .expect("tie residual");
+    }
+    assert_same_steps(&built.problem);
 }
