@@ -3,6 +3,7 @@
 //!
 //! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
 
+mod dataset;
 mod eval;
 mod solve;
 
@@ -25,6 +26,9 @@ enum Command {
     /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
     #[command(subcommand)]
     Solve(solve::SolveCommand),
+    /// Dataset tools: describe a TUM / EuRoC / KITTI folder.
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -37,6 +41,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(cmd) => eval::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
+        Command::Dataset(cmd) => dataset::run(cmd),
     }
 }
 
@@ -50,6 +55,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
                 .is_some_and(slamopt::problems::posegraph::PoseGraphError::is_bad_input)
     });
     let bad_input = bad_input || eval::is_bad_input(err);
+    let bad_input = bad_input || dataset::is_bad_input(err);
     if bad_input {
         2
     } else {

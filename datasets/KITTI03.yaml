@@ -1,0 +1,27 @@
+%YAML:1.0
+# slamopt preset KITTI03: the values of ORB-SLAM2's Examples/Stereo/KITTI03.yaml
+# (raulmur/ORB_SLAM2). Embedded in the slamopt binary; used when a dataset folder has no
+# settings.yaml and no --settings FILE is given.
+
+Camera.fx: 721.5377
+Camera.fy: 721.5377
+Camera.cx: 609.5593
+Camera.cy: 172.854
+
+Camera.k1: 0.0
+Camera.k2: 0.0
+Camera.p1: 0.0
+Camera.p2: 0.0
+
+Camera.width: 1241
+Camera.height: 376
+Camera.fps: 10.0
+Camera.bf: 387.5744
+Camera.RGB: 1
+ThDepth: 40.0
+
+ORBextractor.nFeatures: 2000
+ORBextractor.scaleFactor: 1.2
+ORBextractor.nLevels: 8
+ORBextractor.iniThFAST: 20
+ORBextractor.minThFAST: 7

@@ -1,0 +1,165 @@
+//! `slamopt dataset info`: describes a dataset folder (kind, frames, rate, resolution,
+//! sensors, calibration and its source, ground-truth coverage); `--check` also decodes every
+//! frame through the background frame reader. With `--json`, exactly one JSON object on stdout.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::{Args, Subcommand};
+use slamopt::dataset::{self, FrameOptions, FrameReader, Sensor, SequenceSummary};
+
+/// Dataset subcommands.
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Describe a TUM RGB-D, EuRoC or KITTI folder.
+    Info(InfoArgs),
+}
+
+/// Arguments of `dataset info`.
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// The dataset folder.
+    pub dir: PathBuf,
+    /// ORB-SLAM2 settings YAML overriding the dataset's own calibration.
+    #[arg(long)]
+    pub settings: Option<PathBuf>,
+    /// Decode every frame (default sensor) to check that all images are readable.
+    #[arg(long)]
+    pub check: bool,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Result of `--check`.
+#[derive(Debug, serde::Serialize)]
+struct CheckReport {
+    sensor: Sensor,
+    frames_decoded: usize,
+    seconds: f64,
+}
+
+/// Runs a dataset subcommand.
+pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
+    match cmd {
+        DatasetCommand::Info(args) => info(args),
+    }
+}
+
+fn info(args: InfoArgs) -> anyhow::Result<()> {
+    let sequence = dataset::open_sequence(&args.dir, args.settings.as_deref())?;
+    let summary = dataset::summarize(&sequence)?;
+    let check = if args.check {
+        let sensor = sequence.default_sensor();
+        let options = FrameOptions {
+            rgb: sensor == Sensor::RgbD,
+            right: sensor == Sensor::Stereo,
+            depth: sensor == Sensor::RgbD,
+            depth_factor: sequence.depth_factor(),
+            prefetch: 4,
+        };
+        let start = Instant::now();
+        let mut frames_decoded = 0;
+        for frame in FrameReader::new(sequence.frames_for(sensor), options) {
+            frame?;
+            frames_decoded += 1;
+        }
+        Some(CheckReport {
+            sensor,
+            frames_decoded,
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    } else {
+        None
+    };
+    if args.json {
+        let mut value = serde_json::to_value(&summary)?;
+        if let (Some(check), Some(object)) = (&check, value.as_object_mut()) {
+            object.insert("check".to_string(), serde_json::to_value(check)?);
+        }
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        print_table(&summary);
+        if let Some(check) = check {
+            println!(
+                "check        {} frames decoded ({}) in {:.2} s",
+                check.frames_decoded, check.sensor, check.seconds
+            );
+        }
+    }
+    Ok(())
+}
+
+fn print_table(s: &SequenceSummary) {
+    println!("dataset      {}", s.path);
+    println!("kind         {}", kind_name(s.kind));
+    let mut frames = format!("{}", s.frames);
+    if let Some(pairs) = s.depth_pairs {
+        frames.push_str(&format!(" (with depth: {pairs})"));
+    }
+    if let Some(pairs) = s.stereo_pairs {
+        frames.push_str(&format!(" (stereo pairs: {pairs})"));
+    }
+    println!("frames       {frames}");
+    println!("stamps       {:.6} .. {:.6} s", s.first_stamp, s.last_stamp);
+    println!(
+        "rate         {:.3} Hz (median dt {:.6} s)",
+        s.rate_hz, s.median_dt
+    );
+    println!("resolution   {}x{}", s.resolution[0], s.resolution[1]);
+    let sensors: Vec<String> = s.sensors.iter().map(ToString::to_string).collect();
+    println!(
+        "sensors      {} (default {})",
+        sensors.join(", "),
+        sensors.first().map_or("-", String::as_str)
+    );
+    let c = &s.calibration;
+    println!("calibration  {}", c.source);
+    println!(
+        "  fx fy cx cy       {} {} {} {}",
+        c.intrinsics[0], c.intrinsics[1], c.intrinsics[2], c.intrinsics[3]
+    );
+    println!(
+        "  k1 k2 p1 p2 k3    {} {} {} {} {}",
+        c.distortion[0], c.distortion[1], c.distortion[2], c.distortion[3], c.distortion[4]
+    );
+    if let Some(bf) = c.bf {
+        println!("  bf                {bf}");
+    }
+    if let Some(factor) = c.depth_map_factor {
+        println!("  depth factor      {factor}");
+    }
+    println!("  ORB features      {}", c.orb_features);
+    match &s.ground_truth {
+        None => println!("ground truth none"),
+        Some(gt) => {
+            println!(
+                "ground truth {} ({}, {:?}): {} poses, {:.6} .. {:.6} s",
+                gt.path, gt.format, gt.frame, gt.poses, gt.first_stamp, gt.last_stamp
+            );
+            println!(
+                "  coverage          {} of {} frames ({:.1} %) within {} s",
+                gt.frames_covered,
+                s.frames,
+                100.0 * gt.fraction_covered,
+                dataset::info::COVERAGE_MAX_DIFFERENCE
+            );
+        }
+    }
+    for note in &s.notes {
+        println!("note         {note}");
+    }
+}
+
+fn kind_name(kind: dataset::DatasetKind) -> String {
+    kind.to_string()
+}
+
+/// True when an error chain holds a dataset error caused by bad input.
+pub fn is_bad_input(err: &anyhow::Error) -> bool {
+    err.chain().any(|cause| {
+        cause
+            .downcast_ref::<dataset::DatasetError>()
+            .is_some_and(dataset::DatasetError::is_bad_input)
+    })
+}

@@ -1,0 +1,339 @@
+//! The frame iterator: decodes the images of a sequence with the `image` crate on a
+//! background thread, a bounded number of frames ahead of the consumer, and yields
+//! `Result<Frame, DatasetError>` (an error names the file; iteration stops after it).
+//!
+//! Grey conversion of colour images uses OpenCV's `cvtColor` 8-bit fixed-point weights
+//! (Y = (4899 R + 9617 G + 1868 B + 8192) >> 14, i.e. 0.299 / 0.587 / 0.114), applied to the
+//! true channel order of the PNG. (ORB-SLAM2 reads TUM images as BGR with `cv::imread` and,
+//! because `Camera.RGB: 1`, converts them with RGB2GRAY, i.e. with the red and blue weights
+//! swapped; slamopt does not reproduce that quirk.) 16-bit depth becomes metres by dividing
+//! by the depth factor; 0 (no measurement) stays 0.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::thread::JoinHandle;
+
+use super::error::DatasetError;
+use super::sequence::FrameEntry;
+
+/// An 8-bit grey image, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GreyImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height` intensities.
+    pub pixels: Vec<u8>,
+}
+
+/// An 8-bit RGB image, row-major, interleaved `r g b`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `3 * width * height` bytes.
+    pub pixels: Vec<u8>,
+}
+
+/// A depth map in metres (0 = no measurement), row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height` depths in metres.
+    pub metres: Vec<f32>,
+}
+
+/// What to decode for each frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameOptions {
+    /// Decode the colour image as RGB (TUM); grey images are expanded.
+    pub rgb: bool,
+    /// Decode the right image of stereo pairs (grey).
+    pub right: bool,
+    /// Decode the associated depth image.
+    pub depth: bool,
+    /// Raw depth units per metre (5000 for TUM).
+    pub depth_factor: f64,
+    /// Frames decoded ahead of the consumer (channel bound, at least 1).
+    pub prefetch: usize,
+}
+
+impl Default for FrameOptions {
+    fn default() -> Self {
+        FrameOptions {
+            rgb: false,
+            right: false,
+            depth: false,
+            depth_factor: 5000.0,
+            prefetch: 4,
+        }
+    }
+}
+
+/// One decoded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// The frame's index in the sequence.
+    pub index: usize,
+    /// Stamp in seconds.
+    pub stamp: f64,
+    /// The (left) image in 8-bit grey.
+    pub grey: GreyImage,
+    /// The colour image, when requested.
+    pub rgb: Option<RgbImage>,
+    /// The right grey image, when requested and the frame has one.
+    pub right: Option<GreyImage>,
+    /// The depth map, when requested and the frame has one.
+    pub depth: Option<DepthImage>,
+}
+
+/// Converts one RGB pixel to grey exactly as OpenCV's 8-bit `cvtColor` does.
+pub fn grey_from_rgb(r: u8, g: u8, b: u8) -> u8 {
+    const SHIFT: u32 = 14;
+    let y = 4899 * u32::from(r) + 9617 * u32::from(g) + 1868 * u32::from(b) + (1 << (SHIFT - 1));
+    // At most (4899 + 9617 + 1868) * 255 + 8192 < 2^22, so y >> 14 <= 255.
+    (y >> SHIFT) as u8
+}
+
+fn decode_error(path: &Path, message: impl Into<String>) -> DatasetError {
+    DatasetError::Decode {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+fn open_image(path: &Path) -> Result<image::DynamicImage, DatasetError> {
+    let reader = image::ImageReader::open(path).map_err(|source| DatasetError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = reader
+        .with_guessed_format()
+        .map_err(|source| DatasetError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    reader
+        .decode()
+        .map_err(|err| decode_error(path, err.to_string()))
+}
+
+/// Decodes an image file to 8-bit grey (colour converted with OpenCV's weights).
+pub fn decode_grey(path: &Path) -> Result<GreyImage, DatasetError> {
+    grey_of(path, &open_image(path)?)
+}
+
+fn grey_of(path: &Path, image: &image::DynamicImage) -> Result<GreyImage, DatasetError> {
+    use image::DynamicImage;
+    let (width, height) = (image.width(), image.height());
+    let pixels = match image {
+        DynamicImage::ImageLuma8(grey) => grey.as_raw().clone(),
+        DynamicImage::ImageRgb8(rgb) => rgb
+            .as_raw()
+            .chunks_exact(3)
+            .map(|p| grey_from_rgb(p[0], p[1], p[2]))
+            .collect(),
+        DynamicImage::ImageRgba8(rgba) => rgba
+            .as_raw()
+            .chunks_exact(4)
+            .map(|p| grey_from_rgb(p[0], p[1], p[2]))
+            .collect(),
+        DynamicImage::ImageLumaA8(grey) => grey.as_raw().chunks_exact(2).map(|p| p[0]).collect(),
+        other => {
+            return Err(decode_error(
+                path,
+                format!(
+                    "expected an 8-bit grey or colour image, found {:?}",
+                    other.color()
+                ),
+            ))
+        }
+    };
+    Ok(GreyImage {
+        width,
+        height,
+        pixels,
+    })
+}
+
+/// Decodes an image file to 8-bit RGB (grey is expanded).
+pub fn decode_rgb(path: &Path) -> Result<RgbImage, DatasetError> {
+    rgb_of(path, &open_image(path)?)
+}
+
+fn rgb_of(path: &Path, image: &image::DynamicImage) -> Result<RgbImage, DatasetError> {
+    use image::DynamicImage;
+    match image {
+        DynamicImage::ImageLuma8(_)
+        | DynamicImage::ImageLumaA8(_)
+        | DynamicImage::ImageRgb8(_)
+        | DynamicImage::ImageRgba8(_) => {
+            let rgb = image.to_rgb8();
+            Ok(RgbImage {
+                width: rgb.width(),
+                height: rgb.height(),
+                pixels: rgb.into_raw(),
+            })
+        }
+        other => Err(decode_error(
+            path,
+            format!(
+                "expected an 8-bit grey or colour image, found {:?}",
+                other.color()
+            ),
+        )),
+    }
+}
+
+/// Decodes a 16-bit depth PNG to metres (`raw / depth_factor`, 0 stays 0).
+pub fn decode_depth(path: &Path, depth_factor: f64) -> Result<DepthImage, DatasetError> {
+    let image = open_image(path)?;
+    let image::DynamicImage::ImageLuma16(depth) = image else {
+        return Err(decode_error(
+            path,
+            format!(
+                "expected a 16-bit grey depth image, found {:?}",
+                image.color()
+            ),
+        ));
+    };
+    let scale = 1.0 / depth_factor;
+    Ok(DepthImage {
+        width: depth.width(),
+        height: depth.height(),
+        metres: depth
+            .as_raw()
+            .iter()
+            .map(|&raw| (f64::from(raw) * scale) as f32)
+            .collect(),
+    })
+}
+
+/// Decodes one frame according to `options`.
+pub fn decode_frame(entry: &FrameEntry, options: &FrameOptions) -> Result<Frame, DatasetError> {
+    let image = open_image(&entry.image)?;
+    let grey = grey_of(&entry.image, &image)?;
+    let rgb = if options.rgb {
+        Some(rgb_of(&entry.image, &image)?)
+    } else {
+        None
+    };
+    let right = match (&entry.right, options.right) {
+        (Some(path), true) => Some(decode_grey(path)?),
+        _ => None,
+    };
+    let depth = match (&entry.depth, options.depth) {
+        (Some(path), true) => Some(decode_depth(path, options.depth_factor)?),
+        _ => None,
+    };
+    Ok(Frame {
+        index: entry.index,
+        stamp: entry.stamp,
+        grey,
+        rgb,
+        right,
+        depth,
+    })
+}
+
+/// Iterator over decoded frames; a background thread decodes up to `prefetch` frames ahead.
+/// Dropping the reader stops the thread after its current frame.
+#[derive(Debug)]
+pub struct FrameReader {
+    receiver: Option<Receiver<Result<Frame, DatasetError>>>,
+    worker: Option<JoinHandle<()>>,
+    remaining: usize,
+    first_image: Option<PathBuf>,
+}
+
+impl FrameReader {
+    /// Starts decoding `frames` (e.g. [`super::Sequence::frames_for`]) in order.
+    pub fn new(frames: Vec<FrameEntry>, options: FrameOptions) -> FrameReader {
+        let remaining = frames.len();
+        let first_image = frames.first().map(|frame| frame.image.clone());
+        let (sender, receiver) = sync_channel(options.prefetch.max(1));
+        let worker = std::thread::spawn(move || {
+            for entry in &frames {
+                let result = decode_frame(entry, &options);
+                let failed = result.is_err();
+                if sender.send(result).is_err() || failed {
+                    return;
+                }
+            }
+        });
+        FrameReader {
+            receiver: Some(receiver),
+            worker: Some(worker),
+            remaining,
+            first_image,
+        }
+    }
+
+    /// The first image of the list (for messages), if any.
+    pub fn first_image(&self) -> Option<&Path> {
+        self.first_image.as_deref()
+    }
+
+    fn finish(&mut self) {
+        self.receiver = None;
+        if let Some(worker) = self.worker.take() {
+            // A panic in the worker surfaces as DecoderStopped below; nothing else to do.
+            let _ = worker.join();
+        }
+    }
+}
+
+impl Iterator for FrameReader {
+    type Item = Result<Frame, DatasetError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.remaining == 0 {
+            self.finish();
+            return None;
+        }
+        let received = self.receiver.as_ref()?.recv();
+        match received {
+            Ok(Ok(frame)) => {
+                self.remaining -= 1;
+                Some(Ok(frame))
+            }
+            Ok(Err(err)) => {
+                self.remaining = 0;
+                self.finish();
+                Some(Err(err))
+            }
+            Err(_) => {
+                self.remaining = 0;
+                self.finish();
+                Some(Err(DatasetError::DecoderStopped))
+            }
+        }
+    }
+}
+
+impl Drop for FrameReader {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grey_weights_match_opencv_fixed_point() {
+        assert_eq!(grey_from_rgb(255, 255, 255), 255);
+        assert_eq!(grey_from_rgb(0, 0, 0), 0);
+        // OpenCV: cvtColor of pure red / green / blue (RGB2GRAY) gives 76 / 150 / 29.
+        assert_eq!(grey_from_rgb(255, 0, 0), 76);
+        assert_eq!(grey_from_rgb(0, 255, 0), 150);
+        assert_eq!(grey_from_rgb(0, 0, 255), 29);
+    }
+}

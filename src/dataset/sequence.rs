@@ -1,0 +1,309 @@
+//! The common description of a dataset sequence (kind, frames with stamps and image paths,
+//! sensors, calibration and where it came from, ground truth), and [`open_sequence`], which
+//! recognises the layout and applies the calibration precedence of design.md §4:
+//! `--settings FILE`, then `settings.yaml` in the folder, then what the dataset implies
+//! (TUM: `freiburg1|2|3` in the folder name selects the TUM1/2/3 preset; EuRoC:
+//! `mav0/cam*/sensor.yaml`; KITTI: `calib.txt`).
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Matrix4;
+
+use crate::eval::TrajectoryFormat;
+
+use super::error::DatasetError;
+use super::settings::Settings;
+use super::{euroc, kitti, tum};
+
+/// The dataset layouts slamopt reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum DatasetKind {
+    /// TUM RGB-D (`rgb.txt`, `depth.txt`, `groundtruth.txt`).
+    #[serde(rename = "tum")]
+    TumRgbd,
+    /// EuRoC MAV, ASL layout (`mav0/cam0`, `mav0/cam1`).
+    #[serde(rename = "euroc")]
+    Euroc,
+    /// KITTI odometry (`image_0`, `image_1`, `times.txt`, `calib.txt`).
+    #[serde(rename = "kitti")]
+    Kitti,
+}
+
+impl fmt::Display for DatasetKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            DatasetKind::TumRgbd => "TUM RGB-D",
+            DatasetKind::Euroc => "EuRoC MAV (ASL)",
+            DatasetKind::Kitti => "KITTI odometry",
+        })
+    }
+}
+
+/// Sensor configurations a sequence can be run with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Sensor {
+    /// One camera.
+    Monocular,
+    /// Two cameras (left/right pairs).
+    Stereo,
+    /// Colour plus registered depth.
+    #[serde(rename = "rgbd")]
+    RgbD,
+}
+
+impl fmt::Display for Sensor {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Sensor::Monocular => "monocular",
+            Sensor::Stereo => "stereo",
+            Sensor::RgbD => "rgbd",
+        })
+    }
+}
+
+/// One frame of a sequence: its stamp and image files (all paths absolute or relative to the
+/// current directory, i.e. already joined with the dataset folder).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameEntry {
+    /// 0-based index in the sequence.
+    pub index: usize,
+    /// Stamp in seconds (EuRoC: nanoseconds / 1e9).
+    pub stamp: f64,
+    /// Colour (TUM) or left grey image.
+    pub image: PathBuf,
+    /// Right image of a stereo pair, when paired.
+    pub right: Option<PathBuf>,
+    /// Associated depth image (TUM), when associated.
+    pub depth: Option<PathBuf>,
+    /// Stamp of the associated depth image.
+    pub depth_stamp: Option<f64>,
+}
+
+/// Where the calibration of a sequence came from (first match of the precedence wins).
+#[derive(Debug, Clone, PartialEq)]
+pub enum CalibrationSource {
+    /// `--settings FILE`.
+    SettingsOption(PathBuf),
+    /// `settings.yaml` in the dataset folder.
+    DatasetSettings(PathBuf),
+    /// An embedded preset implied by the folder name.
+    Preset {
+        /// The preset name (e.g. `TUM1`).
+        name: String,
+        /// Why it was chosen.
+        reason: String,
+    },
+    /// EuRoC `mav0/cam0/sensor.yaml` (ORB parameters: ORB-SLAM2's EuRoC defaults).
+    EurocSensorYaml(PathBuf),
+    /// KITTI `calib.txt` (intrinsics, bf) with the ORB parameters of a preset.
+    KittiCalib {
+        /// The `calib.txt` file.
+        path: PathBuf,
+        /// The preset supplying ORB parameters and ThDepth.
+        preset: String,
+    },
+}
+
+impl fmt::Display for CalibrationSource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CalibrationSource::SettingsOption(path) => {
+                write!(f, "--settings {}", path.display())
+            }
+            CalibrationSource::DatasetSettings(path) => write!(f, "{}", path.display()),
+            CalibrationSource::Preset { name, reason } => {
+                write!(f, "preset {name} ({reason})")
+            }
+            CalibrationSource::EurocSensorYaml(path) => write!(f, "{}", path.display()),
+            CalibrationSource::KittiCalib { path, preset } => {
+                write!(
+                    f,
+                    "{} (ORB parameters from preset {preset})",
+                    path.display()
+                )
+            }
+        }
+    }
+}
+
+/// Which body a ground-truth trajectory describes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GroundTruthFrame {
+    /// The (left) camera.
+    Camera,
+    /// The IMU body (EuRoC `state_groundtruth_estimate0`): apply `T_BS` to compare with a camera.
+    Body,
+}
+
+/// A ground-truth trajectory file of a sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundTruth {
+    /// The file.
+    pub path: PathBuf,
+    /// Its format (for [`crate::eval::read_trajectory`]).
+    pub format: TrajectoryFormat,
+    /// What it describes.
+    pub frame: GroundTruthFrame,
+    /// KITTI: the times file giving one stamp per pose line.
+    pub times: Option<PathBuf>,
+}
+
+/// What a layout reader found, before the calibration precedence is applied.
+#[derive(Debug)]
+pub(crate) struct LayoutScan {
+    pub(crate) frames: Vec<FrameEntry>,
+    pub(crate) sensors: Vec<Sensor>,
+    pub(crate) ground_truth: Option<GroundTruth>,
+    pub(crate) notes: Vec<String>,
+}
+
+/// A dataset sequence ready to be iterated.
+#[derive(Debug, Clone)]
+pub struct Sequence {
+    /// The layout.
+    pub kind: DatasetKind,
+    /// The dataset folder.
+    pub root: PathBuf,
+    /// All frames, in stamp order.
+    pub frames: Vec<FrameEntry>,
+    /// Sensor configurations available (RGB-D when TUM has depth, stereo with two cameras,
+    /// monocular always), the default first.
+    pub sensors: Vec<Sensor>,
+    /// Calibration and ORB parameters.
+    pub settings: Settings,
+    /// Where [`Sequence::settings`] came from.
+    pub calibration_source: CalibrationSource,
+    /// EuRoC: `T_BS` of cam0 (camera to body), row-major 4×4.
+    pub body_from_camera: Option<Matrix4<f64>>,
+    /// Ground truth, when the folder has one.
+    pub ground_truth: Option<GroundTruth>,
+    /// Remarks found while reading (ignored rows, skipped settings blocks...).
+    pub notes: Vec<String>,
+}
+
+impl Sequence {
+    /// The default sensor configuration (design.md §4).
+    pub fn default_sensor(&self) -> Sensor {
+        self.sensors.first().copied().unwrap_or(Sensor::Monocular)
+    }
+
+    /// The frames usable with `sensor`: RGB-D needs an associated depth image, stereo a right image.
+    pub fn frames_for(&self, sensor: Sensor) -> Vec<FrameEntry> {
+        self.frames
+            .iter()
+            .filter(|frame| match sensor {
+                Sensor::Monocular => true,
+                Sensor::Stereo => frame.right.is_some(),
+                Sensor::RgbD => frame.depth.is_some(),
+            })
+            .cloned()
+            .collect()
+    }
+
+    /// Raw depth units per metre: `DepthMapFactor` of the settings, else TUM's 5000.
+    pub fn depth_factor(&self) -> f64 {
+        self.settings.depth_map_factor.unwrap_or(5000.0)
+    }
+
+    /// The frame stamps in seconds.
+    pub fn stamps(&self) -> Vec<f64> {
+        self.frames.iter().map(|frame| frame.stamp).collect()
+    }
+}
+
+/// Recognises the layout of `dir`, reads its frame lists and ground-truth location, and its
+/// calibration by the precedence of design.md §4 (`settings_option` is `--settings FILE`).
+pub fn open_sequence(dir: &Path, settings_option: Option<&Path>) -> Result<Sequence, DatasetError> {
+    if !dir.is_dir() {
+        return Err(DatasetError::Read {
+            path: dir.to_path_buf(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "not a folder"),
+        });
+    }
+    let kind = detect_kind(dir)?;
+    let scan = match kind {
+        DatasetKind::TumRgbd => tum::scan(dir)?,
+        DatasetKind::Euroc => euroc::scan(dir)?,
+        DatasetKind::Kitti => kitti::scan(dir)?,
+    };
+    let body_from_camera = match kind {
+        DatasetKind::Euroc => euroc::body_from_camera(dir)?,
+        _ => None,
+    };
+    let dataset_settings = dir.join("settings.yaml");
+    let (settings, calibration_source) = if let Some(path) = settings_option {
+        (
+            Settings::read(path)?,
+            CalibrationSource::SettingsOption(path.to_path_buf()),
+        )
+    } else if dataset_settings.is_file() {
+        (
+            Settings::read(&dataset_settings)?,
+            CalibrationSource::DatasetSettings(dataset_settings),
+        )
+    } else {
+        match kind {
+            DatasetKind::TumRgbd => tum::implied_calibration(dir)?,
+            DatasetKind::Euroc => euroc::implied_calibration(dir)?,
+            DatasetKind::Kitti => kitti::implied_calibration(dir)?,
+        }
+    };
+    let mut notes = scan.notes;
+    for key in &settings.skipped {
+        notes.push(format!(
+            "settings: `{key}` (a nested block, e.g. !!opencv-matrix) is not used by slamopt"
+        ));
+    }
+    Ok(Sequence {
+        kind,
+        root: dir.to_path_buf(),
+        frames: scan.frames,
+        sensors: scan.sensors,
+        settings,
+        calibration_source,
+        body_from_camera,
+        ground_truth: scan.ground_truth,
+        notes,
+    })
+}
+
+fn detect_kind(dir: &Path) -> Result<DatasetKind, DatasetError> {
+    let exists = |name: &str| dir.join(name).exists();
+    if exists("mav0") {
+        Ok(DatasetKind::Euroc)
+    } else if exists("rgb.txt") || exists("depth.txt") || exists("groundtruth.txt") || exists("rgb")
+    {
+        Ok(DatasetKind::TumRgbd)
+    } else if exists("times.txt") || exists("image_0") || exists("calib.txt") {
+        Ok(DatasetKind::Kitti)
+    } else {
+        Err(DatasetError::UnknownLayout {
+            path: dir.to_path_buf(),
+            message: "looked for mav0/, rgb.txt or depth.txt, times.txt or image_0/".to_string(),
+        })
+    }
+}
+
+/// Reads a whole text file, naming it on failure.
+pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
+    std::fs::read_to_string(path).map_err(|source| DatasetError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Fails with [`DatasetError::MissingImage`] unless `image` is a file.
+pub(crate) fn require_image(image: &Path, list: &Path, line: usize) -> Result<(), DatasetError> {
+    if image.is_file() {
+        Ok(())
+    } else {
+        Err(DatasetError::MissingImage {
+            path: image.to_path_buf(),
+            list: list.to_path_buf(),
+            line,
+        })
+    }
+}
