@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Expected numbers for tests/dataset_real.rs: TUM associate.py's logic (greedy over all
 (rgb, depth) pairs with |dt| < 0.02 s sorted by |dt|, each stamp used once), re-implemented
-here in a few lines. Usage: python3 bench/tum_associate_reference.py DATA/tum/rgbd_dataset_freiburg1_rpy"""
+here in a few lines. Usage: python3 bench/tum_associate_reference.py DATA/tum/rgbd_dataset_freiburg1_rpy [OFFSET]
+(OFFSET is associate.py's --offset, added to the depth stamps; default 0). The checksum is
+sum(1000 * rank of the rgb stamp + rank of the depth stamp) over the matches, ranks in sorted order."""
 import sys
 
 
@@ -35,8 +37,12 @@ def associate(first, second, offset=0.0, max_difference=0.02):
 root = sys.argv[1]
 rgb = read_file_list(root + "/rgb.txt")
 depth = read_file_list(root + "/depth.txt")
-matches = associate(rgb, depth)
+offset = float(sys.argv[2]) if len(sys.argv) > 2 else 0.0
+matches = associate(rgb, depth, offset)
 print("rgb", len(rgb), "depth", len(depth), "pairs", len(matches))
 print("first pair %.6f %.6f" % matches[0], "last pair %.6f %.6f" % matches[-1])
 print("first rgb %.6f last rgb %.6f" % (min(rgb), max(rgb)))
-print("max |dt| %.6f" % max(abs(a - b) for a, b in matches))
+print("max |dt| %.6f" % max(abs(a - (b + offset)) for a, b in matches))
+rgb_rank = {t: i for i, t in enumerate(sorted(rgb))}
+depth_rank = {t: i for i, t in enumerate(sorted(depth))}
+print("checksum", sum(1000 * rgb_rank[a] + depth_rank[b] for a, b in matches))

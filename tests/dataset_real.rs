@@ -258,3 +258,36 @@ fn cli_info_json_on_both_datasets() {
         );
     }
 }
+
+/// associate.py with `--offset` on the real lists: offsets make neighbouring frames compete
+/// for the same depth image, so the greedy order matters. Expected (pairs, checksum) from
+/// `python3 bench/tum_associate_reference.py $SLAMOPT_DATA/tum/rgbd_dataset_freiburg1_rpy
+/// OFFSET`; checksum = Σ (1000 · rank of rgb stamp + rank of depth stamp) over the matches.
+#[test]
+fn tum_association_matches_associate_py_with_offsets() {
+    let Some(dir) = data_dir(TUM) else { return };
+    let sorted_stamps = |name: &str| {
+        let path = dir.join(name);
+        let text = std::fs::read_to_string(&path).expect("list");
+        let mut stamps: Vec<f64> = dataset::tum::parse_list(&path, &text)
+            .expect("parses")
+            .iter()
+            .map(|entry| entry.stamp)
+            .collect();
+        stamps.sort_by(f64::total_cmp);
+        stamps
+    };
+    let rgb = sorted_stamps("rgb.txt");
+    let depth = sorted_stamps("depth.txt");
+    assert_eq!((rgb.len(), depth.len()), (200, 201));
+    for (offset, pairs, checksum) in [
+        (0.0, 200, 19_919_900),
+        (0.016, 194, 19_815_616),
+        (-0.016, 193, 19_761_749),
+        (0.03, 199, 19_919_701),
+    ] {
+        let matches = dataset::associate_stamps(&rgb, &depth, offset, 0.02);
+        let sum: usize = matches.iter().map(|&(i, j)| 1000 * i + j).sum();
+        assert_eq!((matches.len(), sum), (pairs, checksum), "offset {offset}");
+    }
+}
