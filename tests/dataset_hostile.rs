@@ -320,3 +320,45 @@ fn kitti_hostile_inputs() {
         &["image_1/000002.png", "times.txt:3"],
     );
 }
+
+#[test]
+fn folder_with_tum_and_euroc_layouts_opens_as_tum_unless_forced() {
+    // `slamopt dataset synth` writes both layouts into one folder.
+    let dir = euroc_layout("both_layouts");
+    fs::create_dir_all(dir.join("rgb")).expect("rgb dir");
+    fs::copy(grey_png(), dir.join("rgb/1.000000.png")).expect("copy");
+    fs::write(dir.join("rgb.txt"), "1.000000 rgb/1.000000.png\n").expect("rgb.txt");
+    let tum = dataset::open_sequence(&dir, None).expect("tum");
+    assert_eq!(tum.kind, dataset::DatasetKind::TumRgbd);
+    assert!(
+        tum.notes.iter().any(|n| n.contains("mav0")),
+        "{:?}",
+        tum.notes
+    );
+    let euroc =
+        dataset::open_sequence_as(&dir, Some(dataset::DatasetKind::Euroc), None).expect("euroc");
+    assert_eq!(euroc.kind, dataset::DatasetKind::Euroc);
+    assert_eq!(euroc.frames[0].stamp, 100e-9);
+    let output = Command::new(env!("CARGO_BIN_EXE_slamopt"))
+        .args(["dataset", "info", "--layout", "euroc"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(String::from_utf8_lossy(&output.stdout).contains("EuRoC"));
+}
+
+#[test]
+fn missing_settings_option_file_is_named() {
+    let dir = tum_layout("missing_settings_option");
+    let output = Command::new(env!("CARGO_BIN_EXE_slamopt"))
+        .args(["dataset", "info", "--settings", "/nonexistent/ORB.yaml"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    assert_bad_input(&output, &["/nonexistent/ORB.yaml", "cannot read"]);
+}

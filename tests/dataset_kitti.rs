@@ -94,3 +94,25 @@ fn kitti_fixture_through_the_cli() {
     );
     assert!(text.contains("3 of 3 frames"), "{text}");
 }
+
+#[test]
+fn dropping_the_reader_early_stops_the_decoder() {
+    let sequence = dataset::open_sequence(&fixture(), None).expect("opens");
+    // A bound of 1 frame: the decoder blocks on the second frame until it is consumed or the
+    // reader is dropped; the drop must not hang.
+    let options = FrameOptions {
+        prefetch: 1,
+        ..FrameOptions::default()
+    };
+    let mut reader = FrameReader::new(sequence.frames_for(Sensor::Monocular), options);
+    let first = reader.next().expect("one frame").expect("decodes");
+    assert_eq!(first.index, 0);
+    drop(reader);
+    let all: Vec<_> = FrameReader::new(
+        sequence.frames_for(Sensor::Monocular),
+        FrameOptions::default(),
+    )
+    .map(|frame| frame.expect("decodes").index)
+    .collect();
+    assert_eq!(all, vec![0, 1, 2]);
+}

@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use clap::{Args, Subcommand};
-use slamopt::dataset::{self, FrameOptions, FrameReader, Sensor, SequenceSummary};
+use clap::{Args, Subcommand, ValueEnum};
+use slamopt::dataset::{self, DatasetKind, FrameOptions, FrameReader, Sensor, SequenceSummary};
 
 /// Dataset subcommands.
 #[derive(Debug, Subcommand)]
@@ -20,6 +20,10 @@ pub enum DatasetCommand {
 pub struct InfoArgs {
     /// The dataset folder.
     pub dir: PathBuf,
+    /// Force the layout instead of recognising it (a `dataset synth` folder holds both TUM
+    /// and EuRoC-like layouts and opens as TUM by default).
+    #[arg(long, value_enum)]
+    pub layout: Option<LayoutArg>,
     /// ORB-SLAM2 settings YAML overriding the dataset's own calibration.
     #[arg(long)]
     pub settings: Option<PathBuf>,
@@ -29,6 +33,27 @@ pub struct InfoArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Dataset layouts of `--layout`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum LayoutArg {
+    /// TUM RGB-D.
+    Tum,
+    /// EuRoC MAV (ASL `mav0/`).
+    Euroc,
+    /// KITTI odometry.
+    Kitti,
+}
+
+impl LayoutArg {
+    fn kind(self) -> DatasetKind {
+        match self {
+            LayoutArg::Tum => DatasetKind::TumRgbd,
+            LayoutArg::Euroc => DatasetKind::Euroc,
+            LayoutArg::Kitti => DatasetKind::Kitti,
+        }
+    }
 }
 
 /// Result of `--check`.
@@ -47,7 +72,11 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
 }
 
 fn info(args: InfoArgs) -> anyhow::Result<()> {
-    let sequence = dataset::open_sequence(&args.dir, args.settings.as_deref())?;
+    let sequence = dataset::open_sequence_as(
+        &args.dir,
+        args.layout.map(LayoutArg::kind),
+        args.settings.as_deref(),
+    )?;
     let summary = dataset::summarize(&sequence)?;
     let check = if args.check {
         let sensor = sequence.default_sensor();
@@ -92,7 +121,7 @@ fn info(args: InfoArgs) -> anyhow::Result<()> {
 
 fn print_table(s: &SequenceSummary) {
     println!("dataset      {}", s.path);
-    println!("kind         {}", kind_name(s.kind));
+    println!("kind         {}", s.kind);
     let mut frames = format!("{}", s.frames);
     if let Some(pairs) = s.depth_pairs {
         frames.push_str(&format!(" (with depth: {pairs})"));
@@ -134,8 +163,16 @@ fn print_table(s: &SequenceSummary) {
         None => println!("ground truth none"),
         Some(gt) => {
             println!(
-                "ground truth {} ({}, {:?}): {} poses, {:.6} .. {:.6} s",
-                gt.path, gt.format, gt.frame, gt.poses, gt.first_stamp, gt.last_stamp
+                "ground truth {} ({}, {}): {} poses, {:.6} .. {:.6} s",
+                gt.path,
+                gt.format,
+                match gt.frame {
+                    dataset::GroundTruthFrame::Camera => "camera",
+                    dataset::GroundTruthFrame::Body => "body",
+                },
+                gt.poses,
+                gt.first_stamp,
+                gt.last_stamp
             );
             println!(
                 "  coverage          {} of {} frames ({:.1} %) within {} s",
@@ -149,10 +186,6 @@ fn print_table(s: &SequenceSummary) {
     for note in &s.notes {
         println!("note         {note}");
     }
-}
-
-fn kind_name(kind: dataset::DatasetKind) -> String {
-    kind.to_string()
 }
 
 /// True when an error chain holds a dataset error caused by bad input.

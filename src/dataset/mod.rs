@@ -24,7 +24,7 @@ pub use error::DatasetError;
 pub use frames::{DepthImage, Frame, FrameOptions, FrameReader, GreyImage, RgbImage};
 pub use info::{summarize, GroundTruthCoverage, SequenceSummary};
 pub use sequence::{
-    open_sequence, CalibrationSource, DatasetKind, FrameEntry, GroundTruth, GroundTruthFrame,
-    Sensor, Sequence,
+    open_sequence, open_sequence_as, CalibrationSource, DatasetKind, FrameEntry, GroundTruth,
+    GroundTruthFrame, Sensor, Sequence,
 };
 pub use settings::{Calibration, OrbExtractorSettings, Settings, PRESET_NAMES};

@@ -216,14 +216,28 @@ impl Sequence {
 
 /// Recognises the layout of `dir`, reads its frame lists and ground-truth location, and its
 /// calibration by the precedence of design.md §4 (`settings_option` is `--settings FILE`).
+/// A folder holding both a TUM layout and an EuRoC-like `mav0/` (as `slamopt dataset synth`
+/// writes) opens as TUM; use [`open_sequence_as`] for the other one.
 pub fn open_sequence(dir: &Path, settings_option: Option<&Path>) -> Result<Sequence, DatasetError> {
+    open_sequence_as(dir, None, settings_option)
+}
+
+/// [`open_sequence`] with the layout forced (`None`: recognise it).
+pub fn open_sequence_as(
+    dir: &Path,
+    layout: Option<DatasetKind>,
+    settings_option: Option<&Path>,
+) -> Result<Sequence, DatasetError> {
     if !dir.is_dir() {
         return Err(DatasetError::Read {
             path: dir.to_path_buf(),
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "not a folder"),
         });
     }
-    let kind = detect_kind(dir)?;
+    let kind = match layout {
+        Some(kind) => kind,
+        None => detect_kind(dir)?,
+    };
     let scan = match kind {
         DatasetKind::TumRgbd => tum::scan(dir)?,
         DatasetKind::Euroc => euroc::scan(dir)?,
@@ -252,6 +266,11 @@ pub fn open_sequence(dir: &Path, settings_option: Option<&Path>) -> Result<Seque
         }
     };
     let mut notes = scan.notes;
+    if layout.is_none() && kind == DatasetKind::TumRgbd && dir.join("mav0").is_dir() {
+        notes.push(
+            "the folder also has an EuRoC-like mav0/ (open it with layout euroc)".to_string(),
+        );
+    }
     for key in &settings.skipped {
         notes.push(format!(
             "settings: `{key}` (a nested block, e.g. !!opencv-matrix) is not used by slamopt"
@@ -272,11 +291,10 @@ pub fn open_sequence(dir: &Path, settings_option: Option<&Path>) -> Result<Seque
 
 fn detect_kind(dir: &Path) -> Result<DatasetKind, DatasetError> {
     let exists = |name: &str| dir.join(name).exists();
-    if exists("mav0") {
-        Ok(DatasetKind::Euroc)
-    } else if exists("rgb.txt") || exists("depth.txt") || exists("groundtruth.txt") || exists("rgb")
-    {
+    if exists("rgb.txt") || exists("depth.txt") || exists("groundtruth.txt") || exists("rgb") {
         Ok(DatasetKind::TumRgbd)
+    } else if exists("mav0") {
+        Ok(DatasetKind::Euroc)
     } else if exists("times.txt") || exists("image_0") || exists("calib.txt") {
         Ok(DatasetKind::Kitti)
     } else {
