@@ -338,7 +338,7 @@ fn folder_with_tum_and_euroc_layouts_opens_as_tum_unless_forced() {
     let euroc =
         dataset::open_sequence_as(&dir, Some(dataset::DatasetKind::Euroc), None).expect("euroc");
     assert_eq!(euroc.kind, dataset::DatasetKind::Euroc);
-    assert_eq!(euroc.frames[0].stamp, 100e-9);
+    assert!((euroc.frames[0].stamp - 100e-9).abs() < 1e-18);
     let output = Command::new(env!("CARGO_BIN_EXE_slamopt"))
         .args(["dataset", "info", "--layout", "euroc"])
         .arg(&dir)
