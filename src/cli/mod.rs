@@ -23,12 +23,12 @@ enum Command {
     /// Evaluate a trajectory against a reference (APE / RPE, exactly as evo 1.38.1).
     #[command(subcommand)]
     Eval(eval::EvalCommand),
+    /// Datasets: render a synthetic sequence (`synth`).
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
     /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
     #[command(subcommand)]
     Solve(solve::SolveCommand),
-    /// Dataset tools: describe a TUM / EuRoC / KITTI folder.
-    #[command(subcommand)]
-    Dataset(dataset::DatasetCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -40,8 +40,8 @@ pub struct BadInput(pub String);
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(cmd) => eval::run(cmd),
-        Command::Solve(cmd) => solve::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
+        Command::Solve(cmd) => solve::run(cmd),
     }
 }
 
