@@ -291,3 +291,30 @@ fn tum_association_matches_associate_py_with_offsets() {
         assert_eq!((matches.len(), sum), (pairs, checksum), "offset {offset}");
     }
 }
+
+/// The embedded EuRoC preset carries the same values as ORB-SLAM2's monocular EuRoC settings
+/// file shipped with the data (it adds only Camera.width/height from sensor.yaml).
+#[test]
+fn euroc_preset_matches_orb_slam2_file() {
+    let Some(dir) = data_dir(EUROC) else { return };
+    let file = dataset::Settings::read(&dir.join("calibration_EuRoC_mono_from_ORB_SLAM2.yaml"))
+        .expect("reads");
+    let mut preset = dataset::Settings::preset("EuRoC").expect("preset");
+    assert_eq!(preset.calibration.width, Some(752));
+    assert_eq!(preset.calibration.height, Some(480));
+    preset.calibration.width = None;
+    preset.calibration.height = None;
+    assert_eq!(preset, file);
+    // Keypoint undistortion through the calibration (OpenCV's 5 fixed-point iterations, as
+    // ORB-SLAM2): a pixel towards the top-left moves outwards (barrel distortion, k1 < 0) and
+    // re-distorts to itself within the iterations' residual.
+    let c = &file.calibration;
+    let corner = nalgebra::Vector2::new(150.0, 100.0);
+    let undistorted = c.undistort_keypoint(&corner);
+    assert!(
+        undistorted.x < corner.x && undistorted.y < corner.y,
+        "{undistorted:?}"
+    );
+    let back = c.distortion().distort_point(&c.pinhole(), &undistorted);
+    assert!((back - corner).norm() < 0.05, "{back:?}");
+}
