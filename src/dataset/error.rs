@@ -7,7 +7,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// A file or folder could not be read (missing, unreadable).
-    #[error("{path}: cannot read ({source})")]
+    #[error("{path}: cannot read")]
     Read {
         /// The file that could not be read.
         path: PathBuf,
@@ -16,7 +16,7 @@ pub enum DatasetError {
         source: std::io::Error,
     },
     /// A file could not be written.
-    #[error("{path}: cannot write ({source})")]
+    #[error("{path}: cannot write")]
     Write {
         /// The file that could not be written.
         path: PathBuf,
