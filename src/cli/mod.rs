@@ -3,6 +3,7 @@
 //!
 //! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
 
+mod dataset;
 mod eval;
 mod solve;
 
@@ -22,6 +23,9 @@ enum Command {
     /// Evaluate a trajectory against a reference (APE / RPE, exactly as evo 1.38.1).
     #[command(subcommand)]
     Eval(eval::EvalCommand),
+    /// Datasets: render a synthetic sequence (`synth`).
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
     /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
     #[command(subcommand)]
     Solve(solve::SolveCommand),
@@ -36,6 +40,7 @@ pub struct BadInput(pub String);
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(cmd) => eval::run(cmd),
+        Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
     }
 }
@@ -50,6 +55,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
                 .is_some_and(slamopt::problems::posegraph::PoseGraphError::is_bad_input)
     });
     let bad_input = bad_input || eval::is_bad_input(err);
+    let bad_input = bad_input || dataset::is_bad_input(err);
     if bad_input {
         2
     } else {

@@ -2,3 +2,5 @@
 //! synthetic sequence generator.
 //!
 //! Not yet implemented: filled by the visual front-end issue.
+
+pub mod synth;
