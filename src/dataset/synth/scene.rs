@@ -184,7 +184,20 @@ impl Scene {
     }
 
     /// The first surface hit by `origin + t · direction`, `t > 0`.
+    #[cfg(test)]
     pub(crate) fn cast(&self, origin: &Vector3<f64>, direction: &Vector3<f64>) -> Option<Hit> {
+        let all: Vec<usize> = (0..self.slabs.len()).collect();
+        self.cast_among(origin, direction, &all)
+    }
+
+    /// [`Scene::cast`] testing only the boxes `candidates` (the caller has culled the others:
+    /// they cannot be hit by this ray).
+    pub(crate) fn cast_among(
+        &self,
+        origin: &Vector3<f64>,
+        direction: &Vector3<f64>,
+        candidates: &[usize],
+    ) -> Option<Hit> {
         // Room: the exit face of the slab intervals.
         let mut best: Option<(f64, usize, usize)> = None; // (t, axis, side)
         for axis in 0..3 {
@@ -206,7 +219,8 @@ impl Scene {
         let inverse = [1.0 / direction.x, 1.0 / direction.y, 1.0 / direction.z];
         let o = [origin.x, origin.y, origin.z];
         let mut hit_box: Option<usize> = None;
-        for (index, slab) in self.slabs.iter().enumerate() {
+        for &index in candidates {
+            let slab = &self.slabs[index];
             // Branch-free slab test; the entry face is recovered below for the winner only.
             let mut t_near = f64::NEG_INFINITY;
             let mut t_far = f64::INFINITY;
