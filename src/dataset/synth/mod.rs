@@ -330,7 +330,8 @@ fn quantize(values: impl Iterator<Item = f32>, sigma: f64, rng: &mut SplitMix64)
             } else {
                 0.0
             };
-            (255.0 * f64::from(v) + noise).round().clamp(0.0, 255.0) as u8
+            // Clamped to [0, 255.5): `+ 0.5` then truncation rounds half up.
+            ((255.0 * f64::from(v) + noise).clamp(0.0, 255.0) + 0.5) as u8
         })
         .collect()
 }

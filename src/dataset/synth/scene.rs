@@ -198,6 +198,8 @@ impl Scene {
         direction: &Vector3<f64>,
         candidates: &[usize],
     ) -> Option<Hit> {
+        let inverse = [1.0 / direction.x, 1.0 / direction.y, 1.0 / direction.z];
+        let o = [origin.x, origin.y, origin.z];
         // Room: the exit face of the slab intervals.
         let mut best: Option<(f64, usize, usize)> = None; // (t, axis, side)
         for axis in 0..3 {
@@ -210,14 +212,12 @@ impl Scene {
             } else {
                 (self.room.min[axis], 0)
             };
-            let t = (bound - origin[axis]) / d;
+            let t = (bound - o[axis]) * inverse[axis];
             if t > 0.0 && best.is_none_or(|(bt, _, _)| t < bt) {
                 best = Some((t, axis, side));
             }
         }
         let (mut t_best, mut axis_best, mut side_best) = best?;
-        let inverse = [1.0 / direction.x, 1.0 / direction.y, 1.0 / direction.z];
-        let o = [origin.x, origin.y, origin.z];
         let mut hit_box: Option<usize> = None;
         for &index in candidates {
             let slab = &self.slabs[index];

@@ -15,6 +15,18 @@ struct MipLevel {
     texels: Vec<Rgb>,
 }
 
+/// `x.floor()` for the finite, moderate values of texture coordinates, without a libm call
+/// (the baseline x86-64 target has no `roundsd`).
+#[inline]
+fn fast_floor(x: f64) -> f64 {
+    let truncated = x as i64 as f64;
+    if truncated > x {
+        truncated - 1.0
+    } else {
+        truncated
+    }
+}
+
 impl MipLevel {
     fn texel(&self, x: isize, y: isize) -> Rgb {
         let x = x.clamp(0, self.width as isize - 1) as usize;
@@ -26,8 +38,8 @@ impl MipLevel {
     fn bilinear(&self, x: f64, y: f64) -> Rgb {
         let fx = x - 0.5;
         let fy = y - 0.5;
-        let x0 = fx.floor();
-        let y0 = fy.floor();
+        let x0 = fast_floor(fx);
+        let y0 = fast_floor(fy);
         let ax = (fx - x0) as f32;
         let ay = (fy - y0) as f32;
         let (x0, y0) = (x0 as isize, y0 as isize);
@@ -140,7 +152,7 @@ impl Texture {
         let level = (footprint / self.texel_size).max(1.0).log2();
         let max_level = (self.levels.len() - 1) as f64;
         let level = level.min(max_level);
-        let lower = level.floor() as usize;
+        let lower = level as usize; // level >= 0
         let blend = (level - lower as f64) as f32;
         let at = |index: usize| {
             let scale = self.texel_size * (1u64 << index) as f64;
