@@ -204,3 +204,51 @@ fn the_camera_stays_clear_of_every_surface() {
         }
     }
 }
+
+#[test]
+fn synthetic_folders_open_through_the_dataset_readers() {
+    use slamopt::dataset::{
+        open_sequence, open_sequence_as, CalibrationSource, DatasetKind, Sensor,
+    };
+    let options = SynthOptions {
+        scene: SceneKind::Desk,
+        frames: Some(3),
+        seed: 8,
+        ..SynthOptions::default()
+    };
+    let (dir, _) = generate("readers", &options);
+    let tum = open_sequence(&dir, None).expect("opens as TUM");
+    assert_eq!(tum.kind, DatasetKind::TumRgbd);
+    assert_eq!(tum.default_sensor(), Sensor::RgbD);
+    assert_eq!(tum.frames_for(Sensor::RgbD).len(), 3);
+    assert!(matches!(
+        tum.calibration_source,
+        CalibrationSource::DatasetSettings(_)
+    ));
+    let calibration = &tum.settings.calibration;
+    assert_eq!(
+        (
+            calibration.fx,
+            calibration.fy,
+            calibration.cx,
+            calibration.cy
+        ),
+        (525.0, 525.0, 319.5, 239.5)
+    );
+    assert_eq!(calibration.bf, Some(40.0));
+    assert_eq!(tum.settings.depth_map_factor, Some(5000.0));
+    for (i, frame) in tum.frames.iter().enumerate() {
+        assert!((frame.stamp - (1e9 + i as f64 / 30.0)).abs() < 1e-6);
+        assert_eq!(frame.depth_stamp, Some(frame.stamp));
+    }
+    let euroc = open_sequence_as(&dir, Some(DatasetKind::Euroc), None).expect("opens as EuRoC");
+    assert_eq!(euroc.kind, DatasetKind::Euroc);
+    assert_eq!(euroc.default_sensor(), Sensor::Stereo);
+    let pairs = euroc.frames_for(Sensor::Stereo);
+    assert_eq!(pairs.len(), 3);
+    assert!(pairs
+        .iter()
+        .all(|f| f.right.as_ref().is_some_and(|r| r.exists()) && f.image.exists()));
+    assert!(euroc.ground_truth.is_some());
+    let _ = std::fs::remove_dir_all(&dir);
+}
