@@ -7,6 +7,14 @@
 //! Camera: 640×480 pinhole, `fx = fy = 525`, `cx = 319.5`, `cy = 239.5`, no distortion; stereo
 //! `bf = 40` (baseline 40/525 ≈ 0.0762 m, the right camera on the left camera's `+x`).
 //! Stamps start at 1 000 000 000 s and step by exactly 1/30 s (ns rounded to the nearest ns).
+//!
+//! Layout of `OUT_DIR`: `rgb/<s>.png` (RGB8), `depth/<s>.png` (16-bit, z-depth × 5000, 0 = none),
+//! `rgb.txt`, `depth.txt` (TUM's three comment lines), `groundtruth.txt` (TUM, camera-to-world
+//! at the frame stamps, 9 decimals), `settings.yaml` (ORB-SLAM2 keys), `synth.json` (the
+//! options), and unless `stereo` is off `mav0/cam0|cam1/data/<ns>.png` (grey8) with `data.csv`
+//! and `sensor.yaml` (body = cam0), `mav0/state_groundtruth_estimate0/data.csv` (cam0 poses).
+//! Shading is Lambertian from one point light (no shadows, no specularities), so a surface
+//! point has the same colour in every view; depth is rendered at the stamp, without noise/blur.
 
 mod render;
 mod rng;
