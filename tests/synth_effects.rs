@@ -40,6 +40,15 @@ fn noise_has_the_requested_sigma_and_blur_softens_edges() {
             ..base.clone()
         },
     );
+    // An even count has no sub-frame at the stamp: depth comes from a separate pass.
+    let (even_dir, _) = generate(
+        "fx-blur-even",
+        &SynthOptions {
+            blur_subframes: 2,
+            stereo: false,
+            ..base.clone()
+        },
+    );
     let ns = synth::stamp_ns(1);
     let stamp = synth::stamp_text(1);
     let cam0 = |dir: &std::path::Path| load_grey(&dir.join(format!("mav0/cam0/data/{ns}.png"))).2;
@@ -71,13 +80,19 @@ fn noise_has_the_requested_sigma_and_blur_softens_edges() {
     assert!(blurred_energy < 0.8 * sharp_energy);
     assert!(mean_abs > 0.5 && mean_abs < 20.0);
     // Depth is rendered at the stamp, without noise or blur.
-    for dir in [&noisy_dir, &blur_dir] {
+    for dir in [&noisy_dir, &blur_dir, &even_dir] {
         let depth = std::fs::read(dir.join(format!("depth/{stamp}.png"))).expect("depth");
         let clean_depth =
             std::fs::read(clean_dir.join(format!("depth/{stamp}.png"))).expect("depth");
         assert!(depth == clean_depth, "depth unchanged by noise and blur");
     }
-    for dir in [clean_dir, noisy_dir, blur_dir] {
+    let even_rgb = load_rgb(&even_dir.join(format!("rgb/{stamp}.png"))).2;
+    let clean_rgb = load_rgb(&clean_dir.join(format!("rgb/{stamp}.png"))).2;
+    assert!(
+        even_rgb != clean_rgb,
+        "two sub-frames blur the colour image"
+    );
+    for dir in [clean_dir, noisy_dir, blur_dir, even_dir] {
         let _ = std::fs::remove_dir_all(dir);
     }
 }
