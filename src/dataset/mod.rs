@@ -17,6 +17,7 @@ pub mod info;
 pub mod kitti;
 pub mod sequence;
 pub mod settings;
+pub mod synth;
 pub mod tum;
 
 pub use associate::associate_stamps;
