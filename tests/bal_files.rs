@@ -4,22 +4,14 @@
 //! and the solver problem's cost equal to the BAL objective. Skips with a printed reason when
 //! the data is absent.
 
+mod support;
+
 use std::path::PathBuf;
 
 use slamopt::problems::bal::BalProblem;
 
 fn bal_file(name: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("SLAMOPT_DATA").map_or_else(
-        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-        PathBuf::from,
-    );
-    let path = root.join("bal").join(name);
-    if path.is_file() {
-        Some(path)
-    } else {
-        eprintln!("skipping: BAL file not found at {}", path.display());
-        None
-    }
+    support::shared_data(&format!("bal/{name}"))
 }
 
 /// (file, cameras, points, observations, README initial cost, observations behind a camera)

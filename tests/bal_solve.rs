@@ -5,23 +5,15 @@
 //! LM matches the Ceres cost recorded in `tests/data/ceres_bal_reference.json`. Skips with a
 //! printed reason when the data is absent.
 
+mod support;
+
 use std::path::PathBuf;
 
 use slamopt::problems::bal::BalProblem;
 use slamopt::solver::{solve_simple, LinearSolverKind, Method, Schedule, SolverOptions};
 
 fn bal_file(name: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("SLAMOPT_DATA").map_or_else(
-        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-        PathBuf::from,
-    );
-    let path = root.join("bal").join(name);
-    if path.is_file() {
-        Some(path)
-    } else {
-        eprintln!("skipping: BAL file not found at {}", path.display());
-        None
-    }
+    support::shared_data(&format!("bal/{name}"))
 }
 
 /// Ceres 2.2.0's final cost on Trafalgar 21-11315 (LM, re-evaluated with the exact objective).

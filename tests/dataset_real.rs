@@ -9,25 +9,15 @@
 //! `mav0/cam0/data.csv` (95 frames, 1403715273262142976 .. 1403715277962142976 ns;
 //! 74 frames with an identical left-camera ground-truth stamp).
 
-use std::path::{Path, PathBuf};
+mod support;
+
+use std::path::PathBuf;
 use std::process::Command;
 
 use slamopt::dataset::{self, CalibrationSource, DatasetKind, FrameOptions, FrameReader, Sensor};
 
 fn data_dir(relative: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("SLAMOPT_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let dir = root.join(relative);
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: {} not found (set SLAMOPT_DATA to the shared data folder)",
-            dir.display()
-        );
-        None
-    }
+    support::shared_data(relative)
 }
 
 /// A stamp as written in the list files (parsed the way the readers parse it).

@@ -3,25 +3,15 @@
 //! Needs the evo trajectories under `$SLAMOPT_DATA` (default `../shared/data`); skips with
 //! a printed reason when they are absent.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use serde_json::Value;
 
 fn evo_dir() -> Option<PathBuf> {
-    let data = std::env::var_os("SLAMOPT_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let dir = data.join("trajectories/evo");
-    if dir.join("KITTI_00_gt_times.txt").is_file() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: evo trajectories not found under {}",
-            dir.display()
-        );
-        None
-    }
+    support::shared_data("trajectories/evo")
 }
 
 fn run(dir: &Path, args: &[&str]) -> (String, String) {

@@ -13,6 +13,8 @@
 //! Data: `$SLAMOPT_DATA`, default `CARGO_MANIFEST_DIR/../shared/data`; the tests print the
 //! reason and return when it is absent.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -22,18 +24,7 @@ use slamopt::eval::{
 };
 
 fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("SLAMOPT_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    if dir.join("trajectories/evo/fr2_desk_ORB.txt").is_file() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: evo trajectories not found under {} (set SLAMOPT_DATA)",
-            dir.display()
-        );
-        None
-    }
+    support::shared_data("trajectories/evo/fr2_desk_ORB.txt").map(|_| support::data_root())
 }
 
 /// Relative 1e-6, absolute 1e-9 near zero.

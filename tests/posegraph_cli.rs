@@ -1,6 +1,8 @@
 //! `slamopt solve g2o` on the command line: the `--json` object, the per-iteration table,
 //! `--out`, and exit status 2 naming file and line for malformed input.
 
+mod support;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -168,15 +170,9 @@ fn subspace_dogleg_with_g2o_schedule_is_bad_input() {
 
 #[test]
 fn cli_reaches_gtsam_and_g2o_references_on_intel() {
-    let root = std::env::var_os("SLAMOPT_DATA").map_or_else(
-        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-        PathBuf::from,
-    );
-    let file = root.join("posegraph/intel.g2o");
-    if !file.is_file() {
-        eprintln!("skipping: {} not found", file.display());
+    let Some(file) = support::shared_data("posegraph/intel.g2o") else {
         return;
-    }
+    };
     // Data README: GTSAM err 22.502117 (½Σ, log residual), g2o χ² 45.004696 (Σ, g2o residual).
     for (residual, key, reference) in [
         ("log", "final_cost", 22.502117),

@@ -4,6 +4,8 @@
 //! (from `tests/posegraph_gtsam_reference.json`, written by
 //! `bench/posegraph_vs_gtsam_reference.py`). Skips with a printed reason when the data is absent.
 
+mod support;
+
 use std::path::PathBuf;
 
 use slamopt::problems::posegraph::{
@@ -12,17 +14,7 @@ use slamopt::problems::posegraph::{
 use slamopt::solver::{Information, Problem};
 
 fn data_dir() -> Option<PathBuf> {
-    let root = std::env::var_os("SLAMOPT_DATA").map_or_else(
-        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-        PathBuf::from,
-    );
-    let dir = root.join("posegraph");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: pose-graph data not found at {}", dir.display());
-        None
-    }
+    support::shared_data("posegraph")
 }
 
 /// ½ Σ eᵀΩe and Σ eᵀΩe evaluated directly from the residual blocks.

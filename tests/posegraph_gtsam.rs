@@ -15,23 +15,15 @@
 //!   panic or NaN, and unless it reports `Diverged` / `LinearSolverFailure` it must have
 //!   reached the LM optimum (the engine's g2o-style GN keeps stepping and does converge there).
 
+mod support;
+
 use std::path::PathBuf;
 
 use slamopt::problems::posegraph::{read_g2o, ResidualConvention};
 use slamopt::solver::{solve_simple, Method, Schedule, SolverOptions, Termination};
 
 fn data_dir() -> Option<PathBuf> {
-    let root = std::env::var_os("SLAMOPT_DATA").map_or_else(
-        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-        PathBuf::from,
-    );
-    let dir = root.join("posegraph");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: pose-graph data not found at {}", dir.display());
-        None
-    }
+    support::shared_data("posegraph")
 }
 
 /// The configurations every parity file is solved with.
