@@ -70,14 +70,11 @@ pub struct Linearizer {
     /// g = Σ ρ′JᵀΩe (the gradient of the cost ½Σρ).
     pub gradient: Vec<f64>,
     residual: Vec<f64>,
-    residual_plus: Vec<f64>,
-    residual_minus: Vec<f64>,
     weighted_residual: Vec<f64>,
     jacobians: Vec<f64>,
     weighted_jacobians: Vec<f64>,
     jacobian_offsets: Vec<usize>,
-    perturbed: Vec<f64>,
-    unit_step: Vec<f64>,
+    scratch: DifferenceScratch,
     /// Number of cost-only passes.
     pub residual_evaluations: usize,
     /// Number of linearisation passes.
@@ -201,14 +198,11 @@ impl Linearizer {
             structure,
             gradient: vec![0.0; dimension],
             residual: vec![0.0; max_residual],
-            residual_plus: vec![0.0; max_residual],
-            residual_minus: vec![0.0; max_residual],
             weighted_residual: vec![0.0; max_residual],
             jacobians: vec![0.0; max_jacobian],
             weighted_jacobians: vec![0.0; max_jacobian],
             jacobian_offsets: vec![usize::MAX; max_parameters],
-            perturbed: vec![0.0; max_ambient],
-            unit_step: vec![0.0; max_tangent],
+            scratch: DifferenceScratch::new(max_residual, max_ambient, max_tangent),
             residual_evaluations: 0,
             jacobian_evaluations: 0,
         }
@@ -283,14 +277,17 @@ impl Linearizer {
                 self.tangent_sizes[b],
             );
             let t0 = self.tangent_offsets[f];
+            let scratch = &mut self.scratch;
             for d in 0..t {
-                self.unit_step[d] = -self.gradient[t0 + d];
+                scratch.unit_step[d] = -self.gradient[t0 + d];
             }
-            blocks[b]
-                .manifold
-                .plus(&x[o..o + a], &self.unit_step[..t], &mut self.perturbed[..a]);
+            blocks[b].manifold.plus(
+                &x[o..o + a],
+                &scratch.unit_step[..t],
+                &mut scratch.perturbed[..a],
+            );
             for k in 0..a {
-                norm = norm.max((x[o + k] - self.perturbed[k]).abs());
+                norm = norm.max((x[o + k] - scratch.perturbed[k]).abs());
             }
         }
         norm
@@ -370,7 +367,6 @@ impl Linearizer {
         linearize: bool,
     ) -> Option<(f64, f64)> {
         let layout = self.residuals[r];
-        let block = &problem.residual_blocks()[layout.id];
         let m = layout.size;
         let ids = &self.flat_parameters
             [layout.parameter_start..layout.parameter_start + layout.parameter_count];
@@ -385,141 +381,34 @@ impl Linearizer {
                 self.jacobian_offsets[i] = usize::MAX;
             }
         }
-
-        let mut inline: [&[f64]; INLINE_PARAMETERS] = Default::default();
-        let mut heap: Vec<&[f64]> = Vec::new();
-        let params: &[&[f64]] = if ids.len() <= INLINE_PARAMETERS {
-            for (slot, &p) in inline.iter_mut().zip(ids) {
-                let o = self.ambient_offsets[p];
-                *slot = &x[o..o + self.ambient_sizes[p]];
-            }
-            &inline[..ids.len()]
-        } else {
-            heap.extend(ids.iter().map(|&p| {
-                let o = self.ambient_offsets[p];
-                &x[o..o + self.ambient_sizes[p]]
-            }));
-            &heap[..]
+        let shape = BlockShape {
+            ambient_offsets: &self.ambient_offsets,
+            ambient_sizes: &self.ambient_sizes,
+            tangent_sizes: &self.tangent_sizes,
+            free_index: &self.free_index,
         };
-
-        let residual = &mut self.residual[..m];
-        let ok = if !linearize {
-            block.function.evaluate(params, residual, None)
-        } else {
-            match block.function.differentiation() {
-                Differentiation::Analytic => {
-                    let mut rest: &mut [f64] = &mut self.jacobians[..jac_len];
-                    let mut inline_slots: [Option<&mut [f64]>; INLINE_PARAMETERS] =
-                        Default::default();
-                    let mut heap_slots: Vec<Option<&mut [f64]>> = Vec::new();
-                    if ids.len() > INLINE_PARAMETERS {
-                        heap_slots.resize_with(ids.len(), || None);
-                    }
-                    let slots: &mut [Option<&mut [f64]>] = if ids.len() <= INLINE_PARAMETERS {
-                        &mut inline_slots[..ids.len()]
-                    } else {
-                        &mut heap_slots[..]
-                    };
-                    for (i, &p) in ids.iter().enumerate() {
-                        if self.free_index[p].is_some() {
-                            let (head, tail) = rest.split_at_mut(m * self.tangent_sizes[p]);
-                            slots[i] = Some(head);
-                            rest = tail;
-                        }
-                    }
-                    block.function.evaluate(params, residual, Some(slots))
-                }
-                Differentiation::Numeric { step } => {
-                    let mut ok = block.function.evaluate(params, residual, None);
-                    let blocks = problem.parameter_blocks();
-                    for (i, &p) in ids.iter().enumerate() {
-                        if !ok {
-                            break;
-                        }
-                        if self.free_index[p].is_none() {
-                            continue;
-                        }
-                        let (a, t) = (self.ambient_sizes[p], self.tangent_sizes[p]);
-                        let o = self.ambient_offsets[p];
-                        let original = &x[o..o + a];
-                        let manifold = &blocks[p].manifold;
-                        let jac = &mut self.jacobians
-                            [self.jacobian_offsets[i]..self.jacobian_offsets[i] + m * t];
-                        for d in 0..t {
-                            for sign in [1.0, -1.0] {
-                                self.unit_step[..t].iter_mut().for_each(|v| *v = 0.0);
-                                self.unit_step[d] = sign * step;
-                                manifold.plus(
-                                    original,
-                                    &self.unit_step[..t],
-                                    &mut self.perturbed[..a],
-                                );
-                                let out = if sign > 0.0 {
-                                    &mut self.residual_plus[..m]
-                                } else {
-                                    &mut self.residual_minus[..m]
-                                };
-                                ok &= evaluate_with_replaced(
-                                    block.function.as_ref(),
-                                    params,
-                                    i,
-                                    &self.perturbed[..a],
-                                    out,
-                                );
-                            }
-                            for row in 0..m {
-                                jac[row * t + d] = (self.residual_plus[row]
-                                    - self.residual_minus[row])
-                                    / (2.0 * step);
-                            }
-                        }
-                    }
-                    ok
-                }
-            }
+        let buffers = ResidualBuffers {
+            residual: &mut self.residual[..m],
+            weighted_residual: &mut self.weighted_residual[..m],
+            jacobians: &mut self.jacobians[..jac_len],
+            weighted_jacobians: &mut self.weighted_jacobians[..jac_len],
         };
-        if !ok {
-            return None;
-        }
-        let residual = &self.residual[..m];
-        if residual.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-
-        // s = eᵀΩe and Ωe.
-        let weighted = &mut self.weighted_residual[..m];
-        match &block.information {
-            Information::Identity => weighted.copy_from_slice(residual),
-            Information::Isotropic(w) => {
-                for (o, e) in weighted.iter_mut().zip(residual) {
-                    *o = w * e;
-                }
-            }
-            Information::Full(omega) => {
-                for (row, o) in weighted.iter_mut().enumerate() {
-                    let mut acc = 0.0;
-                    for (col, e) in residual.iter().enumerate() {
-                        acc += omega[(row, col)] * e;
-                    }
-                    *o = acc;
-                }
-            }
-        }
-        let s: f64 = residual
-            .iter()
-            .zip(weighted.iter())
-            .map(|(a, b)| a * b)
-            .sum();
-        let (rho, rho_prime) = block.kernel.evaluate(s.max(0.0));
+        let (s, rho) = evaluate_residual_block(
+            problem,
+            x,
+            shape,
+            &layout,
+            ids,
+            &self.jacobian_offsets[..ids.len()],
+            buffers,
+            &mut self.scratch,
+            linearize,
+        )?;
         if !linearize {
             return Some((s, rho));
         }
-        if self.jacobians[..jac_len].iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        weighted.iter_mut().for_each(|v| *v *= rho_prime);
 
-        // W·J per free block, W = ρ′Ω; gradient += Jᵀ(ρ′Ωe).
+        // gradient += Jᵀ(ρ′Ωe).
         for (i, &p) in ids.iter().enumerate() {
             let Some(f) = self.free_index[p] else {
                 continue;
@@ -527,46 +416,14 @@ impl Linearizer {
             let t = self.tangent_sizes[p];
             let off = self.jacobian_offsets[i];
             let jac = &self.jacobians[off..off + m * t];
-            let wjac = &mut self.weighted_jacobians[off..off + m * t];
-            match &block.information {
-                Information::Identity => {
-                    for (o, j) in wjac.iter_mut().zip(jac) {
-                        *o = rho_prime * j;
-                    }
-                }
-                Information::Isotropic(w) => {
-                    let scale = rho_prime * w;
-                    for (o, j) in wjac.iter_mut().zip(jac) {
-                        *o = scale * j;
-                    }
-                }
-                Information::Full(omega) => {
-                    // Ω is column-major; (ρ′Ω J)[row, :] = Σ_k ρ′Ω[row, k] J[k, :]
-                    let om = omega.as_slice();
-                    for row in 0..m {
-                        let dst = &mut wjac[row * t..(row + 1) * t];
-                        dst.iter_mut().for_each(|d| *d = 0.0);
-                        for k in 0..m {
-                            let w = rho_prime * om[k * m + row];
-                            if w == 0.0 {
-                                continue;
-                            }
-                            for (d, j) in dst.iter_mut().zip(&jac[k * t..(k + 1) * t]) {
-                                *d += w * j;
-                            }
-                        }
-                    }
-                }
-            }
             let g0 = self.tangent_offsets[f];
-            let gradient = &mut self.gradient[g0..g0 + t];
-            for row in 0..m {
-                let we = self.weighted_residual[row];
-                let jrow = &jac[row * t..(row + 1) * t];
-                for (g, j) in gradient.iter_mut().zip(jrow) {
-                    *g += j * we;
-                }
-            }
+            accumulate_gradient(
+                m,
+                t,
+                jac,
+                &self.weighted_residual[..m],
+                &mut self.gradient[g0..g0 + t],
+            );
         }
 
         // H blocks: H[lo, hi] += J_loᵀ (W J_hi).
@@ -581,6 +438,256 @@ impl Linearizer {
             accumulate_block(m, nlo, nhi, task.lo == task.hi, jlo, wjhi, target);
         }
         Some((s, rho))
+    }
+}
+
+/// The per-parameter-block size tables of a [`Linearizer`] (shared, read-only).
+#[derive(Clone, Copy, Debug)]
+struct BlockShape<'a> {
+    ambient_offsets: &'a [usize],
+    ambient_sizes: &'a [usize],
+    tangent_sizes: &'a [usize],
+    free_index: &'a [Option<usize>],
+}
+
+/// Central-difference scratch of one evaluating thread.
+#[derive(Clone, Debug)]
+struct DifferenceScratch {
+    residual_plus: Vec<f64>,
+    residual_minus: Vec<f64>,
+    perturbed: Vec<f64>,
+    unit_step: Vec<f64>,
+}
+
+impl DifferenceScratch {
+    fn new(max_residual: usize, max_ambient: usize, max_tangent: usize) -> Self {
+        Self {
+            residual_plus: vec![0.0; max_residual],
+            residual_minus: vec![0.0; max_residual],
+            perturbed: vec![0.0; max_ambient],
+            unit_step: vec![0.0; max_tangent],
+        }
+    }
+}
+
+/// Where one residual block's evaluation goes: e (m), ρ′Ωe (m), J and ρ′ΩJ (per free
+/// parameter block, m × tangent row-major, at the residual's Jacobian offsets).
+#[derive(Debug)]
+struct ResidualBuffers<'a> {
+    residual: &'a mut [f64],
+    weighted_residual: &'a mut [f64],
+    jacobians: &'a mut [f64],
+    weighted_jacobians: &'a mut [f64],
+}
+
+/// Evaluates one residual block at `x`: e, s = eᵀΩe, ρ(s) and, when `linearize`, J, ρ′ΩJ
+/// and ρ′Ωe into `out`. Returns `(s, ρ(s))`, or `None` when the block fails or is not
+/// finite. Shared by the sequential and the parallel pass (same arithmetic, same bits).
+#[allow(clippy::too_many_arguments)]
+fn evaluate_residual_block(
+    problem: &Problem,
+    x: &[f64],
+    shape: BlockShape<'_>,
+    layout: &ResidualLayout,
+    ids: &[usize],
+    jacobian_offsets: &[usize],
+    out: ResidualBuffers<'_>,
+    scratch: &mut DifferenceScratch,
+    linearize: bool,
+) -> Option<(f64, f64)> {
+    let block = &problem.residual_blocks()[layout.id];
+    let m = layout.size;
+    let jac_len = out.jacobians.len();
+
+    let mut inline: [&[f64]; INLINE_PARAMETERS] = Default::default();
+    let mut heap: Vec<&[f64]> = Vec::new();
+    let params: &[&[f64]] = if ids.len() <= INLINE_PARAMETERS {
+        for (slot, &p) in inline.iter_mut().zip(ids) {
+            let o = shape.ambient_offsets[p];
+            *slot = &x[o..o + shape.ambient_sizes[p]];
+        }
+        &inline[..ids.len()]
+    } else {
+        heap.extend(ids.iter().map(|&p| {
+            let o = shape.ambient_offsets[p];
+            &x[o..o + shape.ambient_sizes[p]]
+        }));
+        &heap[..]
+    };
+
+    let residual = &mut out.residual[..m];
+    let ok = if !linearize {
+        block.function.evaluate(params, residual, None)
+    } else {
+        match block.function.differentiation() {
+            Differentiation::Analytic => {
+                let mut rest: &mut [f64] = &mut out.jacobians[..jac_len];
+                let mut inline_slots: [Option<&mut [f64]>; INLINE_PARAMETERS] = Default::default();
+                let mut heap_slots: Vec<Option<&mut [f64]>> = Vec::new();
+                if ids.len() > INLINE_PARAMETERS {
+                    heap_slots.resize_with(ids.len(), || None);
+                }
+                let slots: &mut [Option<&mut [f64]>] = if ids.len() <= INLINE_PARAMETERS {
+                    &mut inline_slots[..ids.len()]
+                } else {
+                    &mut heap_slots[..]
+                };
+                for (i, &p) in ids.iter().enumerate() {
+                    if shape.free_index[p].is_some() {
+                        let (head, tail) = rest.split_at_mut(m * shape.tangent_sizes[p]);
+                        slots[i] = Some(head);
+                        rest = tail;
+                    }
+                }
+                block.function.evaluate(params, residual, Some(slots))
+            }
+            Differentiation::Numeric { step } => {
+                let mut ok = block.function.evaluate(params, residual, None);
+                let blocks = problem.parameter_blocks();
+                for (i, &p) in ids.iter().enumerate() {
+                    if !ok {
+                        break;
+                    }
+                    if shape.free_index[p].is_none() {
+                        continue;
+                    }
+                    let (a, t) = (shape.ambient_sizes[p], shape.tangent_sizes[p]);
+                    let o = shape.ambient_offsets[p];
+                    let original = &x[o..o + a];
+                    let manifold = &blocks[p].manifold;
+                    let jac = &mut out.jacobians[jacobian_offsets[i]..jacobian_offsets[i] + m * t];
+                    for d in 0..t {
+                        for sign in [1.0, -1.0] {
+                            scratch.unit_step[..t].iter_mut().for_each(|v| *v = 0.0);
+                            scratch.unit_step[d] = sign * step;
+                            manifold.plus(
+                                original,
+                                &scratch.unit_step[..t],
+                                &mut scratch.perturbed[..a],
+                            );
+                            let target = if sign > 0.0 {
+                                &mut scratch.residual_plus[..m]
+                            } else {
+                                &mut scratch.residual_minus[..m]
+                            };
+                            ok &= evaluate_with_replaced(
+                                block.function.as_ref(),
+                                params,
+                                i,
+                                &scratch.perturbed[..a],
+                                target,
+                            );
+                        }
+                        for row in 0..m {
+                            jac[row * t + d] = (scratch.residual_plus[row]
+                                - scratch.residual_minus[row])
+                                / (2.0 * step);
+                        }
+                    }
+                }
+                ok
+            }
+        }
+    };
+    if !ok {
+        return None;
+    }
+    let residual = &out.residual[..m];
+    if residual.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+
+    // s = eᵀΩe and Ωe.
+    let weighted = &mut out.weighted_residual[..m];
+    match &block.information {
+        Information::Identity => weighted.copy_from_slice(residual),
+        Information::Isotropic(w) => {
+            for (o, e) in weighted.iter_mut().zip(residual) {
+                *o = w * e;
+            }
+        }
+        Information::Full(omega) => {
+            for (row, o) in weighted.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for (col, e) in residual.iter().enumerate() {
+                    acc += omega[(row, col)] * e;
+                }
+                *o = acc;
+            }
+        }
+    }
+    let s: f64 = residual
+        .iter()
+        .zip(weighted.iter())
+        .map(|(a, b)| a * b)
+        .sum();
+    let (rho, rho_prime) = block.kernel.evaluate(s.max(0.0));
+    if !linearize {
+        return Some((s, rho));
+    }
+    if out.jacobians[..jac_len].iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    weighted.iter_mut().for_each(|v| *v *= rho_prime);
+
+    // W·J per free block, W = ρ′Ω.
+    for (i, &p) in ids.iter().enumerate() {
+        if shape.free_index[p].is_none() {
+            continue;
+        }
+        let t = shape.tangent_sizes[p];
+        let off = jacobian_offsets[i];
+        let jac = &out.jacobians[off..off + m * t];
+        let wjac = &mut out.weighted_jacobians[off..off + m * t];
+        match &block.information {
+            Information::Identity => {
+                for (o, j) in wjac.iter_mut().zip(jac) {
+                    *o = rho_prime * j;
+                }
+            }
+            Information::Isotropic(w) => {
+                let scale = rho_prime * w;
+                for (o, j) in wjac.iter_mut().zip(jac) {
+                    *o = scale * j;
+                }
+            }
+            Information::Full(omega) => {
+                // Ω is column-major; (ρ′Ω J)[row, :] = Σ_k ρ′Ω[row, k] J[k, :]
+                let om = omega.as_slice();
+                for row in 0..m {
+                    let dst = &mut wjac[row * t..(row + 1) * t];
+                    dst.iter_mut().for_each(|d| *d = 0.0);
+                    for k in 0..m {
+                        let w = rho_prime * om[k * m + row];
+                        if w == 0.0 {
+                            continue;
+                        }
+                        for (d, j) in dst.iter_mut().zip(&jac[k * t..(k + 1) * t]) {
+                            *d += w * j;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Some((s, rho))
+}
+
+/// `gradient (t) += Jᵀ · we` with `J` m × t row-major.
+#[inline]
+fn accumulate_gradient(
+    m: usize,
+    t: usize,
+    jac: &[f64],
+    weighted_residual: &[f64],
+    gradient: &mut [f64],
+) {
+    for row in 0..m {
+        let we = weighted_residual[row];
+        let jrow = &jac[row * t..(row + 1) * t];
+        for (g, j) in gradient.iter_mut().zip(jrow) {
+            *g += j * we;
+        }
     }
 }
 

@@ -213,6 +213,10 @@ pub struct SolverOptions {
     /// applied — GTSAM's Gauss-Newton rule (it stops when the error increases). Off by default
     /// in both schedules: g2o's GN always takes its step.
     pub stop_on_cost_increase: bool,
+    /// Worker threads for the residual/Jacobian evaluation and the Schur accumulation. 1 (the
+    /// default) is the single-threaded path without any thread pool; N > 1 builds one local
+    /// rayon pool of N threads per solve. Results are bit-identical for every N.
+    pub threads: usize,
 }
 
 impl SolverOptions {
@@ -245,6 +249,7 @@ impl SolverOptions {
                 jacobi_scaling: false,
                 max_consecutive_invalid_steps: 5,
                 stop_on_cost_increase: false,
+                threads: 1,
             },
             Schedule::Ceres => SolverOptions {
                 method,
@@ -268,6 +273,7 @@ impl SolverOptions {
                 jacobi_scaling: true,
                 max_consecutive_invalid_steps: 5,
                 stop_on_cost_increase: false,
+                threads: 1,
             },
         }
     }
@@ -275,6 +281,12 @@ impl SolverOptions {
     /// Sets the linear solver (builder style).
     pub fn with_linear_solver(mut self, linear_solver: LinearSolverKind) -> Self {
         self.linear_solver = linear_solver;
+        self
+    }
+
+    /// Sets the number of worker threads (builder style).
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads;
         self
     }
 
