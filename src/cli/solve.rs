@@ -49,6 +49,10 @@ pub struct G2oArgs {
     /// dense-cholesky or sparse-cholesky.
     #[arg(long, default_value = "sparse-cholesky")]
     pub linear: LinearSolverKind,
+    /// Worker threads for the residual/Jacobian evaluation (1: no pool; results are
+    /// bit-identical for every count).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
     /// Iteration limit (GTSAM's default of 100 unless given).
     #[arg(long, default_value_t = 100)]
     pub max_iters: usize,
@@ -120,9 +124,13 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
+    if args.threads == 0 {
+        return Err(super::BadInput("--threads 0: at least 1 thread is needed".into()).into());
+    }
     let mut options = SolverOptions::new(args.method, schedule)
         .with_linear_solver(args.linear)
-        .with_max_iterations(args.max_iters);
+        .with_max_iterations(args.max_iters)
+        .with_threads(args.threads);
     if let Some(ftol) = args.function_tolerance {
         options.function_tolerance = ftol;
     }

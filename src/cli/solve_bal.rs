@@ -37,7 +37,8 @@ pub struct BalArgs {
     /// dense-schur, sparse-schur, sparse-cholesky or dense-cholesky.
     #[arg(long, default_value = "sparse-schur")]
     pub linear: LinearSolverKind,
-    /// Worker threads; the engine is single-threaded, so only 1 is accepted.
+    /// Worker threads for evaluation and the Schur accumulation (1: no pool; results are
+    /// bit-identical for every count).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// Iteration limit (Ceres' default of 50).
@@ -84,12 +85,8 @@ struct BalSolveJson {
 
 /// Runs `slamopt solve bal`.
 pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
-    if args.threads != 1 {
-        return Err(super::BadInput(format!(
-            "--threads {}: only single-threaded solving (--threads 1) is implemented",
-            args.threads
-        ))
-        .into());
+    if args.threads == 0 {
+        return Err(super::BadInput("--threads 0: at least 1 thread is needed".into()).into());
     }
     if args.method == Method::SubspaceDogleg && args.schedule != Schedule::Ceres {
         return Err(super::BadInput(format!(
@@ -101,7 +98,8 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
     let mut bal = BalProblem::read(&args.file)?;
     let mut options = SolverOptions::new(args.method, args.schedule)
         .with_linear_solver(args.linear)
-        .with_max_iterations(args.max_iters);
+        .with_max_iterations(args.max_iters)
+        .with_threads(args.threads);
     if let Some(ftol) = args.function_tolerance {
         options.function_tolerance = ftol;
     }
@@ -202,7 +200,7 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
     } else {
         say!();
         say!(
-            "method {} (schedule {}, linear solver {}), {} thread",
+            "method {} (schedule {}, linear solver {}), {} thread(s)",
             summary.method,
             summary.schedule,
             summary.linear_solver,

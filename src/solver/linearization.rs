@@ -11,6 +11,8 @@
 
 use std::sync::Arc;
 
+use rayon::ThreadPool;
+
 use super::linear::{BlockSparseMatrix, BlockStructure};
 use super::problem::{Differentiation, Information, Problem};
 
@@ -75,6 +77,8 @@ pub struct Linearizer {
     weighted_jacobians: Vec<f64>,
     jacobian_offsets: Vec<usize>,
     scratch: DifferenceScratch,
+    /// The parallel path's pool and buffers (`None`: the single-threaded path).
+    parallel: Option<ParallelState>,
     /// Number of cost-only passes.
     pub residual_evaluations: usize,
     /// Number of linearisation passes.
@@ -203,6 +207,7 @@ impl Linearizer {
             weighted_jacobians: vec![0.0; max_jacobian],
             jacobian_offsets: vec![usize::MAX; max_parameters],
             scratch: DifferenceScratch::new(max_residual, max_ambient, max_tangent),
+            parallel: None,
             residual_evaluations: 0,
             jacobian_evaluations: 0,
         }
@@ -344,6 +349,9 @@ impl Linearizer {
     }
 
     fn pass(&mut self, problem: &Problem, x: &[f64], linearize: bool) -> Option<Evaluation> {
+        if self.parallel.is_some() {
+            return self.parallel_pass(problem, x, linearize);
+        }
         let mut cost = 0.0;
         let mut chi2 = 0.0;
         for r in 0..self.residuals.len() {
@@ -784,5 +792,458 @@ fn accumulate_dynamic(
                 *d += ap * bq;
             }
         }
+    }
+}
+
+/// One `H[lo, hi] += J_loᵀ W J_hi` contribution of a residual to an H block.
+#[derive(Clone, Copy, Debug)]
+struct HessianContribution {
+    /// Index into the active residuals.
+    residual: usize,
+    /// Residual-local parameter index of the block row.
+    lo: usize,
+    /// Residual-local parameter index of the block column.
+    hi: usize,
+}
+
+/// One `g_f += Jᵀ ρ′Ωe` contribution of a residual to a free block's gradient.
+#[derive(Clone, Copy, Debug)]
+struct GradientContribution {
+    /// Index into the active residuals.
+    residual: usize,
+    /// Residual-local parameter index.
+    local: usize,
+}
+
+/// The parallel path: the pool, every residual's own output buffers, and, for every H block and
+/// every free block's gradient, its contributions in residual order. Evaluation runs in
+/// parallel over chunks of residuals; each H block (and each gradient block) is then summed by
+/// one thread in residual order — exactly the additions, in exactly the order, of the
+/// single-threaded pass, so the result is bit-identical to it for every thread count.
+#[derive(Debug)]
+struct ParallelState {
+    pool: Arc<ThreadPool>,
+    /// Residual `r`'s e and ρ′Ωe are at `residual_starts[r]..residual_starts[r + 1]`.
+    residual_starts: Vec<usize>,
+    /// Residual `r`'s J and ρ′ΩJ are at `jacobian_starts[r]..jacobian_starts[r + 1]`.
+    jacobian_starts: Vec<usize>,
+    /// Per entry of `flat_parameters`: its Jacobian's offset inside its residual's Jacobian
+    /// buffer (`usize::MAX` for a fixed block).
+    jacobian_offsets: Vec<usize>,
+    residuals: Vec<f64>,
+    weighted_residuals: Vec<f64>,
+    jacobians: Vec<f64>,
+    weighted_jacobians: Vec<f64>,
+    /// `(s, ρ(s))` of every residual of the last pass (`None`: it failed).
+    terms: Vec<Option<(f64, f64)>>,
+    /// Chunk boundaries over the residuals.
+    residual_chunks: Vec<usize>,
+    /// Central-difference scratch, one per residual chunk.
+    scratch: Vec<DifferenceScratch>,
+    /// `entry_contributions[entry_starts[e]..entry_starts[e + 1]]` go to H entry `e`.
+    entry_starts: Vec<usize>,
+    entry_contributions: Vec<HessianContribution>,
+    /// Chunk boundaries over the H entries.
+    entry_chunks: Vec<usize>,
+    /// `gradient_contributions[gradient_starts[f]..gradient_starts[f + 1]]` go to free block `f`.
+    gradient_starts: Vec<usize>,
+    gradient_contributions: Vec<GradientContribution>,
+    /// Chunk boundaries over the free blocks.
+    gradient_chunks: Vec<usize>,
+}
+
+/// Chunks per thread (load balance against uneven residual costs).
+const CHUNKS_PER_THREAD: usize = 8;
+
+/// `chunks + 1` non-decreasing boundaries over `weights.len()` items, each chunk carrying about
+/// the same total weight.
+fn balanced_boundaries(weights: &[usize], chunks: usize) -> Vec<usize> {
+    let total: usize = weights.iter().sum();
+    let chunks = chunks.max(1);
+    let mut boundaries = Vec::with_capacity(chunks + 1);
+    boundaries.push(0);
+    let mut acc = 0usize;
+    let mut next = 1;
+    for (i, w) in weights.iter().enumerate() {
+        acc += w;
+        while next < chunks && acc * chunks >= next * total {
+            boundaries.push(i + 1);
+            next += 1;
+        }
+    }
+    while boundaries.len() < chunks {
+        boundaries.push(weights.len());
+    }
+    boundaries.push(weights.len());
+    boundaries
+}
+
+/// Runs `leaf(view, c)` for every chunk `c` in `c0..c1`, splitting `view` with
+/// `split(view, c0, mid)` into the parts for `c0..mid` and `mid..c1` and recursing with
+/// `rayon::join` (no allocation).
+fn run_chunks<T, S, L>(c0: usize, c1: usize, view: T, split: &S, leaf: &L)
+where
+    T: Send,
+    S: Fn(T, usize, usize) -> (T, T) + Sync,
+    L: Fn(T, usize) + Sync,
+{
+    if c1 <= c0 {
+        return;
+    }
+    if c1 - c0 == 1 {
+        leaf(view, c0);
+        return;
+    }
+    let mid = c0 + (c1 - c0) / 2;
+    let (left, right) = split(view, c0, mid);
+    rayon::join(
+        || run_chunks(c0, mid, left, split, leaf),
+        || run_chunks(mid, c1, right, split, leaf),
+    );
+}
+
+/// Pins the view type of a [`run_chunks`] split closure (one lifetime, not higher-ranked).
+fn splitter<T, F: Fn(T, usize, usize) -> (T, T)>(split: F) -> F {
+    split
+}
+
+/// The mutable outputs of a contiguous range of residuals (starting at residual `first`) and
+/// the scratch of its chunks.
+#[derive(Debug)]
+struct ResidualRangeMut<'a> {
+    first: usize,
+    residuals: &'a mut [f64],
+    weighted_residuals: &'a mut [f64],
+    jacobians: &'a mut [f64],
+    weighted_jacobians: &'a mut [f64],
+    terms: &'a mut [Option<(f64, f64)>],
+    scratch: &'a mut [DifferenceScratch],
+}
+
+impl Linearizer {
+    /// Switches this linearizer to the parallel path on `pool` (allocates every residual's
+    /// output buffers and the accumulation maps once). Results stay bit-identical to the
+    /// single-threaded path.
+    pub fn enable_parallelism(&mut self, pool: Arc<ThreadPool>) {
+        let threads = pool.current_num_threads().max(1);
+        let chunks = threads * CHUNKS_PER_THREAD;
+        let n = self.residuals.len();
+        let mut residual_starts = Vec::with_capacity(n + 1);
+        let mut jacobian_starts = Vec::with_capacity(n + 1);
+        let mut jacobian_offsets = vec![usize::MAX; self.flat_parameters.len()];
+        let mut residual_weights = Vec::with_capacity(n);
+        let (mut residual_len, mut jacobian_len) = (0, 0);
+        for layout in &self.residuals {
+            residual_starts.push(residual_len);
+            jacobian_starts.push(jacobian_len);
+            let mut local = 0;
+            for k in layout.parameter_start..layout.parameter_start + layout.parameter_count {
+                let p = self.flat_parameters[k];
+                if self.free_index[p].is_some() {
+                    jacobian_offsets[k] = local;
+                    local += layout.size * self.tangent_sizes[p];
+                }
+            }
+            residual_len += layout.size;
+            jacobian_len += local;
+            residual_weights.push(layout.size + local);
+        }
+        residual_starts.push(residual_len);
+        jacobian_starts.push(jacobian_len);
+
+        // contributions per H entry and per free block, in residual order (counting sort)
+        let entry_count = self.structure.entries.len();
+        let mut entry_starts = vec![0usize; entry_count + 1];
+        for task in &self.pair_tasks {
+            entry_starts[task.entry + 1] += 1;
+        }
+        for e in 0..entry_count {
+            entry_starts[e + 1] += entry_starts[e];
+        }
+        let mut fill = entry_starts.clone();
+        let mut entry_contributions = vec![
+            HessianContribution {
+                residual: 0,
+                lo: 0,
+                hi: 0
+            };
+            self.pair_tasks.len()
+        ];
+        let free_count = self.free_blocks.len();
+        let mut gradient_starts = vec![0usize; free_count + 1];
+        for layout in &self.residuals {
+            for k in layout.parameter_start..layout.parameter_start + layout.parameter_count {
+                if let Some(f) = self.free_index[self.flat_parameters[k]] {
+                    gradient_starts[f + 1] += 1;
+                }
+            }
+        }
+        for f in 0..free_count {
+            gradient_starts[f + 1] += gradient_starts[f];
+        }
+        let mut gradient_fill = gradient_starts.clone();
+        let mut gradient_contributions = vec![
+            GradientContribution {
+                residual: 0,
+                local: 0
+            };
+            gradient_starts[free_count]
+        ];
+        for (r, layout) in self.residuals.iter().enumerate() {
+            for task in &self.pair_tasks[layout.pair_start..layout.pair_end] {
+                entry_contributions[fill[task.entry]] = HessianContribution {
+                    residual: r,
+                    lo: task.lo,
+                    hi: task.hi,
+                };
+                fill[task.entry] += 1;
+            }
+            for local in 0..layout.parameter_count {
+                let p = self.flat_parameters[layout.parameter_start + local];
+                if let Some(f) = self.free_index[p] {
+                    gradient_contributions[gradient_fill[f]] =
+                        GradientContribution { residual: r, local };
+                    gradient_fill[f] += 1;
+                }
+            }
+        }
+        let entry_weights: Vec<usize> = (0..entry_count)
+            .map(|e| {
+                let entry = self.structure.entries[e];
+                let size =
+                    self.structure.block_sizes[entry.row] * self.structure.block_sizes[entry.col];
+                (entry_starts[e + 1] - entry_starts[e]) * size + 1
+            })
+            .collect();
+        let gradient_weights: Vec<usize> = (0..free_count)
+            .map(|f| {
+                (gradient_starts[f + 1] - gradient_starts[f]) * self.structure.block_sizes[f] + 1
+            })
+            .collect();
+        let max_residual = self.residual.len();
+        let max_ambient = self.scratch.perturbed.len();
+        let max_tangent = self.scratch.unit_step.len();
+        self.parallel = Some(ParallelState {
+            pool,
+            residual_starts,
+            jacobian_starts,
+            jacobian_offsets,
+            residuals: vec![0.0; residual_len],
+            weighted_residuals: vec![0.0; residual_len],
+            jacobians: vec![0.0; jacobian_len],
+            weighted_jacobians: vec![0.0; jacobian_len],
+            terms: vec![None; n],
+            residual_chunks: balanced_boundaries(&residual_weights, chunks),
+            scratch: vec![DifferenceScratch::new(max_residual, max_ambient, max_tangent); chunks],
+            entry_starts,
+            entry_contributions,
+            entry_chunks: balanced_boundaries(&entry_weights, chunks),
+            gradient_starts,
+            gradient_contributions,
+            gradient_chunks: balanced_boundaries(&gradient_weights, chunks),
+        });
+    }
+
+    /// Whether the parallel path is active.
+    pub fn is_parallel(&self) -> bool {
+        self.parallel.is_some()
+    }
+
+    /// [`Self::pass`] on the pool: parallel evaluation into per-residual buffers, then the cost
+    /// summed in residual order and H and g accumulated per block in residual order.
+    fn parallel_pass(
+        &mut self,
+        problem: &Problem,
+        x: &[f64],
+        linearize: bool,
+    ) -> Option<Evaluation> {
+        let par = self.parallel.as_mut()?;
+        let shape = BlockShape {
+            ambient_offsets: &self.ambient_offsets,
+            ambient_sizes: &self.ambient_sizes,
+            tangent_sizes: &self.tangent_sizes,
+            free_index: &self.free_index,
+        };
+        let residual_layouts = &self.residuals;
+        let flat_parameters = &self.flat_parameters;
+        let residual_starts = &par.residual_starts;
+        let jacobian_starts = &par.jacobian_starts;
+        let jacobian_offsets = &par.jacobian_offsets;
+        let residual_chunks = &par.residual_chunks;
+        let chunk_count = par.scratch.len();
+        let view = ResidualRangeMut {
+            first: 0,
+            residuals: &mut par.residuals,
+            weighted_residuals: &mut par.weighted_residuals,
+            jacobians: &mut par.jacobians,
+            weighted_jacobians: &mut par.weighted_jacobians,
+            terms: &mut par.terms,
+            scratch: &mut par.scratch,
+        };
+        let split = splitter::<ResidualRangeMut<'_>, _>(|v, c0, mid| {
+            let at = residual_chunks[mid];
+            let r = residual_starts[at] - residual_starts[v.first];
+            let j = jacobian_starts[at] - jacobian_starts[v.first];
+            let (r0, r1) = v.residuals.split_at_mut(r);
+            let (w0, w1) = v.weighted_residuals.split_at_mut(r);
+            let (j0, j1) = v.jacobians.split_at_mut(j);
+            let (k0, k1) = v.weighted_jacobians.split_at_mut(j);
+            let (t0, t1) = v.terms.split_at_mut(at - v.first);
+            let (s0, s1) = v.scratch.split_at_mut(mid - c0);
+            (
+                ResidualRangeMut {
+                    first: v.first,
+                    residuals: r0,
+                    weighted_residuals: w0,
+                    jacobians: j0,
+                    weighted_jacobians: k0,
+                    terms: t0,
+                    scratch: s0,
+                },
+                ResidualRangeMut {
+                    first: at,
+                    residuals: r1,
+                    weighted_residuals: w1,
+                    jacobians: j1,
+                    weighted_jacobians: k1,
+                    terms: t1,
+                    scratch: s1,
+                },
+            )
+        });
+        let leaf = |v: ResidualRangeMut<'_>, c: usize| {
+            let (r_base, j_base) = (residual_starts[v.first], jacobian_starts[v.first]);
+            let Some(scratch) = v.scratch.first_mut() else {
+                return;
+            };
+            for r in residual_chunks[c]..residual_chunks[c + 1] {
+                let layout = &residual_layouts[r];
+                let params =
+                    layout.parameter_start..layout.parameter_start + layout.parameter_count;
+                let (rs, re) = (residual_starts[r] - r_base, residual_starts[r + 1] - r_base);
+                let (js, je) = (jacobian_starts[r] - j_base, jacobian_starts[r + 1] - j_base);
+                let out = ResidualBuffers {
+                    residual: &mut v.residuals[rs..re],
+                    weighted_residual: &mut v.weighted_residuals[rs..re],
+                    jacobians: &mut v.jacobians[js..je],
+                    weighted_jacobians: &mut v.weighted_jacobians[js..je],
+                };
+                v.terms[r - v.first] = evaluate_residual_block(
+                    problem,
+                    x,
+                    shape,
+                    layout,
+                    &flat_parameters[params.clone()],
+                    &jacobian_offsets[params],
+                    out,
+                    scratch,
+                    linearize,
+                );
+            }
+        };
+        par.pool
+            .install(|| run_chunks(0, chunk_count, view, &split, &leaf));
+
+        let mut cost = 0.0;
+        let mut chi2 = 0.0;
+        for term in &par.terms {
+            let (s, rho) = (*term)?;
+            cost += 0.5 * rho;
+            chi2 += s;
+        }
+        if !(cost.is_finite() && chi2.is_finite()) {
+            return None;
+        }
+        if linearize {
+            let structure = &self.structure;
+            let tangent_sizes = &self.tangent_sizes;
+            let tangent_offsets = &self.tangent_offsets;
+            let par: &ParallelState = par;
+            let hessian = &mut self.hessian.values;
+            let gradient = &mut self.gradient;
+            let entry_offset = |e: usize| {
+                structure
+                    .entries
+                    .get(e)
+                    .map_or(structure.value_count, |entry| entry.offset)
+            };
+            // H: each entry summed in residual order by one thread
+            let h_split = splitter::<(usize, &mut [f64]), _>(|(base, values), _c0, mid| {
+                let at = entry_offset(par.entry_chunks[mid]);
+                let (a, b) = values.split_at_mut(at - base);
+                ((base, a), (at, b))
+            });
+            let h_leaf = |(base, values): (usize, &mut [f64]), c: usize| {
+                for e in par.entry_chunks[c]..par.entry_chunks[c + 1] {
+                    let entry = structure.entries[e];
+                    let (nlo, nhi) = (
+                        structure.block_sizes[entry.row],
+                        structure.block_sizes[entry.col],
+                    );
+                    let target = &mut values[entry.offset - base..][..nlo * nhi];
+                    for c in &par.entry_contributions[par.entry_starts[e]..par.entry_starts[e + 1]]
+                    {
+                        let layout = &residual_layouts[c.residual];
+                        let m = layout.size;
+                        let j0 = par.jacobian_starts[c.residual];
+                        let lo = j0 + par.jacobian_offsets[layout.parameter_start + c.lo];
+                        let hi = j0 + par.jacobian_offsets[layout.parameter_start + c.hi];
+                        let jlo = &par.jacobians[lo..lo + m * nlo];
+                        let wjhi = &par.weighted_jacobians[hi..hi + m * nhi];
+                        accumulate_block(m, nlo, nhi, c.lo == c.hi, jlo, wjhi, target);
+                    }
+                }
+            };
+            // g: each free block summed in residual order by one thread
+            let g_split = splitter::<(usize, &mut [f64]), _>(|(base, values), _c0, mid| {
+                let at = tangent_offsets[par.gradient_chunks[mid]];
+                let (a, b) = values.split_at_mut(at - base);
+                ((base, a), (at, b))
+            });
+            let g_leaf = |(base, values): (usize, &mut [f64]), c: usize| {
+                for f in par.gradient_chunks[c]..par.gradient_chunks[c + 1] {
+                    let (t0, t1) = (tangent_offsets[f], tangent_offsets[f + 1]);
+                    let t = t1 - t0;
+                    let target = &mut values[t0 - base..t1 - base];
+                    for c in &par.gradient_contributions
+                        [par.gradient_starts[f]..par.gradient_starts[f + 1]]
+                    {
+                        let layout = &residual_layouts[c.residual];
+                        let m = layout.size;
+                        debug_assert_eq!(
+                            tangent_sizes[flat_parameters[layout.parameter_start + c.local]],
+                            t
+                        );
+                        let j = par.jacobian_starts[c.residual]
+                            + par.jacobian_offsets[layout.parameter_start + c.local];
+                        let rs = par.residual_starts[c.residual];
+                        accumulate_gradient(
+                            m,
+                            t,
+                            &par.jacobians[j..j + m * t],
+                            &par.weighted_residuals[rs..rs + m],
+                            target,
+                        );
+                    }
+                }
+            };
+            let (entry_chunks, gradient_chunks) =
+                (par.entry_chunks.len() - 1, par.gradient_chunks.len() - 1);
+            par.pool.install(|| {
+                rayon::join(
+                    || run_chunks(0, entry_chunks, (0, &mut hessian[..]), &h_split, &h_leaf),
+                    || {
+                        run_chunks(
+                            0,
+                            gradient_chunks,
+                            (0, &mut gradient[..]),
+                            &g_split,
+                            &g_leaf,
+                        )
+                    },
+                )
+            });
+        }
+        Some(Evaluation { cost, chi2 })
     }
 }

@@ -1,5 +1,6 @@
 //! The entry points: [`solve`], [`solve_simple`] and [`evaluate_cost`].
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use super::linear::{make_linear_solver, LinearSolverError};
@@ -26,6 +27,14 @@ pub enum SolverError {
     /// The linear solver could not be set up (unsupported kind, symbolic analysis failed).
     #[error("linear solver setup failed: {0}")]
     LinearSolver(#[from] LinearSolverError),
+    /// The solve's worker thread pool could not be built.
+    #[error("cannot build the pool of {threads} worker threads: {reason}")]
+    ThreadPool {
+        /// The requested thread count.
+        threads: usize,
+        /// The pool builder's error.
+        reason: String,
+    },
     /// Some residual block fails or is not finite at the initial values.
     #[error("the problem cannot be evaluated at its initial values (a residual failed or is not finite)")]
     InitialEvaluation,
@@ -79,6 +88,12 @@ fn validate(options: &SolverOptions) -> Result<(), SolverError> {
             reason: "must be at least 1".into(),
         });
     }
+    if options.threads == 0 {
+        return Err(SolverError::InvalidOption {
+            field: "threads",
+            reason: "must be at least 1".into(),
+        });
+    }
     if options.max_consecutive_invalid_steps == 0 {
         return Err(SolverError::InvalidOption {
             field: "max_consecutive_invalid_steps",
@@ -99,6 +114,10 @@ pub fn solve(
     let start = Instant::now();
     validate(options)?;
     let mut lin = Linearizer::new(problem);
+    let pool = thread_pool(options.threads)?;
+    if let Some(pool) = &pool {
+        lin.enable_parallelism(pool.clone());
+    }
     let mut x = vec![0.0; lin.ambient_dimension()];
     lin.gather(problem, &mut x);
     let t = Instant::now();
@@ -160,6 +179,22 @@ pub fn solve(
     };
     lin.scatter(&x, problem);
     Ok(report)
+}
+
+/// The solve-local pool of `threads` workers, or `None` for the single-threaded path.
+fn thread_pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, SolverError> {
+    if threads <= 1 {
+        return Ok(None);
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("slamopt-solve-{i}"))
+        .build()
+        .map(|pool| Some(Arc::new(pool)))
+        .map_err(|e| SolverError::ThreadPool {
+            threads,
+            reason: e.to_string(),
+        })
 }
 
 /// [`solve`] without observer or cancellation.
