@@ -153,7 +153,10 @@ pub fn solve(
             iteration_summaries: Vec::new(),
         });
     }
-    let solver = make_linear_solver(options.linear_solver, lin.structure())?;
+    let mut solver = make_linear_solver(options.linear_solver, lin.structure())?;
+    if let Some(pool) = &pool {
+        solver.use_thread_pool(pool.clone());
+    }
     let (report, x, lin) = {
         let shared: &Problem = problem;
         let mut engine = Engine::new(shared, options, control, lin, solver, initial, start);

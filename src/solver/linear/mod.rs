@@ -266,6 +266,10 @@ pub trait LinearSolver: Send + std::fmt::Debug {
     /// Short name.
     fn name(&self) -> &'static str;
 
+    /// Lets the solver use a solve-local thread pool (the Schur complement accumulates S on
+    /// it); solvers without a parallel path ignore it. Results must not depend on it.
+    fn use_thread_pool(&mut self, _pool: Arc<rayon::ThreadPool>) {}
+
     /// Factors and solves in one call.
     fn factorize_and_solve(
         &mut self,

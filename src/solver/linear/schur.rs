@@ -11,6 +11,7 @@
 use std::sync::Arc;
 
 use nalgebra::{Matrix3, SMatrix};
+use rayon::ThreadPool;
 
 use super::{
     BlockSparseMatrix, BlockStructure, DenseCholesky, LinearSolver, LinearSolverError,
@@ -94,7 +95,41 @@ pub struct SchurComplement {
     reduced_solution: Vec<f64>,
     inner: Box<dyn LinearSolver>,
     factorized: bool,
+    /// The parallel accumulation's pool and maps (`None`: single-threaded).
+    parallel: Option<ParallelSchur>,
 }
+
+/// One `S_ab −= F_a E_bᵀ` contribution of an eliminated point to an S block.
+#[derive(Clone, Copy, Debug)]
+struct SchurContribution {
+    /// Coupling index of camera a (its F).
+    a: usize,
+    /// Coupling index of camera b (its E).
+    b: usize,
+    /// Whether S stores the pair's block as (b, a).
+    transposed: bool,
+}
+
+/// The parallel Schur accumulation: points are prepared (C⁻¹, E, F) in parallel over chunks of
+/// points, then every S block subtracts its contributions in point order on one thread —
+/// the same operations in the same order as the single-threaded loop, so S is bit-identical
+/// to it for every thread count.
+#[derive(Debug)]
+struct ParallelSchur {
+    pool: Arc<ThreadPool>,
+    /// Chunk boundaries over the eliminated blocks.
+    point_chunks: Vec<usize>,
+    /// Per eliminated block: whether its damped C was positive definite in the last pass.
+    point_ok: Vec<bool>,
+    /// `contributions[entry_starts[e]..entry_starts[e + 1]]` go to S entry `e`.
+    entry_starts: Vec<usize>,
+    contributions: Vec<SchurContribution>,
+    /// Chunk boundaries over the S entries.
+    entry_chunks: Vec<usize>,
+}
+
+/// Chunks per thread (load balance).
+const CHUNKS_PER_THREAD: usize = 8;
 
 impl SchurComplement {
     /// Analyses `structure` (whose `marginalizable` blocks are eliminated) and builds the
@@ -254,6 +289,7 @@ impl SchurComplement {
             reduced_solution: vec![0.0; reduced_dimension],
             inner,
             factorized: false,
+            parallel: None,
         })
     }
 
@@ -356,6 +392,343 @@ fn subtract_dynamic(f: &[f64], e: &[f64], na: usize, nb: usize, out: &mut [f64],
     }
 }
 
+/// `chunks + 1` non-decreasing boundaries over `weights.len()` items of about equal weight.
+fn balanced_boundaries(
+    weights: impl ExactSizeIterator<Item = usize> + Clone,
+    chunks: usize,
+) -> Vec<usize> {
+    let n = weights.len();
+    let total: usize = weights.clone().sum();
+    let chunks = chunks.max(1);
+    let mut boundaries = Vec::with_capacity(chunks + 1);
+    boundaries.push(0);
+    let (mut acc, mut next) = (0usize, 1);
+    for (i, w) in weights.enumerate() {
+        acc += w;
+        while next < chunks && acc * chunks >= next * total {
+            boundaries.push(i + 1);
+            next += 1;
+        }
+    }
+    while boundaries.len() < chunks {
+        boundaries.push(n);
+    }
+    boundaries.push(n);
+    boundaries
+}
+
+/// Runs `leaf(view, c)` for every chunk `c` in `c0..c1`, splitting `view` with
+/// `split(view, c0, mid)` and recursing with `rayon::join` (no allocation).
+fn run_chunks<T, S, L>(c0: usize, c1: usize, view: T, split: &S, leaf: &L)
+where
+    T: Send,
+    S: Fn(T, usize, usize) -> (T, T) + Sync,
+    L: Fn(T, usize) + Sync,
+{
+    if c1 <= c0 {
+        return;
+    }
+    if c1 - c0 == 1 {
+        leaf(view, c0);
+        return;
+    }
+    let mid = c0 + (c1 - c0) / 2;
+    let (left, right) = split(view, c0, mid);
+    rayon::join(
+        || run_chunks(c0, mid, left, split, leaf),
+        || run_chunks(mid, c1, right, split, leaf),
+    );
+}
+
+/// Pins the view type of a [`run_chunks`] split closure (one lifetime, not higher-ranked).
+fn splitter<T, F: Fn(T, usize, usize) -> (T, T)>(split: F) -> F {
+    split
+}
+
+/// The mutable per-point outputs of a contiguous range of eliminated blocks (from `first`):
+/// C⁻¹, the point-first E copies and F of their couplings (from scalar `f_base`).
+#[derive(Debug)]
+struct PointRangeMut<'a> {
+    first: usize,
+    f_base: usize,
+    c_inverse: &'a mut [Matrix3<f64>],
+    point_ok: &'a mut [bool],
+    e_values: &'a mut [f64],
+    f_values: &'a mut [f64],
+}
+
+/// `E` (camera rows × 3, row-major) into `e` when H stores the coupling point-first, then
+/// `F = E C⁻¹` into `f` (the single-threaded loop's arithmetic).
+fn prepare_coupling(
+    cp: &Coupling,
+    n: usize,
+    hv: &[f64],
+    c_inv: &Matrix3<f64>,
+    e: &mut [f64],
+    f: &mut [f64],
+) {
+    let len = n * POINT_DOF;
+    if cp.transposed {
+        for k in 0..POINT_DOF {
+            for i in 0..n {
+                e[i * POINT_DOF + k] = hv[cp.h_offset + k * n + i];
+            }
+        }
+    }
+    let e: &[f64] = if cp.transposed {
+        &e[..len]
+    } else {
+        &hv[cp.h_offset..cp.h_offset + len]
+    };
+    for (e_row, f_row) in e.chunks_exact(POINT_DOF).zip(f.chunks_exact_mut(POINT_DOF)) {
+        for k in 0..POINT_DOF {
+            f_row[k] =
+                e_row[0] * c_inv[(0, k)] + e_row[1] * c_inv[(1, k)] + e_row[2] * c_inv[(2, k)];
+        }
+    }
+}
+
+/// `out −= F_a E_bᵀ` for one pair when both camera blocks have size `N`, computed exactly as
+/// [`subtract_point_fixed`] does.
+#[inline]
+fn subtract_pair_fixed<const N: usize>(fa: &[f64], eb: &[f64], transposed: bool, out: &mut [f64]) {
+    let fa = SMatrix::<f64, N, POINT_DOF>::from_row_slice(&fa[..N * POINT_DOF]);
+    let fa_t = fa.transpose();
+    let eb = SMatrix::<f64, N, POINT_DOF>::from_row_slice(&eb[..N * POINT_DOF]);
+    let m = if transposed {
+        fa * eb.transpose()
+    } else {
+        eb * fa_t
+    };
+    for (o, v) in out.iter_mut().zip(m.as_slice()) {
+        *o -= v;
+    }
+}
+
+impl SchurComplement {
+    /// Switches the accumulation of S to the parallel path on `pool` (builds the per-S-block
+    /// contribution lists once). S stays bit-identical to the single-threaded path.
+    pub fn enable_parallelism(&mut self, pool: Arc<ThreadPool>) {
+        let chunks = pool.current_num_threads().max(1) * CHUNKS_PER_THREAD;
+        let structure = &self.s.structure;
+        let entry_count = structure.entries.len();
+        // S entry of every pair, in the single-threaded loop's order
+        let mut pair_entries = Vec::with_capacity(self.pair_targets.len());
+        let mut entry_starts = vec![0usize; entry_count + 1];
+        for block in &self.eliminated {
+            let couplings = &self.couplings[block.start..block.end];
+            for (a, ca) in couplings.iter().enumerate() {
+                for cb in &couplings[a..] {
+                    let (lo, hi) = (ca.camera.min(cb.camera), ca.camera.max(cb.camera));
+                    let entry = structure
+                        .find(lo, hi)
+                        .expect("every camera pair of a point is in the Schur pattern");
+                    pair_entries.push(entry);
+                    entry_starts[entry + 1] += 1;
+                }
+            }
+        }
+        for e in 0..entry_count {
+            entry_starts[e + 1] += entry_starts[e];
+        }
+        let mut fill = entry_starts.clone();
+        let mut contributions = vec![
+            SchurContribution {
+                a: 0,
+                b: 0,
+                transposed: false,
+            };
+            pair_entries.len()
+        ];
+        let mut pair = 0;
+        for block in &self.eliminated {
+            let mut local = 0;
+            for a in block.start..block.end {
+                for b in a..block.end {
+                    let entry = pair_entries[pair];
+                    contributions[fill[entry]] = SchurContribution {
+                        a,
+                        b,
+                        transposed: self.pair_targets[block.pairs_start + local].1,
+                    };
+                    fill[entry] += 1;
+                    pair += 1;
+                    local += 1;
+                }
+            }
+        }
+        let point_chunks = balanced_boundaries(
+            self.eliminated.iter().map(|b| (b.end - b.start) + 1),
+            chunks,
+        );
+        let entry_chunks = balanced_boundaries(
+            (0..entry_count).map(|e| {
+                let entry = structure.entries[e];
+                (entry_starts[e + 1] - entry_starts[e])
+                    * structure.block_sizes[entry.row]
+                    * structure.block_sizes[entry.col]
+                    + 1
+            }),
+            chunks,
+        );
+        self.parallel = Some(ParallelSchur {
+            pool,
+            point_chunks,
+            point_ok: vec![false; self.eliminated.len()],
+            entry_starts,
+            contributions,
+            entry_chunks,
+        });
+    }
+
+    /// [`LinearSolver::factorize`] with the point preparation and the S accumulation on the
+    /// pool.
+    fn factorize_parallel(
+        &mut self,
+        h: &BlockSparseMatrix,
+        damping: Option<&[f64]>,
+    ) -> Result<(), LinearSolverError> {
+        let Some(par) = self.parallel.as_mut() else {
+            return Err(LinearSolverError::NotFactorized);
+        };
+        let hv = &h.values;
+        let sizes = &self.s.structure.block_sizes;
+        let sv = &mut self.s.values;
+        sv.iter_mut().for_each(|v| *v = 0.0);
+        for &(from, to, len) in &self.b_copies {
+            sv[to..to + len].copy_from_slice(&hv[from..from + len]);
+        }
+        if let Some(d) = damping {
+            for &(full, at) in &self.b_diagonal {
+                sv[at] += d[full];
+            }
+        }
+        let eliminated = &self.eliminated;
+        let couplings = &self.couplings;
+        let point_chunks = &par.point_chunks;
+        let f_len = self.f_values.len();
+        let f_start = |p: usize| {
+            eliminated
+                .get(p)
+                .and_then(|b| couplings.get(b.start))
+                .map_or(f_len, |c| c.f_offset)
+        };
+        // C⁻¹, E and F of every point, in parallel over chunks of points
+        let view = PointRangeMut {
+            first: 0,
+            f_base: 0,
+            c_inverse: &mut self.c_inverse,
+            point_ok: &mut par.point_ok,
+            e_values: &mut self.e_values,
+            f_values: &mut self.f_values,
+        };
+        let split = splitter::<PointRangeMut<'_>, _>(|v, _c0, mid| {
+            let at = point_chunks[mid];
+            let f_at = f_start(at);
+            let (c0, c1) = v.c_inverse.split_at_mut(at - v.first);
+            let (o0, o1) = v.point_ok.split_at_mut(at - v.first);
+            let (e0, e1) = v.e_values.split_at_mut(f_at - v.f_base);
+            let (g0, g1) = v.f_values.split_at_mut(f_at - v.f_base);
+            (
+                PointRangeMut {
+                    first: v.first,
+                    f_base: v.f_base,
+                    c_inverse: c0,
+                    point_ok: o0,
+                    e_values: e0,
+                    f_values: g0,
+                },
+                PointRangeMut {
+                    first: at,
+                    f_base: f_at,
+                    c_inverse: c1,
+                    point_ok: o1,
+                    e_values: e1,
+                    f_values: g1,
+                },
+            )
+        });
+        let leaf = |v: PointRangeMut<'_>, c: usize| {
+            for p in point_chunks[c]..point_chunks[c + 1] {
+                let block = &eliminated[p];
+                let mut cm = Matrix3::from_row_slice(&hv[block.h_diagonal..block.h_diagonal + 9]);
+                if let Some(d) = damping {
+                    for k in 0..POINT_DOF {
+                        cm[(k, k)] += d[block.offset + k];
+                    }
+                }
+                let Some(c_inv) = symmetric_positive_definite_inverse(&cm) else {
+                    v.point_ok[p - v.first] = false;
+                    continue;
+                };
+                v.point_ok[p - v.first] = true;
+                v.c_inverse[p - v.first] = c_inv;
+                for cp in &couplings[block.start..block.end] {
+                    let n = sizes[cp.camera];
+                    let range = cp.f_offset - v.f_base..cp.f_offset - v.f_base + n * POINT_DOF;
+                    prepare_coupling(
+                        cp,
+                        n,
+                        hv,
+                        &c_inv,
+                        &mut v.e_values[range.clone()],
+                        &mut v.f_values[range],
+                    );
+                }
+            }
+        };
+        let chunk_count = point_chunks.len() - 1;
+        par.pool
+            .install(|| run_chunks(0, chunk_count, view, &split, &leaf));
+        if let Some(p) = par.point_ok.iter().position(|ok| !ok) {
+            return Err(LinearSolverError::NotPositiveDefinite {
+                column: eliminated[p].offset,
+            });
+        }
+
+        // S_ab −= F_a E_bᵀ, every S block in point order on one thread
+        let structure = &self.s.structure;
+        let (e_values, f_values) = (&self.e_values, &self.f_values);
+        let uniform = self.uniform_camera_size;
+        let par: &ParallelSchur = par;
+        let entry_offset = |e: usize| {
+            structure
+                .entries
+                .get(e)
+                .map_or(structure.value_count, |entry| entry.offset)
+        };
+        let s_split = splitter::<(usize, &mut [f64]), _>(|(base, values), _c0, mid| {
+            let at = entry_offset(par.entry_chunks[mid]);
+            let (a, b) = values.split_at_mut(at - base);
+            ((base, a), (at, b))
+        });
+        let s_leaf = |(base, values): (usize, &mut [f64]), c: usize| {
+            for e in par.entry_chunks[c]..par.entry_chunks[c + 1] {
+                let entry = structure.entries[e];
+                let len = sizes[entry.row] * sizes[entry.col];
+                let out = &mut values[entry.offset - base..entry.offset - base + len];
+                for k in &par.contributions[par.entry_starts[e]..par.entry_starts[e + 1]] {
+                    let (ca, cb) = (&couplings[k.a], &couplings[k.b]);
+                    let (na, nb) = (sizes[ca.camera], sizes[cb.camera]);
+                    let f = &f_values[ca.f_offset..ca.f_offset + na * POINT_DOF];
+                    let eb = coupling_e(cb, nb, e_values, hv);
+                    match uniform {
+                        Some(9) => subtract_pair_fixed::<9>(f, eb, k.transposed, out),
+                        Some(6) => subtract_pair_fixed::<6>(f, eb, k.transposed, out),
+                        _ => subtract_dynamic(f, eb, na, nb, out, k.transposed),
+                    }
+                }
+            }
+        };
+        let entry_chunk_count = par.entry_chunks.len() - 1;
+        par.pool
+            .install(|| run_chunks(0, entry_chunk_count, (0, &mut sv[..]), &s_split, &s_leaf));
+        self.inner.factorize(&self.s, None)?;
+        self.factorized = true;
+        Ok(())
+    }
+}
+
 impl LinearSolver for SchurComplement {
     fn factorize(
         &mut self,
@@ -363,6 +736,9 @@ impl LinearSolver for SchurComplement {
         damping: Option<&[f64]>,
     ) -> Result<(), LinearSolverError> {
         self.factorized = false;
+        if self.parallel.is_some() {
+            return self.factorize_parallel(h, damping);
+        }
         let hv = &h.values;
         let sizes = &self.s.structure.block_sizes;
         let sv = &mut self.s.values;
@@ -515,6 +891,10 @@ impl LinearSolver for SchurComplement {
 
     fn symbolic_factorizations(&self) -> usize {
         self.inner.symbolic_factorizations()
+    }
+
+    fn use_thread_pool(&mut self, pool: Arc<ThreadPool>) {
+        self.enable_parallelism(pool);
     }
 
     fn name(&self) -> &'static str {
