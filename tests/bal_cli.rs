@@ -1,6 +1,6 @@
 //! `slamopt solve bal` on the command line: the `--json` object and `--out` on a small
 //! synthetic BAL file, the per-iteration table, and exit status 2 naming file and line for
-//! malformed input or an unsupported `--threads`.
+//! malformed input or `--threads 0`; `--threads 2` gives the single-thread result.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -134,14 +134,33 @@ fn malformed_file_exits_2_naming_file_and_line() {
 }
 
 #[test]
-fn more_than_one_thread_is_bad_input() {
+fn two_threads_give_the_single_thread_result_and_zero_is_bad_input() {
     let input = scratch("two-view-threads.txt");
     std::fs::write(&input, TWO_VIEW).expect("write input");
+    let run = |threads: &str| {
+        let output = slamopt()
+            .args(["solve", "bal"])
+            .arg(&input)
+            .args(["--threads", threads, "--json"])
+            .output()
+            .expect("runs");
+        assert!(output.status.success(), "{output:?}");
+        let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+        assert_eq!(
+            json["threads"].as_u64(),
+            Some(threads.parse().expect("count"))
+        );
+        (json["final_cost"].as_f64(), json["iterations"].as_u64())
+    };
+    let single = run("1");
+    assert!(single.0.is_some() && single.1.is_some());
+    assert_eq!(run("2"), single);
     let output = slamopt()
         .args(["solve", "bal"])
         .arg(&input)
-        .args(["--threads", "2"])
+        .args(["--threads", "0"])
         .output()
         .expect("runs");
     assert_eq!(output.status.code(), Some(2), "{output:?}");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("--threads 0"));
 }

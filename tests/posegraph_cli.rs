@@ -210,3 +210,35 @@ fn cli_reaches_gtsam_and_g2o_references_on_intel() {
         assert_eq!(json["residual"], residual);
     }
 }
+
+#[test]
+fn two_threads_give_the_single_thread_result_and_zero_is_bad_input() {
+    let input = scratch("square-threads.g2o");
+    std::fs::write(&input, SQUARE).expect("write input");
+    let run = |threads: &str| {
+        let output = slamopt()
+            .args(["solve", "g2o"])
+            .arg(&input)
+            .args(["--method", "lm", "--threads", threads, "--json"])
+            .output()
+            .expect("runs");
+        assert!(output.status.success(), "{output:?}");
+        let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+        assert_eq!(
+            json["threads"].as_u64(),
+            Some(threads.parse().expect("count"))
+        );
+        (json["final_cost"].as_f64(), json["iterations"].as_u64())
+    };
+    let single = run("1");
+    assert!(single.0.is_some() && single.1.is_some());
+    assert_eq!(run("2"), single);
+    let output = slamopt()
+        .args(["solve", "g2o"])
+        .arg(&input)
+        .args(["--threads", "0"])
+        .output()
+        .expect("runs");
+    assert_eq!(output.status.code(), Some(2), "{output:?}");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("--threads 0"));
+}

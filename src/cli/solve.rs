@@ -95,6 +95,8 @@ struct SolveJson {
     method: String,
     schedule: String,
     linear_solver: String,
+    /// Worker threads of the solve.
+    threads: usize,
     residual: String,
     vertices: usize,
     edges: usize,
@@ -224,6 +226,7 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         method: report.method.to_string(),
         schedule: report.schedule.to_string(),
         linear_solver: report.linear_solver.to_string(),
+        threads: args.threads,
         residual: args.residual.to_string(),
         vertices: graph.vertices.len(),
         edges: graph.edges.len(),

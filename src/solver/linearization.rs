@@ -937,10 +937,13 @@ impl Linearizer {
             residual_starts.push(residual_len);
             jacobian_starts.push(jacobian_len);
             let mut local = 0;
-            for k in layout.parameter_start..layout.parameter_start + layout.parameter_count {
-                let p = self.flat_parameters[k];
+            let params = layout.parameter_start..layout.parameter_start + layout.parameter_count;
+            for (offset, &p) in jacobian_offsets[params.clone()]
+                .iter_mut()
+                .zip(&self.flat_parameters[params])
+            {
                 if self.free_index[p].is_some() {
-                    jacobian_offsets[k] = local;
+                    *offset = local;
                     local += layout.size * self.tangent_sizes[p];
                 }
             }

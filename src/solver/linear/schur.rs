@@ -649,8 +649,8 @@ impl SchurComplement {
             )
         });
         let leaf = |v: PointRangeMut<'_>, c: usize| {
-            for p in point_chunks[c]..point_chunks[c + 1] {
-                let block = &eliminated[p];
+            let points = point_chunks[c]..point_chunks[c + 1];
+            for (p, block) in points.clone().zip(&eliminated[points]) {
                 let mut cm = Matrix3::from_row_slice(&hv[block.h_diagonal..block.h_diagonal + 9]);
                 if let Some(d) = damping {
                     for k in 0..POINT_DOF {
