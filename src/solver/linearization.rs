@@ -795,30 +795,10 @@ fn accumulate_dynamic(
     }
 }
 
-/// One `H[lo, hi] += J_loᵀ W J_hi` contribution of a residual to an H block.
-#[derive(Clone, Copy, Debug)]
-struct HessianContribution {
-    /// Index into the active residuals.
-    residual: usize,
-    /// Residual-local parameter index of the block row.
-    lo: usize,
-    /// Residual-local parameter index of the block column.
-    hi: usize,
-}
-
-/// One `g_f += Jᵀ ρ′Ωe` contribution of a residual to a free block's gradient.
-#[derive(Clone, Copy, Debug)]
-struct GradientContribution {
-    /// Index into the active residuals.
-    residual: usize,
-    /// Residual-local parameter index.
-    local: usize,
-}
-
-/// The parallel path: the pool, every residual's own output buffers, and, for every H block and
-/// every free block's gradient, its contributions in residual order. Evaluation runs in
-/// parallel over chunks of residuals; each H block (and each gradient block) is then summed by
-/// one thread in residual order — exactly the additions, in exactly the order, of the
+/// The parallel path: the pool and every residual's own output buffers. Evaluation runs in
+/// parallel over chunks of residuals; H and g are then accumulated in parallel over ranges of
+/// block columns, each range by one thread that walks all residuals in order and applies only
+/// the products landing in its columns — exactly the additions, in exactly the order, of the
 /// single-threaded pass, so the result is bit-identical to it for every thread count.
 #[derive(Debug)]
 struct ParallelState {
@@ -840,16 +820,8 @@ struct ParallelState {
     residual_chunks: Vec<usize>,
     /// Central-difference scratch, one per residual chunk.
     scratch: Vec<DifferenceScratch>,
-    /// `entry_contributions[entry_starts[e]..entry_starts[e + 1]]` go to H entry `e`.
-    entry_starts: Vec<usize>,
-    entry_contributions: Vec<HessianContribution>,
-    /// Chunk boundaries over the H entries.
-    entry_chunks: Vec<usize>,
-    /// `gradient_contributions[gradient_starts[f]..gradient_starts[f + 1]]` go to free block `f`.
-    gradient_starts: Vec<usize>,
-    gradient_contributions: Vec<GradientContribution>,
-    /// Chunk boundaries over the free blocks.
-    gradient_chunks: Vec<usize>,
+    /// Boundaries of the accumulation's ranges of free blocks (H block columns and g blocks).
+    column_chunks: Vec<usize>,
 }
 
 /// Chunks per thread (load balance against uneven residual costs).
@@ -907,6 +879,24 @@ fn splitter<T, F: Fn(T, usize, usize) -> (T, T)>(split: F) -> F {
     split
 }
 
+/// The H values and gradient entries of the block columns from `first` on (a contiguous
+/// range of both, since H is stored column by column).
+#[derive(Debug)]
+struct ColumnRangeMut<'a> {
+    first: usize,
+    hessian: &'a mut [f64],
+    gradient: &'a mut [f64],
+}
+
+/// Offset in H's values of the first block of column `column` (the value count past the end).
+fn column_offset(structure: &BlockStructure, column: usize) -> usize {
+    structure
+        .column_starts
+        .get(column)
+        .and_then(|&e| structure.entries.get(e))
+        .map_or(structure.value_count, |entry| entry.offset)
+}
+
 /// The mutable outputs of a contiguous range of residuals (starting at residual `first`) and
 /// the scratch of its chunks.
 #[derive(Debug)]
@@ -954,75 +944,21 @@ impl Linearizer {
         residual_starts.push(residual_len);
         jacobian_starts.push(jacobian_len);
 
-        // contributions per H entry and per free block, in residual order (counting sort)
-        let entry_count = self.structure.entries.len();
-        let mut entry_starts = vec![0usize; entry_count + 1];
-        for task in &self.pair_tasks {
-            entry_starts[task.entry + 1] += 1;
-        }
-        for e in 0..entry_count {
-            entry_starts[e + 1] += entry_starts[e];
-        }
-        let mut fill = entry_starts.clone();
-        let mut entry_contributions = vec![
-            HessianContribution {
-                residual: 0,
-                lo: 0,
-                hi: 0
-            };
-            self.pair_tasks.len()
-        ];
+        // accumulation work per block column (H products landing there, gradient rows)
         let free_count = self.free_blocks.len();
-        let mut gradient_starts = vec![0usize; free_count + 1];
+        let mut column_weights = vec![1usize; free_count];
+        for task in &self.pair_tasks {
+            let entry = self.structure.entries[task.entry];
+            column_weights[entry.col] +=
+                self.structure.block_sizes[entry.row] * self.structure.block_sizes[entry.col];
+        }
         for layout in &self.residuals {
             for k in layout.parameter_start..layout.parameter_start + layout.parameter_count {
                 if let Some(f) = self.free_index[self.flat_parameters[k]] {
-                    gradient_starts[f + 1] += 1;
+                    column_weights[f] += layout.size * self.structure.block_sizes[f];
                 }
             }
         }
-        for f in 0..free_count {
-            gradient_starts[f + 1] += gradient_starts[f];
-        }
-        let mut gradient_fill = gradient_starts.clone();
-        let mut gradient_contributions = vec![
-            GradientContribution {
-                residual: 0,
-                local: 0
-            };
-            gradient_starts[free_count]
-        ];
-        for (r, layout) in self.residuals.iter().enumerate() {
-            for task in &self.pair_tasks[layout.pair_start..layout.pair_end] {
-                entry_contributions[fill[task.entry]] = HessianContribution {
-                    residual: r,
-                    lo: task.lo,
-                    hi: task.hi,
-                };
-                fill[task.entry] += 1;
-            }
-            for local in 0..layout.parameter_count {
-                let p = self.flat_parameters[layout.parameter_start + local];
-                if let Some(f) = self.free_index[p] {
-                    gradient_contributions[gradient_fill[f]] =
-                        GradientContribution { residual: r, local };
-                    gradient_fill[f] += 1;
-                }
-            }
-        }
-        let entry_weights: Vec<usize> = (0..entry_count)
-            .map(|e| {
-                let entry = self.structure.entries[e];
-                let size =
-                    self.structure.block_sizes[entry.row] * self.structure.block_sizes[entry.col];
-                (entry_starts[e + 1] - entry_starts[e]) * size + 1
-            })
-            .collect();
-        let gradient_weights: Vec<usize> = (0..free_count)
-            .map(|f| {
-                (gradient_starts[f + 1] - gradient_starts[f]) * self.structure.block_sizes[f] + 1
-            })
-            .collect();
         let max_residual = self.residual.len();
         let max_ambient = self.scratch.perturbed.len();
         let max_tangent = self.scratch.unit_step.len();
@@ -1038,12 +974,7 @@ impl Linearizer {
             terms: vec![None; n],
             residual_chunks: balanced_boundaries(&residual_weights, chunks),
             scratch: vec![DifferenceScratch::new(max_residual, max_ambient, max_tangent); chunks],
-            entry_starts,
-            entry_contributions,
-            entry_chunks: balanced_boundaries(&entry_weights, chunks),
-            gradient_starts,
-            gradient_contributions,
-            gradient_chunks: balanced_boundaries(&gradient_weights, chunks),
+            column_chunks: balanced_boundaries(&column_weights, threads),
         });
     }
 
@@ -1159,93 +1090,94 @@ impl Linearizer {
         }
         if linearize {
             let structure = &self.structure;
-            let tangent_sizes = &self.tangent_sizes;
             let tangent_offsets = &self.tangent_offsets;
+            let free_index = &self.free_index;
+            let pair_tasks = &self.pair_tasks;
             let par: &ParallelState = par;
-            let hessian = &mut self.hessian.values;
-            let gradient = &mut self.gradient;
-            let entry_offset = |e: usize| {
-                structure
-                    .entries
-                    .get(e)
-                    .map_or(structure.value_count, |entry| entry.offset)
+            let view = ColumnRangeMut {
+                first: 0,
+                hessian: &mut self.hessian.values,
+                gradient: &mut self.gradient,
             };
-            // H: each entry summed in residual order by one thread
-            let h_split = splitter::<(usize, &mut [f64]), _>(|(base, values), _c0, mid| {
-                let at = entry_offset(par.entry_chunks[mid]);
-                let (a, b) = values.split_at_mut(at - base);
-                ((base, a), (at, b))
+            let split = splitter::<ColumnRangeMut<'_>, _>(|v, _c0, mid| {
+                let at = par.column_chunks[mid];
+                let (h_first, g_first) =
+                    (column_offset(structure, v.first), tangent_offsets[v.first]);
+                let h_at = column_offset(structure, at);
+                let (h0, h1) = v.hessian.split_at_mut(h_at - h_first);
+                let (g0, g1) = v.gradient.split_at_mut(tangent_offsets[at] - g_first);
+                (
+                    ColumnRangeMut {
+                        first: v.first,
+                        hessian: h0,
+                        gradient: g0,
+                    },
+                    ColumnRangeMut {
+                        first: at,
+                        hessian: h1,
+                        gradient: g1,
+                    },
+                )
             });
-            let h_leaf = |(base, values): (usize, &mut [f64]), c: usize| {
-                for e in par.entry_chunks[c]..par.entry_chunks[c + 1] {
-                    let entry = structure.entries[e];
-                    let (nlo, nhi) = (
-                        structure.block_sizes[entry.row],
-                        structure.block_sizes[entry.col],
-                    );
-                    let target = &mut values[entry.offset - base..][..nlo * nhi];
-                    for c in &par.entry_contributions[par.entry_starts[e]..par.entry_starts[e + 1]]
-                    {
-                        let layout = &residual_layouts[c.residual];
-                        let m = layout.size;
-                        let j0 = par.jacobian_starts[c.residual];
-                        let lo = j0 + par.jacobian_offsets[layout.parameter_start + c.lo];
-                        let hi = j0 + par.jacobian_offsets[layout.parameter_start + c.hi];
-                        let jlo = &par.jacobians[lo..lo + m * nlo];
-                        let wjhi = &par.weighted_jacobians[hi..hi + m * nhi];
-                        accumulate_block(m, nlo, nhi, c.lo == c.hi, jlo, wjhi, target);
-                    }
+            let leaf = |v: ColumnRangeMut<'_>, c: usize| {
+                let columns = par.column_chunks[c]..par.column_chunks[c + 1];
+                if columns.is_empty() {
+                    return;
                 }
-            };
-            // g: each free block summed in residual order by one thread
-            let g_split = splitter::<(usize, &mut [f64]), _>(|(base, values), _c0, mid| {
-                let at = tangent_offsets[par.gradient_chunks[mid]];
-                let (a, b) = values.split_at_mut(at - base);
-                ((base, a), (at, b))
-            });
-            let g_leaf = |(base, values): (usize, &mut [f64]), c: usize| {
-                for f in par.gradient_chunks[c]..par.gradient_chunks[c + 1] {
-                    let (t0, t1) = (tangent_offsets[f], tangent_offsets[f + 1]);
-                    let t = t1 - t0;
-                    let target = &mut values[t0 - base..t1 - base];
-                    for c in &par.gradient_contributions
-                        [par.gradient_starts[f]..par.gradient_starts[f + 1]]
-                    {
-                        let layout = &residual_layouts[c.residual];
-                        let m = layout.size;
-                        debug_assert_eq!(
-                            tangent_sizes[flat_parameters[layout.parameter_start + c.local]],
-                            t
-                        );
-                        let j = par.jacobian_starts[c.residual]
-                            + par.jacobian_offsets[layout.parameter_start + c.local];
-                        let rs = par.residual_starts[c.residual];
+                let (h_first, g_first) =
+                    (column_offset(structure, v.first), tangent_offsets[v.first]);
+                for (r, layout) in residual_layouts.iter().enumerate() {
+                    let m = layout.size;
+                    let j0 = par.jacobian_starts[r];
+                    let ps = layout.parameter_start;
+                    // gradient rows of this range's blocks, residual order
+                    for local in 0..layout.parameter_count {
+                        let Some(f) = free_index[flat_parameters[ps + local]] else {
+                            continue;
+                        };
+                        if !columns.contains(&f) {
+                            continue;
+                        }
+                        let (t0, t1) = (tangent_offsets[f], tangent_offsets[f + 1]);
+                        let t = t1 - t0;
+                        let j = j0 + par.jacobian_offsets[ps + local];
+                        let rs = par.residual_starts[r];
                         accumulate_gradient(
                             m,
                             t,
                             &par.jacobians[j..j + m * t],
                             &par.weighted_residuals[rs..rs + m],
+                            &mut v.gradient[t0 - g_first..t1 - g_first],
+                        );
+                    }
+                    // H products landing in this range's columns, residual order
+                    for task in &pair_tasks[layout.pair_start..layout.pair_end] {
+                        let entry = structure.entries[task.entry];
+                        if !columns.contains(&entry.col) {
+                            continue;
+                        }
+                        let (nlo, nhi) = (
+                            structure.block_sizes[entry.row],
+                            structure.block_sizes[entry.col],
+                        );
+                        let lo = j0 + par.jacobian_offsets[ps + task.lo];
+                        let hi = j0 + par.jacobian_offsets[ps + task.hi];
+                        let target = &mut v.hessian[entry.offset - h_first..][..nlo * nhi];
+                        accumulate_block(
+                            m,
+                            nlo,
+                            nhi,
+                            task.lo == task.hi,
+                            &par.jacobians[lo..lo + m * nlo],
+                            &par.weighted_jacobians[hi..hi + m * nhi],
                             target,
                         );
                     }
                 }
             };
-            let (entry_chunks, gradient_chunks) =
-                (par.entry_chunks.len() - 1, par.gradient_chunks.len() - 1);
-            par.pool.install(|| {
-                rayon::join(
-                    || run_chunks(0, entry_chunks, (0, &mut hessian[..]), &h_split, &h_leaf),
-                    || {
-                        run_chunks(
-                            0,
-                            gradient_chunks,
-                            (0, &mut gradient[..]),
-                            &g_split,
-                            &g_leaf,
-                        )
-                    },
-                )
-            });
+            let chunk_count = par.column_chunks.len() - 1;
+            par.pool
+                .install(|| run_chunks(0, chunk_count, view, &split, &leaf));
         }
         Some(Evaluation { cost, chi2 })
     }
