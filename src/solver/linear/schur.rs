@@ -99,21 +99,11 @@ pub struct SchurComplement {
     parallel: Option<ParallelSchur>,
 }
 
-/// One `S_ab −= F_a E_bᵀ` contribution of an eliminated point to an S block.
-#[derive(Clone, Copy, Debug)]
-struct SchurContribution {
-    /// Coupling index of camera a (its F).
-    a: usize,
-    /// Coupling index of camera b (its E).
-    b: usize,
-    /// Whether S stores the pair's block as (b, a).
-    transposed: bool,
-}
-
 /// The parallel Schur accumulation: points are prepared (C⁻¹, E, F) in parallel over chunks of
-/// points, then every S block subtracts its contributions in point order on one thread —
-/// the same operations in the same order as the single-threaded loop, so S is bit-identical
-/// to it for every thread count.
+/// points, then S is accumulated in parallel over ranges of its block columns, each by one
+/// thread walking all points in order and applying only the pairs landing in its range — the
+/// same operations in the same order as the single-threaded loop, so S is bit-identical to it
+/// for every thread count.
 #[derive(Debug)]
 struct ParallelSchur {
     pool: Arc<ThreadPool>,
@@ -121,11 +111,8 @@ struct ParallelSchur {
     point_chunks: Vec<usize>,
     /// Per eliminated block: whether its damped C was positive definite in the last pass.
     point_ok: Vec<bool>,
-    /// `contributions[entry_starts[e]..entry_starts[e + 1]]` go to S entry `e`.
-    entry_starts: Vec<usize>,
-    contributions: Vec<SchurContribution>,
-    /// Chunk boundaries over the S entries.
-    entry_chunks: Vec<usize>,
+    /// Boundaries of the accumulation's ranges of S block columns.
+    column_chunks: Vec<usize>,
 }
 
 /// Chunks per thread (load balance).
@@ -510,50 +497,16 @@ impl SchurComplement {
     /// contribution lists once). S stays bit-identical to the single-threaded path.
     pub fn enable_parallelism(&mut self, pool: Arc<ThreadPool>) {
         let chunks = pool.current_num_threads().max(1) * CHUNKS_PER_THREAD;
+        let threads = pool.current_num_threads().max(1);
         let structure = &self.s.structure;
-        let entry_count = structure.entries.len();
-        // S entry of every pair, in the single-threaded loop's order
-        let mut pair_entries = Vec::with_capacity(self.pair_targets.len());
-        let mut entry_starts = vec![0usize; entry_count + 1];
+        let mut column_weights = vec![1usize; structure.block_count()];
         for block in &self.eliminated {
             let couplings = &self.couplings[block.start..block.end];
             for (a, ca) in couplings.iter().enumerate() {
                 for cb in &couplings[a..] {
-                    let (lo, hi) = (ca.camera.min(cb.camera), ca.camera.max(cb.camera));
-                    let entry = structure
-                        .find(lo, hi)
-                        .expect("every camera pair of a point is in the Schur pattern");
-                    pair_entries.push(entry);
-                    entry_starts[entry + 1] += 1;
-                }
-            }
-        }
-        for e in 0..entry_count {
-            entry_starts[e + 1] += entry_starts[e];
-        }
-        let mut fill = entry_starts.clone();
-        let mut contributions = vec![
-            SchurContribution {
-                a: 0,
-                b: 0,
-                transposed: false,
-            };
-            pair_entries.len()
-        ];
-        let mut pair = 0;
-        for block in &self.eliminated {
-            let mut local = 0;
-            for a in block.start..block.end {
-                for b in a..block.end {
-                    let entry = pair_entries[pair];
-                    contributions[fill[entry]] = SchurContribution {
-                        a,
-                        b,
-                        transposed: self.pair_targets[block.pairs_start + local].1,
-                    };
-                    fill[entry] += 1;
-                    pair += 1;
-                    local += 1;
+                    let column = ca.camera.max(cb.camera);
+                    column_weights[column] +=
+                        structure.block_sizes[ca.camera] * structure.block_sizes[cb.camera];
                 }
             }
         }
@@ -561,23 +514,12 @@ impl SchurComplement {
             self.eliminated.iter().map(|b| (b.end - b.start) + 1),
             chunks,
         );
-        let entry_chunks = balanced_boundaries(
-            (0..entry_count).map(|e| {
-                let entry = structure.entries[e];
-                (entry_starts[e + 1] - entry_starts[e])
-                    * structure.block_sizes[entry.row]
-                    * structure.block_sizes[entry.col]
-                    + 1
-            }),
-            chunks,
-        );
+        let column_chunks = balanced_boundaries(column_weights.into_iter(), threads);
         self.parallel = Some(ParallelSchur {
             pool,
             point_chunks,
             point_ok: vec![false; self.eliminated.len()],
-            entry_starts,
-            contributions,
-            entry_chunks,
+            column_chunks,
         });
     }
 
@@ -691,38 +633,51 @@ impl SchurComplement {
         let (e_values, f_values) = (&self.e_values, &self.f_values);
         let uniform = self.uniform_camera_size;
         let par: &ParallelSchur = par;
-        let entry_offset = |e: usize| {
+        let column_offset = |column: usize| {
             structure
-                .entries
-                .get(e)
+                .column_starts
+                .get(column)
+                .and_then(|&e| structure.entries.get(e))
                 .map_or(structure.value_count, |entry| entry.offset)
         };
+        let pair_targets = &self.pair_targets;
         let s_split = splitter::<(usize, &mut [f64]), _>(|(base, values), _c0, mid| {
-            let at = entry_offset(par.entry_chunks[mid]);
+            let at = column_offset(par.column_chunks[mid]);
             let (a, b) = values.split_at_mut(at - base);
             ((base, a), (at, b))
         });
         let s_leaf = |(base, values): (usize, &mut [f64]), c: usize| {
-            for e in par.entry_chunks[c]..par.entry_chunks[c + 1] {
-                let entry = structure.entries[e];
-                let len = sizes[entry.row] * sizes[entry.col];
-                let out = &mut values[entry.offset - base..entry.offset - base + len];
-                for k in &par.contributions[par.entry_starts[e]..par.entry_starts[e + 1]] {
-                    let (ca, cb) = (&couplings[k.a], &couplings[k.b]);
-                    let (na, nb) = (sizes[ca.camera], sizes[cb.camera]);
+            let end = column_offset(par.column_chunks[c + 1]);
+            if end == base {
+                return;
+            }
+            for block in eliminated {
+                let point_couplings = &couplings[block.start..block.end];
+                let mut pair = block.pairs_start;
+                for (a, ca) in point_couplings.iter().enumerate() {
+                    let na = sizes[ca.camera];
                     let f = &f_values[ca.f_offset..ca.f_offset + na * POINT_DOF];
-                    let eb = coupling_e(cb, nb, e_values, hv);
-                    match uniform {
-                        Some(9) => subtract_pair_fixed::<9>(f, eb, k.transposed, out),
-                        Some(6) => subtract_pair_fixed::<6>(f, eb, k.transposed, out),
-                        _ => subtract_dynamic(f, eb, na, nb, out, k.transposed),
+                    for cb in &point_couplings[a..] {
+                        let (target, transposed) = pair_targets[pair];
+                        pair += 1;
+                        if target < base || target >= end {
+                            continue;
+                        }
+                        let nb = sizes[cb.camera];
+                        let eb = coupling_e(cb, nb, e_values, hv);
+                        let out = &mut values[target - base..target - base + na * nb];
+                        match uniform {
+                            Some(9) => subtract_pair_fixed::<9>(f, eb, transposed, out),
+                            Some(6) => subtract_pair_fixed::<6>(f, eb, transposed, out),
+                            _ => subtract_dynamic(f, eb, na, nb, out, transposed),
+                        }
                     }
                 }
             }
         };
-        let entry_chunk_count = par.entry_chunks.len() - 1;
+        let column_chunk_count = par.column_chunks.len() - 1;
         par.pool
-            .install(|| run_chunks(0, entry_chunk_count, (0, &mut sv[..]), &s_split, &s_leaf));
+            .install(|| run_chunks(0, column_chunk_count, (0, &mut sv[..]), &s_split, &s_leaf));
         self.inner.factorize(&self.s, None)?;
         self.factorized = true;
         Ok(())
