@@ -6,6 +6,13 @@
 //! The structure (which blocks are free, which H blocks exist, where each residual's products
 //! go) is computed once in [`Linearizer::new`]; evaluations reuse preallocated buffers.
 //!
+//! With [`Linearizer::enable_parallelism`] (`--threads N > 1`, a pool owned by the solve) the
+//! residual blocks are evaluated in parallel over chunks into per-residual buffers allocated
+//! once, and H and g are accumulated in parallel over ranges of block columns, each range
+//! walking the residuals in order: every H/g entry receives the same additions in the same
+//! order as in the single-threaded pass, so results are bit-identical for every thread count
+//! (including 1, which uses the original sequential loop and no pool at all).
+//!
 //! The engine keeps its own state vector `x` (all blocks' ambient values concatenated), so
 //! trial points are evaluated without touching the [`Problem`] until the solve ends.
 

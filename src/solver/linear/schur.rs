@@ -5,6 +5,12 @@
 //! sparse Cholesky with its symbolic analysis done once (`sparse-schur`), and the points are
 //! recovered by back-substitution `Δz_p = C_p⁻¹ (w_p − Σ_i E_ipᵀ Δy_i)`.
 //!
+//! With a thread pool ([`LinearSolver::use_thread_pool`], `--threads N > 1`) the points'
+//! C⁻¹, E and F are computed in parallel over chunks of points and S is accumulated in
+//! parallel over ranges of its block columns, each range walking the points in order: S is
+//! bit-identical to the single-threaded loop for every thread count. The back-substitution
+//! and the factorisation of S stay single-threaded.
+//!
 //! All index maps (where each coupling block of H lives, where each camera pair of a point
 //! lands in S) are computed once per structure; `factorize` and `solve` allocate nothing.
 
