@@ -6,10 +6,19 @@
 //! The structure (which blocks are free, which H blocks exist, where each residual's products
 //! go) is computed once in [`Linearizer::new`]; evaluations reuse preallocated buffers.
 //!
+//! With [`Linearizer::enable_parallelism`] (`--threads N > 1`, a pool owned by the solve) the
+//! residual blocks are evaluated in parallel over chunks into per-residual buffers allocated
+//! once, and H and g are accumulated in parallel over ranges of block columns, each range
+//! walking the residuals in order: every H/g entry receives the same additions in the same
+//! order as in the single-threaded pass, so results are bit-identical for every thread count
+//! (including 1, which uses the original sequential loop and no pool at all).
+//!
 //! The engine keeps its own state vector `x` (all blocks' ambient values concatenated), so
 //! trial points are evaluated without touching the [`Problem`] until the solve ends.
 
 use std::sync::Arc;
+
+use rayon::ThreadPool;
 
 use super::linear::{BlockSparseMatrix, BlockStructure};
 use super::problem::{Differentiation, Information, Problem};
@@ -70,14 +79,13 @@ pub struct Linearizer {
     /// g = Σ ρ′JᵀΩe (the gradient of the cost ½Σρ).
     pub gradient: Vec<f64>,
     residual: Vec<f64>,
-    residual_plus: Vec<f64>,
-    residual_minus: Vec<f64>,
     weighted_residual: Vec<f64>,
     jacobians: Vec<f64>,
     weighted_jacobians: Vec<f64>,
     jacobian_offsets: Vec<usize>,
-    perturbed: Vec<f64>,
-    unit_step: Vec<f64>,
+    scratch: DifferenceScratch,
+    /// The parallel path's pool and buffers (`None`: the single-threaded path).
+    parallel: Option<ParallelState>,
     /// Number of cost-only passes.
     pub residual_evaluations: usize,
     /// Number of linearisation passes.
@@ -201,14 +209,12 @@ impl Linearizer {
             structure,
             gradient: vec![0.0; dimension],
             residual: vec![0.0; max_residual],
-            residual_plus: vec![0.0; max_residual],
-            residual_minus: vec![0.0; max_residual],
             weighted_residual: vec![0.0; max_residual],
             jacobians: vec![0.0; max_jacobian],
             weighted_jacobians: vec![0.0; max_jacobian],
             jacobian_offsets: vec![usize::MAX; max_parameters],
-            perturbed: vec![0.0; max_ambient],
-            unit_step: vec![0.0; max_tangent],
+            scratch: DifferenceScratch::new(max_residual, max_ambient, max_tangent),
+            parallel: None,
             residual_evaluations: 0,
             jacobian_evaluations: 0,
         }
@@ -283,14 +289,17 @@ impl Linearizer {
                 self.tangent_sizes[b],
             );
             let t0 = self.tangent_offsets[f];
+            let scratch = &mut self.scratch;
             for d in 0..t {
-                self.unit_step[d] = -self.gradient[t0 + d];
+                scratch.unit_step[d] = -self.gradient[t0 + d];
             }
-            blocks[b]
-                .manifold
-                .plus(&x[o..o + a], &self.unit_step[..t], &mut self.perturbed[..a]);
+            blocks[b].manifold.plus(
+                &x[o..o + a],
+                &scratch.unit_step[..t],
+                &mut scratch.perturbed[..a],
+            );
             for k in 0..a {
-                norm = norm.max((x[o + k] - self.perturbed[k]).abs());
+                norm = norm.max((x[o + k] - scratch.perturbed[k]).abs());
             }
         }
         norm
@@ -347,6 +356,9 @@ impl Linearizer {
     }
 
     fn pass(&mut self, problem: &Problem, x: &[f64], linearize: bool) -> Option<Evaluation> {
+        if self.parallel.is_some() {
+            return self.parallel_pass(problem, x, linearize);
+        }
         let mut cost = 0.0;
         let mut chi2 = 0.0;
         for r in 0..self.residuals.len() {
@@ -370,7 +382,6 @@ impl Linearizer {
         linearize: bool,
     ) -> Option<(f64, f64)> {
         let layout = self.residuals[r];
-        let block = &problem.residual_blocks()[layout.id];
         let m = layout.size;
         let ids = &self.flat_parameters
             [layout.parameter_start..layout.parameter_start + layout.parameter_count];
@@ -385,141 +396,34 @@ impl Linearizer {
                 self.jacobian_offsets[i] = usize::MAX;
             }
         }
-
-        let mut inline: [&[f64]; INLINE_PARAMETERS] = Default::default();
-        let mut heap: Vec<&[f64]> = Vec::new();
-        let params: &[&[f64]] = if ids.len() <= INLINE_PARAMETERS {
-            for (slot, &p) in inline.iter_mut().zip(ids) {
-                let o = self.ambient_offsets[p];
-                *slot = &x[o..o + self.ambient_sizes[p]];
-            }
-            &inline[..ids.len()]
-        } else {
-            heap.extend(ids.iter().map(|&p| {
-                let o = self.ambient_offsets[p];
-                &x[o..o + self.ambient_sizes[p]]
-            }));
-            &heap[..]
+        let shape = BlockShape {
+            ambient_offsets: &self.ambient_offsets,
+            ambient_sizes: &self.ambient_sizes,
+            tangent_sizes: &self.tangent_sizes,
+            free_index: &self.free_index,
         };
-
-        let residual = &mut self.residual[..m];
-        let ok = if !linearize {
-            block.function.evaluate(params, residual, None)
-        } else {
-            match block.function.differentiation() {
-                Differentiation::Analytic => {
-                    let mut rest: &mut [f64] = &mut self.jacobians[..jac_len];
-                    let mut inline_slots: [Option<&mut [f64]>; INLINE_PARAMETERS] =
-                        Default::default();
-                    let mut heap_slots: Vec<Option<&mut [f64]>> = Vec::new();
-                    if ids.len() > INLINE_PARAMETERS {
-                        heap_slots.resize_with(ids.len(), || None);
-                    }
-                    let slots: &mut [Option<&mut [f64]>] = if ids.len() <= INLINE_PARAMETERS {
-                        &mut inline_slots[..ids.len()]
-                    } else {
-                        &mut heap_slots[..]
-                    };
-                    for (i, &p) in ids.iter().enumerate() {
-                        if self.free_index[p].is_some() {
-                            let (head, tail) = rest.split_at_mut(m * self.tangent_sizes[p]);
-                            slots[i] = Some(head);
-                            rest = tail;
-                        }
-                    }
-                    block.function.evaluate(params, residual, Some(slots))
-                }
-                Differentiation::Numeric { step } => {
-                    let mut ok = block.function.evaluate(params, residual, None);
-                    let blocks = problem.parameter_blocks();
-                    for (i, &p) in ids.iter().enumerate() {
-                        if !ok {
-                            break;
-                        }
-                        if self.free_index[p].is_none() {
-                            continue;
-                        }
-                        let (a, t) = (self.ambient_sizes[p], self.tangent_sizes[p]);
-                        let o = self.ambient_offsets[p];
-                        let original = &x[o..o + a];
-                        let manifold = &blocks[p].manifold;
-                        let jac = &mut self.jacobians
-                            [self.jacobian_offsets[i]..self.jacobian_offsets[i] + m * t];
-                        for d in 0..t {
-                            for sign in [1.0, -1.0] {
-                                self.unit_step[..t].iter_mut().for_each(|v| *v = 0.0);
-                                self.unit_step[d] = sign * step;
-                                manifold.plus(
-                                    original,
-                                    &self.unit_step[..t],
-                                    &mut self.perturbed[..a],
-                                );
-                                let out = if sign > 0.0 {
-                                    &mut self.residual_plus[..m]
-                                } else {
-                                    &mut self.residual_minus[..m]
-                                };
-                                ok &= evaluate_with_replaced(
-                                    block.function.as_ref(),
-                                    params,
-                                    i,
-                                    &self.perturbed[..a],
-                                    out,
-                                );
-                            }
-                            for row in 0..m {
-                                jac[row * t + d] = (self.residual_plus[row]
-                                    - self.residual_minus[row])
-                                    / (2.0 * step);
-                            }
-                        }
-                    }
-                    ok
-                }
-            }
+        let buffers = ResidualBuffers {
+            residual: &mut self.residual[..m],
+            weighted_residual: &mut self.weighted_residual[..m],
+            jacobians: &mut self.jacobians[..jac_len],
+            weighted_jacobians: &mut self.weighted_jacobians[..jac_len],
         };
-        if !ok {
-            return None;
-        }
-        let residual = &self.residual[..m];
-        if residual.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-
-        // s = eᵀΩe and Ωe.
-        let weighted = &mut self.weighted_residual[..m];
-        match &block.information {
-            Information::Identity => weighted.copy_from_slice(residual),
-            Information::Isotropic(w) => {
-                for (o, e) in weighted.iter_mut().zip(residual) {
-                    *o = w * e;
-                }
-            }
-            Information::Full(omega) => {
-                for (row, o) in weighted.iter_mut().enumerate() {
-                    let mut acc = 0.0;
-                    for (col, e) in residual.iter().enumerate() {
-                        acc += omega[(row, col)] * e;
-                    }
-                    *o = acc;
-                }
-            }
-        }
-        let s: f64 = residual
-            .iter()
-            .zip(weighted.iter())
-            .map(|(a, b)| a * b)
-            .sum();
-        let (rho, rho_prime) = block.kernel.evaluate(s.max(0.0));
+        let (s, rho) = evaluate_residual_block(
+            problem,
+            x,
+            shape,
+            &layout,
+            ids,
+            &self.jacobian_offsets[..ids.len()],
+            buffers,
+            &mut self.scratch,
+            linearize,
+        )?;
         if !linearize {
             return Some((s, rho));
         }
-        if self.jacobians[..jac_len].iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        weighted.iter_mut().for_each(|v| *v *= rho_prime);
 
-        // W·J per free block, W = ρ′Ω; gradient += Jᵀ(ρ′Ωe).
+        // gradient += Jᵀ(ρ′Ωe).
         for (i, &p) in ids.iter().enumerate() {
             let Some(f) = self.free_index[p] else {
                 continue;
@@ -527,46 +431,14 @@ impl Linearizer {
             let t = self.tangent_sizes[p];
             let off = self.jacobian_offsets[i];
             let jac = &self.jacobians[off..off + m * t];
-            let wjac = &mut self.weighted_jacobians[off..off + m * t];
-            match &block.information {
-                Information::Identity => {
-                    for (o, j) in wjac.iter_mut().zip(jac) {
-                        *o = rho_prime * j;
-                    }
-                }
-                Information::Isotropic(w) => {
-                    let scale = rho_prime * w;
-                    for (o, j) in wjac.iter_mut().zip(jac) {
-                        *o = scale * j;
-                    }
-                }
-                Information::Full(omega) => {
-                    // Ω is column-major; (ρ′Ω J)[row, :] = Σ_k ρ′Ω[row, k] J[k, :]
-                    let om = omega.as_slice();
-                    for row in 0..m {
-                        let dst = &mut wjac[row * t..(row + 1) * t];
-                        dst.iter_mut().for_each(|d| *d = 0.0);
-                        for k in 0..m {
-                            let w = rho_prime * om[k * m + row];
-                            if w == 0.0 {
-                                continue;
-                            }
-                            for (d, j) in dst.iter_mut().zip(&jac[k * t..(k + 1) * t]) {
-                                *d += w * j;
-                            }
-                        }
-                    }
-                }
-            }
             let g0 = self.tangent_offsets[f];
-            let gradient = &mut self.gradient[g0..g0 + t];
-            for row in 0..m {
-                let we = self.weighted_residual[row];
-                let jrow = &jac[row * t..(row + 1) * t];
-                for (g, j) in gradient.iter_mut().zip(jrow) {
-                    *g += j * we;
-                }
-            }
+            accumulate_gradient(
+                m,
+                t,
+                jac,
+                &self.weighted_residual[..m],
+                &mut self.gradient[g0..g0 + t],
+            );
         }
 
         // H blocks: H[lo, hi] += J_loᵀ (W J_hi).
@@ -581,6 +453,256 @@ impl Linearizer {
             accumulate_block(m, nlo, nhi, task.lo == task.hi, jlo, wjhi, target);
         }
         Some((s, rho))
+    }
+}
+
+/// The per-parameter-block size tables of a [`Linearizer`] (shared, read-only).
+#[derive(Clone, Copy, Debug)]
+struct BlockShape<'a> {
+    ambient_offsets: &'a [usize],
+    ambient_sizes: &'a [usize],
+    tangent_sizes: &'a [usize],
+    free_index: &'a [Option<usize>],
+}
+
+/// Central-difference scratch of one evaluating thread.
+#[derive(Clone, Debug)]
+struct DifferenceScratch {
+    residual_plus: Vec<f64>,
+    residual_minus: Vec<f64>,
+    perturbed: Vec<f64>,
+    unit_step: Vec<f64>,
+}
+
+impl DifferenceScratch {
+    fn new(max_residual: usize, max_ambient: usize, max_tangent: usize) -> Self {
+        Self {
+            residual_plus: vec![0.0; max_residual],
+            residual_minus: vec![0.0; max_residual],
+            perturbed: vec![0.0; max_ambient],
+            unit_step: vec![0.0; max_tangent],
+        }
+    }
+}
+
+/// Where one residual block's evaluation goes: e (m), ρ′Ωe (m), J and ρ′ΩJ (per free
+/// parameter block, m × tangent row-major, at the residual's Jacobian offsets).
+#[derive(Debug)]
+struct ResidualBuffers<'a> {
+    residual: &'a mut [f64],
+    weighted_residual: &'a mut [f64],
+    jacobians: &'a mut [f64],
+    weighted_jacobians: &'a mut [f64],
+}
+
+/// Evaluates one residual block at `x`: e, s = eᵀΩe, ρ(s) and, when `linearize`, J, ρ′ΩJ
+/// and ρ′Ωe into `out`. Returns `(s, ρ(s))`, or `None` when the block fails or is not
+/// finite. Shared by the sequential and the parallel pass (same arithmetic, same bits).
+#[allow(clippy::too_many_arguments)]
+fn evaluate_residual_block(
+    problem: &Problem,
+    x: &[f64],
+    shape: BlockShape<'_>,
+    layout: &ResidualLayout,
+    ids: &[usize],
+    jacobian_offsets: &[usize],
+    out: ResidualBuffers<'_>,
+    scratch: &mut DifferenceScratch,
+    linearize: bool,
+) -> Option<(f64, f64)> {
+    let block = &problem.residual_blocks()[layout.id];
+    let m = layout.size;
+    let jac_len = out.jacobians.len();
+
+    let mut inline: [&[f64]; INLINE_PARAMETERS] = Default::default();
+    let mut heap: Vec<&[f64]> = Vec::new();
+    let params: &[&[f64]] = if ids.len() <= INLINE_PARAMETERS {
+        for (slot, &p) in inline.iter_mut().zip(ids) {
+            let o = shape.ambient_offsets[p];
+            *slot = &x[o..o + shape.ambient_sizes[p]];
+        }
+        &inline[..ids.len()]
+    } else {
+        heap.extend(ids.iter().map(|&p| {
+            let o = shape.ambient_offsets[p];
+            &x[o..o + shape.ambient_sizes[p]]
+        }));
+        &heap[..]
+    };
+
+    let residual = &mut out.residual[..m];
+    let ok = if !linearize {
+        block.function.evaluate(params, residual, None)
+    } else {
+        match block.function.differentiation() {
+            Differentiation::Analytic => {
+                let mut rest: &mut [f64] = &mut out.jacobians[..jac_len];
+                let mut inline_slots: [Option<&mut [f64]>; INLINE_PARAMETERS] = Default::default();
+                let mut heap_slots: Vec<Option<&mut [f64]>> = Vec::new();
+                if ids.len() > INLINE_PARAMETERS {
+                    heap_slots.resize_with(ids.len(), || None);
+                }
+                let slots: &mut [Option<&mut [f64]>] = if ids.len() <= INLINE_PARAMETERS {
+                    &mut inline_slots[..ids.len()]
+                } else {
+                    &mut heap_slots[..]
+                };
+                for (i, &p) in ids.iter().enumerate() {
+                    if shape.free_index[p].is_some() {
+                        let (head, tail) = rest.split_at_mut(m * shape.tangent_sizes[p]);
+                        slots[i] = Some(head);
+                        rest = tail;
+                    }
+                }
+                block.function.evaluate(params, residual, Some(slots))
+            }
+            Differentiation::Numeric { step } => {
+                let mut ok = block.function.evaluate(params, residual, None);
+                let blocks = problem.parameter_blocks();
+                for (i, &p) in ids.iter().enumerate() {
+                    if !ok {
+                        break;
+                    }
+                    if shape.free_index[p].is_none() {
+                        continue;
+                    }
+                    let (a, t) = (shape.ambient_sizes[p], shape.tangent_sizes[p]);
+                    let o = shape.ambient_offsets[p];
+                    let original = &x[o..o + a];
+                    let manifold = &blocks[p].manifold;
+                    let jac = &mut out.jacobians[jacobian_offsets[i]..jacobian_offsets[i] + m * t];
+                    for d in 0..t {
+                        for sign in [1.0, -1.0] {
+                            scratch.unit_step[..t].iter_mut().for_each(|v| *v = 0.0);
+                            scratch.unit_step[d] = sign * step;
+                            manifold.plus(
+                                original,
+                                &scratch.unit_step[..t],
+                                &mut scratch.perturbed[..a],
+                            );
+                            let target = if sign > 0.0 {
+                                &mut scratch.residual_plus[..m]
+                            } else {
+                                &mut scratch.residual_minus[..m]
+                            };
+                            ok &= evaluate_with_replaced(
+                                block.function.as_ref(),
+                                params,
+                                i,
+                                &scratch.perturbed[..a],
+                                target,
+                            );
+                        }
+                        for row in 0..m {
+                            jac[row * t + d] = (scratch.residual_plus[row]
+                                - scratch.residual_minus[row])
+                                / (2.0 * step);
+                        }
+                    }
+                }
+                ok
+            }
+        }
+    };
+    if !ok {
+        return None;
+    }
+    let residual = &out.residual[..m];
+    if residual.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+
+    // s = eᵀΩe and Ωe.
+    let weighted = &mut out.weighted_residual[..m];
+    match &block.information {
+        Information::Identity => weighted.copy_from_slice(residual),
+        Information::Isotropic(w) => {
+            for (o, e) in weighted.iter_mut().zip(residual) {
+                *o = w * e;
+            }
+        }
+        Information::Full(omega) => {
+            for (row, o) in weighted.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for (col, e) in residual.iter().enumerate() {
+                    acc += omega[(row, col)] * e;
+                }
+                *o = acc;
+            }
+        }
+    }
+    let s: f64 = residual
+        .iter()
+        .zip(weighted.iter())
+        .map(|(a, b)| a * b)
+        .sum();
+    let (rho, rho_prime) = block.kernel.evaluate(s.max(0.0));
+    if !linearize {
+        return Some((s, rho));
+    }
+    if out.jacobians[..jac_len].iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    weighted.iter_mut().for_each(|v| *v *= rho_prime);
+
+    // W·J per free block, W = ρ′Ω.
+    for (i, &p) in ids.iter().enumerate() {
+        if shape.free_index[p].is_none() {
+            continue;
+        }
+        let t = shape.tangent_sizes[p];
+        let off = jacobian_offsets[i];
+        let jac = &out.jacobians[off..off + m * t];
+        let wjac = &mut out.weighted_jacobians[off..off + m * t];
+        match &block.information {
+            Information::Identity => {
+                for (o, j) in wjac.iter_mut().zip(jac) {
+                    *o = rho_prime * j;
+                }
+            }
+            Information::Isotropic(w) => {
+                let scale = rho_prime * w;
+                for (o, j) in wjac.iter_mut().zip(jac) {
+                    *o = scale * j;
+                }
+            }
+            Information::Full(omega) => {
+                // Ω is column-major; (ρ′Ω J)[row, :] = Σ_k ρ′Ω[row, k] J[k, :]
+                let om = omega.as_slice();
+                for row in 0..m {
+                    let dst = &mut wjac[row * t..(row + 1) * t];
+                    dst.iter_mut().for_each(|d| *d = 0.0);
+                    for k in 0..m {
+                        let w = rho_prime * om[k * m + row];
+                        if w == 0.0 {
+                            continue;
+                        }
+                        for (d, j) in dst.iter_mut().zip(&jac[k * t..(k + 1) * t]) {
+                            *d += w * j;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Some((s, rho))
+}
+
+/// `gradient (t) += Jᵀ · we` with `J` m × t row-major.
+#[inline]
+fn accumulate_gradient(
+    m: usize,
+    t: usize,
+    jac: &[f64],
+    weighted_residual: &[f64],
+    gradient: &mut [f64],
+) {
+    for row in 0..m {
+        let we = weighted_residual[row];
+        let jrow = &jac[row * t..(row + 1) * t];
+        for (g, j) in gradient.iter_mut().zip(jrow) {
+            *g += j * we;
+        }
     }
 }
 
@@ -677,5 +799,393 @@ fn accumulate_dynamic(
                 *d += ap * bq;
             }
         }
+    }
+}
+
+/// The parallel path: the pool and every residual's own output buffers. Evaluation runs in
+/// parallel over chunks of residuals; H and g are then accumulated in parallel over ranges of
+/// block columns, each range by one thread that walks all residuals in order and applies only
+/// the products landing in its columns — exactly the additions, in exactly the order, of the
+/// single-threaded pass, so the result is bit-identical to it for every thread count.
+#[derive(Debug)]
+struct ParallelState {
+    pool: Arc<ThreadPool>,
+    /// Residual `r`'s e and ρ′Ωe are at `residual_starts[r]..residual_starts[r + 1]`.
+    residual_starts: Vec<usize>,
+    /// Residual `r`'s J and ρ′ΩJ are at `jacobian_starts[r]..jacobian_starts[r + 1]`.
+    jacobian_starts: Vec<usize>,
+    /// Per entry of `flat_parameters`: its Jacobian's offset inside its residual's Jacobian
+    /// buffer (`usize::MAX` for a fixed block).
+    jacobian_offsets: Vec<usize>,
+    residuals: Vec<f64>,
+    weighted_residuals: Vec<f64>,
+    jacobians: Vec<f64>,
+    weighted_jacobians: Vec<f64>,
+    /// `(s, ρ(s))` of every residual of the last pass (`None`: it failed).
+    terms: Vec<Option<(f64, f64)>>,
+    /// Chunk boundaries over the residuals.
+    residual_chunks: Vec<usize>,
+    /// Central-difference scratch, one per residual chunk.
+    scratch: Vec<DifferenceScratch>,
+    /// Boundaries of the accumulation's ranges of free blocks (H block columns and g blocks).
+    column_chunks: Vec<usize>,
+}
+
+/// Chunks per thread (load balance against uneven residual costs).
+const CHUNKS_PER_THREAD: usize = 8;
+
+/// `chunks + 1` non-decreasing boundaries over `weights.len()` items, each chunk carrying about
+/// the same total weight.
+fn balanced_boundaries(weights: &[usize], chunks: usize) -> Vec<usize> {
+    let total: usize = weights.iter().sum();
+    let chunks = chunks.max(1);
+    let mut boundaries = Vec::with_capacity(chunks + 1);
+    boundaries.push(0);
+    let mut acc = 0usize;
+    let mut next = 1;
+    for (i, w) in weights.iter().enumerate() {
+        acc += w;
+        while next < chunks && acc * chunks >= next * total {
+            boundaries.push(i + 1);
+            next += 1;
+        }
+    }
+    while boundaries.len() < chunks {
+        boundaries.push(weights.len());
+    }
+    boundaries.push(weights.len());
+    boundaries
+}
+
+/// Runs `leaf(view, c)` for every chunk `c` in `c0..c1`, splitting `view` with
+/// `split(view, c0, mid)` into the parts for `c0..mid` and `mid..c1` and recursing with
+/// `rayon::join` (no allocation).
+fn run_chunks<T, S, L>(c0: usize, c1: usize, view: T, split: &S, leaf: &L)
+where
+    T: Send,
+    S: Fn(T, usize, usize) -> (T, T) + Sync,
+    L: Fn(T, usize) + Sync,
+{
+    if c1 <= c0 {
+        return;
+    }
+    if c1 - c0 == 1 {
+        leaf(view, c0);
+        return;
+    }
+    let mid = c0 + (c1 - c0) / 2;
+    let (left, right) = split(view, c0, mid);
+    rayon::join(
+        || run_chunks(c0, mid, left, split, leaf),
+        || run_chunks(mid, c1, right, split, leaf),
+    );
+}
+
+/// Pins the view type of a [`run_chunks`] split closure (one lifetime, not higher-ranked).
+fn splitter<T, F: Fn(T, usize, usize) -> (T, T)>(split: F) -> F {
+    split
+}
+
+/// The H values and gradient entries of the block columns from `first` on (a contiguous
+/// range of both, since H is stored column by column).
+#[derive(Debug)]
+struct ColumnRangeMut<'a> {
+    first: usize,
+    hessian: &'a mut [f64],
+    gradient: &'a mut [f64],
+}
+
+/// Offset in H's values of the first block of column `column` (the value count past the end).
+fn column_offset(structure: &BlockStructure, column: usize) -> usize {
+    structure
+        .column_starts
+        .get(column)
+        .and_then(|&e| structure.entries.get(e))
+        .map_or(structure.value_count, |entry| entry.offset)
+}
+
+/// The mutable outputs of a contiguous range of residuals (starting at residual `first`) and
+/// the scratch of its chunks.
+#[derive(Debug)]
+struct ResidualRangeMut<'a> {
+    first: usize,
+    residuals: &'a mut [f64],
+    weighted_residuals: &'a mut [f64],
+    jacobians: &'a mut [f64],
+    weighted_jacobians: &'a mut [f64],
+    terms: &'a mut [Option<(f64, f64)>],
+    scratch: &'a mut [DifferenceScratch],
+}
+
+impl Linearizer {
+    /// Switches this linearizer to the parallel path on `pool` (allocates every residual's
+    /// output buffers and the accumulation maps once). Results stay bit-identical to the
+    /// single-threaded path.
+    pub fn enable_parallelism(&mut self, pool: Arc<ThreadPool>) {
+        let threads = pool.current_num_threads().max(1);
+        let chunks = threads * CHUNKS_PER_THREAD;
+        let n = self.residuals.len();
+        let mut residual_starts = Vec::with_capacity(n + 1);
+        let mut jacobian_starts = Vec::with_capacity(n + 1);
+        let mut jacobian_offsets = vec![usize::MAX; self.flat_parameters.len()];
+        let mut residual_weights = Vec::with_capacity(n);
+        let (mut residual_len, mut jacobian_len) = (0, 0);
+        for layout in &self.residuals {
+            residual_starts.push(residual_len);
+            jacobian_starts.push(jacobian_len);
+            let mut local = 0;
+            let params = layout.parameter_start..layout.parameter_start + layout.parameter_count;
+            for (offset, &p) in jacobian_offsets[params.clone()]
+                .iter_mut()
+                .zip(&self.flat_parameters[params])
+            {
+                if self.free_index[p].is_some() {
+                    *offset = local;
+                    local += layout.size * self.tangent_sizes[p];
+                }
+            }
+            residual_len += layout.size;
+            jacobian_len += local;
+            residual_weights.push(layout.size + local);
+        }
+        residual_starts.push(residual_len);
+        jacobian_starts.push(jacobian_len);
+
+        // accumulation work per block column (H products landing there, gradient rows)
+        let free_count = self.free_blocks.len();
+        let mut column_weights = vec![1usize; free_count];
+        for task in &self.pair_tasks {
+            let entry = self.structure.entries[task.entry];
+            column_weights[entry.col] +=
+                self.structure.block_sizes[entry.row] * self.structure.block_sizes[entry.col];
+        }
+        for layout in &self.residuals {
+            for k in layout.parameter_start..layout.parameter_start + layout.parameter_count {
+                if let Some(f) = self.free_index[self.flat_parameters[k]] {
+                    column_weights[f] += layout.size * self.structure.block_sizes[f];
+                }
+            }
+        }
+        let max_residual = self.residual.len();
+        let max_ambient = self.scratch.perturbed.len();
+        let max_tangent = self.scratch.unit_step.len();
+        self.parallel = Some(ParallelState {
+            pool,
+            residual_starts,
+            jacobian_starts,
+            jacobian_offsets,
+            residuals: vec![0.0; residual_len],
+            weighted_residuals: vec![0.0; residual_len],
+            jacobians: vec![0.0; jacobian_len],
+            weighted_jacobians: vec![0.0; jacobian_len],
+            terms: vec![None; n],
+            residual_chunks: balanced_boundaries(&residual_weights, chunks),
+            scratch: vec![DifferenceScratch::new(max_residual, max_ambient, max_tangent); chunks],
+            column_chunks: balanced_boundaries(&column_weights, threads),
+        });
+    }
+
+    /// Whether the parallel path is active.
+    pub fn is_parallel(&self) -> bool {
+        self.parallel.is_some()
+    }
+
+    /// [`Self::pass`] on the pool: parallel evaluation into per-residual buffers, then the cost
+    /// summed in residual order and H and g accumulated per block in residual order.
+    fn parallel_pass(
+        &mut self,
+        problem: &Problem,
+        x: &[f64],
+        linearize: bool,
+    ) -> Option<Evaluation> {
+        let par = self.parallel.as_mut()?;
+        let shape = BlockShape {
+            ambient_offsets: &self.ambient_offsets,
+            ambient_sizes: &self.ambient_sizes,
+            tangent_sizes: &self.tangent_sizes,
+            free_index: &self.free_index,
+        };
+        let residual_layouts = &self.residuals;
+        let flat_parameters = &self.flat_parameters;
+        let residual_starts = &par.residual_starts;
+        let jacobian_starts = &par.jacobian_starts;
+        let jacobian_offsets = &par.jacobian_offsets;
+        let residual_chunks = &par.residual_chunks;
+        let chunk_count = par.scratch.len();
+        let view = ResidualRangeMut {
+            first: 0,
+            residuals: &mut par.residuals,
+            weighted_residuals: &mut par.weighted_residuals,
+            jacobians: &mut par.jacobians,
+            weighted_jacobians: &mut par.weighted_jacobians,
+            terms: &mut par.terms,
+            scratch: &mut par.scratch,
+        };
+        let split = splitter::<ResidualRangeMut<'_>, _>(|v, c0, mid| {
+            let at = residual_chunks[mid];
+            let r = residual_starts[at] - residual_starts[v.first];
+            let j = jacobian_starts[at] - jacobian_starts[v.first];
+            let (r0, r1) = v.residuals.split_at_mut(r);
+            let (w0, w1) = v.weighted_residuals.split_at_mut(r);
+            let (j0, j1) = v.jacobians.split_at_mut(j);
+            let (k0, k1) = v.weighted_jacobians.split_at_mut(j);
+            let (t0, t1) = v.terms.split_at_mut(at - v.first);
+            let (s0, s1) = v.scratch.split_at_mut(mid - c0);
+            (
+                ResidualRangeMut {
+                    first: v.first,
+                    residuals: r0,
+                    weighted_residuals: w0,
+                    jacobians: j0,
+                    weighted_jacobians: k0,
+                    terms: t0,
+                    scratch: s0,
+                },
+                ResidualRangeMut {
+                    first: at,
+                    residuals: r1,
+                    weighted_residuals: w1,
+                    jacobians: j1,
+                    weighted_jacobians: k1,
+                    terms: t1,
+                    scratch: s1,
+                },
+            )
+        });
+        let leaf = |v: ResidualRangeMut<'_>, c: usize| {
+            let (r_base, j_base) = (residual_starts[v.first], jacobian_starts[v.first]);
+            let Some(scratch) = v.scratch.first_mut() else {
+                return;
+            };
+            for r in residual_chunks[c]..residual_chunks[c + 1] {
+                let layout = &residual_layouts[r];
+                let params =
+                    layout.parameter_start..layout.parameter_start + layout.parameter_count;
+                let (rs, re) = (residual_starts[r] - r_base, residual_starts[r + 1] - r_base);
+                let (js, je) = (jacobian_starts[r] - j_base, jacobian_starts[r + 1] - j_base);
+                let out = ResidualBuffers {
+                    residual: &mut v.residuals[rs..re],
+                    weighted_residual: &mut v.weighted_residuals[rs..re],
+                    jacobians: &mut v.jacobians[js..je],
+                    weighted_jacobians: &mut v.weighted_jacobians[js..je],
+                };
+                v.terms[r - v.first] = evaluate_residual_block(
+                    problem,
+                    x,
+                    shape,
+                    layout,
+                    &flat_parameters[params.clone()],
+                    &jacobian_offsets[params],
+                    out,
+                    scratch,
+                    linearize,
+                );
+            }
+        };
+        par.pool
+            .install(|| run_chunks(0, chunk_count, view, &split, &leaf));
+
+        let mut cost = 0.0;
+        let mut chi2 = 0.0;
+        for term in &par.terms {
+            let (s, rho) = (*term)?;
+            cost += 0.5 * rho;
+            chi2 += s;
+        }
+        if !(cost.is_finite() && chi2.is_finite()) {
+            return None;
+        }
+        if linearize {
+            let structure = &self.structure;
+            let tangent_offsets = &self.tangent_offsets;
+            let free_index = &self.free_index;
+            let pair_tasks = &self.pair_tasks;
+            let par: &ParallelState = par;
+            let view = ColumnRangeMut {
+                first: 0,
+                hessian: &mut self.hessian.values,
+                gradient: &mut self.gradient,
+            };
+            let split = splitter::<ColumnRangeMut<'_>, _>(|v, _c0, mid| {
+                let at = par.column_chunks[mid];
+                let (h_first, g_first) =
+                    (column_offset(structure, v.first), tangent_offsets[v.first]);
+                let h_at = column_offset(structure, at);
+                let (h0, h1) = v.hessian.split_at_mut(h_at - h_first);
+                let (g0, g1) = v.gradient.split_at_mut(tangent_offsets[at] - g_first);
+                (
+                    ColumnRangeMut {
+                        first: v.first,
+                        hessian: h0,
+                        gradient: g0,
+                    },
+                    ColumnRangeMut {
+                        first: at,
+                        hessian: h1,
+                        gradient: g1,
+                    },
+                )
+            });
+            let leaf = |v: ColumnRangeMut<'_>, c: usize| {
+                let columns = par.column_chunks[c]..par.column_chunks[c + 1];
+                if columns.is_empty() {
+                    return;
+                }
+                let (h_first, g_first) =
+                    (column_offset(structure, v.first), tangent_offsets[v.first]);
+                for (r, layout) in residual_layouts.iter().enumerate() {
+                    let m = layout.size;
+                    let j0 = par.jacobian_starts[r];
+                    let ps = layout.parameter_start;
+                    // gradient rows of this range's blocks, residual order
+                    for local in 0..layout.parameter_count {
+                        let Some(f) = free_index[flat_parameters[ps + local]] else {
+                            continue;
+                        };
+                        if !columns.contains(&f) {
+                            continue;
+                        }
+                        let (t0, t1) = (tangent_offsets[f], tangent_offsets[f + 1]);
+                        let t = t1 - t0;
+                        let j = j0 + par.jacobian_offsets[ps + local];
+                        let rs = par.residual_starts[r];
+                        accumulate_gradient(
+                            m,
+                            t,
+                            &par.jacobians[j..j + m * t],
+                            &par.weighted_residuals[rs..rs + m],
+                            &mut v.gradient[t0 - g_first..t1 - g_first],
+                        );
+                    }
+                    // H products landing in this range's columns, residual order
+                    for task in &pair_tasks[layout.pair_start..layout.pair_end] {
+                        let entry = structure.entries[task.entry];
+                        if !columns.contains(&entry.col) {
+                            continue;
+                        }
+                        let (nlo, nhi) = (
+                            structure.block_sizes[entry.row],
+                            structure.block_sizes[entry.col],
+                        );
+                        let lo = j0 + par.jacobian_offsets[ps + task.lo];
+                        let hi = j0 + par.jacobian_offsets[ps + task.hi];
+                        let target = &mut v.hessian[entry.offset - h_first..][..nlo * nhi];
+                        accumulate_block(
+                            m,
+                            nlo,
+                            nhi,
+                            task.lo == task.hi,
+                            &par.jacobians[lo..lo + m * nlo],
+                            &par.weighted_jacobians[hi..hi + m * nhi],
+                            target,
+                        );
+                    }
+                }
+            };
+            let chunk_count = par.column_chunks.len() - 1;
+            par.pool
+                .install(|| run_chunks(0, chunk_count, view, &split, &leaf));
+        }
+        Some(Evaluation { cost, chi2 })
     }
 }
