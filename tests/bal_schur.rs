@@ -11,7 +11,10 @@ use slamopt::solver::linear::{
     DenseCholesky, LinearSolver, SchurComplement, SchurFactorization, SparseCholesky,
 };
 use slamopt::solver::linearization::Linearizer;
-use slamopt::solver::{Euclidean, Information, Problem, RobustKernel};
+use slamopt::solver::{
+    solve_simple, Euclidean, Information, LinearSolverKind, Method, Problem, RobustKernel,
+    Schedule, SolverOptions,
+};
 
 /// A deterministic pseudo-random generator in [-0.5, 0.5).
 struct Lcg(u64);
@@ -273,4 +276,42 @@ fn schur_and_cholesky_give_the_same_step_with_mixed_block_sizes() {
             .expect("tie residual");
     }
     assert_same_steps(&built.problem);
+}
+
+/// g2o's Schur quirk (`g2o_pose_only_dogleg_model`): with a Schur solver, g2o's dogleg scores
+/// its Cauchy step and predicted gain with the camera-camera blocks only. The flag must change
+/// the iterates of g2o's dogleg on bundle adjustment (while both still descend), and change
+/// nothing with a Cholesky solver, where g2o has no such shortcut.
+#[test]
+fn g2o_pose_only_dogleg_model_changes_only_the_schur_dogleg() {
+    let bal = synthetic_ba(6, 60, 7);
+    let run = |linear: LinearSolverKind, pose_only: bool| {
+        let mut built = bal.to_problem().expect("problem");
+        let mut options = SolverOptions::new(Method::Dogleg, Schedule::G2o)
+            .with_linear_solver(linear)
+            .with_max_iterations(10);
+        options.g2o_pose_only_dogleg_model = pose_only;
+        solve_simple(&mut built.problem, &options).expect("solve")
+    };
+    let full = run(LinearSolverKind::SparseSchur, false);
+    let quirk = run(LinearSolverKind::SparseSchur, true);
+    assert!(full.final_cost < full.initial_cost && quirk.final_cost < quirk.initial_cost);
+    let rhos = |r: &slamopt::solver::SolveReport| -> Vec<u64> {
+        r.iteration_summaries
+            .iter()
+            .map(|i| i.rho.to_bits())
+            .collect()
+    };
+    assert_ne!(
+        rhos(&full),
+        rhos(&quirk),
+        "the H_pp-only model must change the gain ratios"
+    );
+    let cholesky = run(LinearSolverKind::SparseCholesky, false);
+    let cholesky_flag = run(LinearSolverKind::SparseCholesky, true);
+    assert_eq!(
+        cholesky.final_cost.to_bits(),
+        cholesky_flag.final_cost.to_bits()
+    );
+    assert_eq!(rhos(&cholesky), rhos(&cholesky_flag));
 }

@@ -44,6 +44,10 @@ pub struct BalArgs {
     /// Iteration limit (Ceres' default of 50).
     #[arg(long, default_value_t = 50)]
     pub max_iters: usize,
+    /// g2o dogleg with a Schur solver: compute the Cauchy step and the predicted gain with the
+    /// camera-camera blocks only, as g2o does (faithful to g2o, not a true dogleg).
+    #[arg(long)]
+    pub g2o_pose_only_dogleg: bool,
     /// Relative function tolerance (default: the schedule's; Ceres' is 1e-6).
     #[arg(long)]
     pub function_tolerance: Option<f64>,
@@ -100,6 +104,7 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
         .with_linear_solver(args.linear)
         .with_max_iterations(args.max_iters)
         .with_threads(args.threads);
+    options.g2o_pose_only_dogleg_model = args.g2o_pose_only_dogleg;
     if let Some(ftol) = args.function_tolerance {
         options.function_tolerance = ftol;
     }

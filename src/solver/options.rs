@@ -217,6 +217,13 @@ pub struct SolverOptions {
     /// default) is the single-threaded path without any thread pool; N > 1 builds one local
     /// rayon pool of N threads per solve. Results are bit-identical for every N.
     pub threads: usize,
+    /// g2o dogleg with a Schur solver: evaluate the Cauchy step length α = ‖b‖²/(bᵀHb) and the
+    /// predicted gain 2bᵀh − hᵀHh with the pose–pose blocks H_pp only, as g2o's
+    /// `BlockSolver::multiplyHessian` does when landmarks are marginalised (orbslam2-problems.md
+    /// §4.4: g2o's dogleg is then not a true dogleg on bundle adjustment). Off by default: the
+    /// full H is used. It changes nothing on problems without marginalizable blocks or with a
+    /// Cholesky linear solver.
+    pub g2o_pose_only_dogleg_model: bool,
 }
 
 impl SolverOptions {
@@ -250,6 +257,7 @@ impl SolverOptions {
                 max_consecutive_invalid_steps: 5,
                 stop_on_cost_increase: false,
                 threads: 1,
+                g2o_pose_only_dogleg_model: false,
             },
             Schedule::Ceres => SolverOptions {
                 method,
@@ -274,6 +282,7 @@ impl SolverOptions {
                 max_consecutive_invalid_steps: 5,
                 stop_on_cost_increase: false,
                 threads: 1,
+                g2o_pose_only_dogleg_model: false,
             },
         }
     }

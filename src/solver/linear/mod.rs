@@ -221,6 +221,30 @@ impl BlockSparseMatrix {
         }
     }
 
+    /// `v_pᵀ·H_pp·v_p`: the quadratic form over the blocks that are not marginalizable only
+    /// (landmark rows, columns and the cross terms left out) — what g2o's
+    /// `BlockSolver::multiplyHessian` computes when landmarks are eliminated by Schur.
+    pub fn quadratic_form_without_marginalizable(&self, v: &[f64]) -> f64 {
+        let s = &self.structure;
+        let mut total = 0.0;
+        for e in &s.entries {
+            if s.marginalizable[e.row] || s.marginalizable[e.col] {
+                continue;
+            }
+            let (nr, nc) = (s.block_sizes[e.row], s.block_sizes[e.col]);
+            let (r0, c0) = (s.block_offsets[e.row], s.block_offsets[e.col]);
+            let block = &self.values[e.offset..e.offset + nr * nc];
+            let mut form = 0.0;
+            for i in 0..nr {
+                let row = &block[i * nc..(i + 1) * nc];
+                let hv: f64 = row.iter().zip(&v[c0..c0 + nc]).map(|(h, x)| h * x).sum();
+                form += v[r0 + i] * hv;
+            }
+            total += if e.row == e.col { form } else { 2.0 * form };
+        }
+        total
+    }
+
     /// `vᵀ·H·v`, using `scratch` (dimension-sized) as workspace.
     pub fn quadratic_form(&self, v: &[f64], scratch: &mut [f64]) -> f64 {
         self.multiply(v, scratch);
@@ -343,6 +367,33 @@ mod tests {
             }
         }
         m
+    }
+
+    #[test]
+    fn quadratic_form_without_marginalizable_is_the_pose_block_form() {
+        let sample = sample_matrix();
+        let mut pairs = vec![(1, 0), (1, 2)];
+        // Block 1 (size 1) is eliminated: only blocks 0 and 2 (no coupling) remain.
+        let s = Arc::new(BlockStructure::new(
+            vec![2, 1, 3],
+            vec![false, true, false],
+            &mut pairs,
+        ));
+        let mut m = BlockSparseMatrix::zeros(s);
+        m.values.copy_from_slice(&sample.values);
+        let dense = m.to_dense();
+        let v: Vec<f64> = (0..6).map(|i| 0.7 * i as f64 - 1.9).collect();
+        let kept = [0usize, 1, 3, 4, 5];
+        let mut expected = 0.0;
+        for &i in &kept {
+            for &j in &kept {
+                expected += v[i] * dense[(i, j)] * v[j];
+            }
+        }
+        let got = m.quadratic_form_without_marginalizable(&v);
+        assert!((got - expected).abs() < 1e-12, "{got} vs {expected}");
+        let mut scratch = vec![0.0; 6];
+        assert!((m.quadratic_form(&v, &mut scratch) - got).abs() > 1e-6);
     }
 
     #[test]

@@ -6,7 +6,8 @@
 //! has failed in this solve), up to `max_trials` tries per iteration, gain ratio
 //! ρ = (χ²_old − χ²_new)/L with L = 2bᵀh − hᵀHh (|L| floored at 1e-12), accept on ρ > 0,
 //! Δ ← max(Δ, 3‖h‖) when ρ > 0.75 and Δ ← Δ/2 when ρ < 0.25 after every try. The full H is used
-//! for α and L (the correct dogleg; g2o's Schur solver uses only Hpp there).
+//! for α and L (the correct dogleg). g2o's Schur solver uses only H_pp there; with a Schur
+//! linear solver, `SolverOptions::g2o_pose_only_dogleg_model` reproduces that for faithfulness.
 //!
 //! **Ceres** ([`CeresDogleg`]): elliptical trust region ‖D̂δ̃‖ ≤ Δ on the Jacobi-scaled problem
 //! with `D̂ = sqrt(clamp(diag(J̃ᵀJ̃), 1e-6, 1e32))`, GN point regularised by μ_gn·D̂² (μ_gn from
@@ -17,6 +18,7 @@
 use super::subspace_dogleg::Subspace;
 use super::trust_region::{CeresStrategy, StepOutcome};
 use super::Engine;
+use crate::solver::options::LinearSolverKind;
 use crate::solver::report::Termination;
 
 const G2O_INITIAL_LAMBDA: f64 = 1e-7;
@@ -66,6 +68,12 @@ pub(crate) fn run_g2o(engine: &mut Engine<'_, '_, '_, '_>) -> Termination {
     let mut b = vec![0.0; n];
     let mut h_sd = vec![0.0; n];
     let mut h_gn = vec![0.0; n];
+    // g2o's Schur quirk, only where g2o has it: a Schur solver with eliminated blocks.
+    let pose_only_model = options.g2o_pose_only_dogleg_model
+        && matches!(
+            options.linear_solver,
+            LinearSolverKind::DenseSchur | LinearSolverKind::SparseSchur
+        );
     loop {
         if let Some(t) = engine.interrupted() {
             return t;
@@ -85,7 +93,11 @@ pub(crate) fn run_g2o(engine: &mut Engine<'_, '_, '_, '_>) -> Termination {
             *bi = -g;
         }
         let b_squared = dot(&b, &b);
-        let bhb = engine.lin.hessian.quadratic_form(&b, &mut engine.work);
+        let bhb = if pose_only_model {
+            engine.lin.hessian.quadratic_form_without_marginalizable(&b)
+        } else {
+            engine.lin.hessian.quadratic_form(&b, &mut engine.work)
+        };
         let alpha = b_squared / bhb;
         for (h, bi) in h_sd.iter_mut().zip(&b) {
             *h = alpha * bi;
@@ -144,7 +156,14 @@ pub(crate) fn run_g2o(engine: &mut Engine<'_, '_, '_, '_>) -> Termination {
                 }
             }
             step_norm = engine.step_norm();
-            let hh = engine.step_quadratic_form();
+            let hh = if pose_only_model {
+                engine
+                    .lin
+                    .hessian
+                    .quadratic_form_without_marginalizable(&engine.step)
+            } else {
+                engine.step_quadratic_form()
+            };
             let mut linear_gain = 2.0 * dot(&b, &engine.step) - hh;
             if linear_gain.abs() < 1e-12 {
                 linear_gain = 1e-12;
