@@ -2,7 +2,9 @@
 //! `essential_graph`, `rotation_graph`) as builders over plain input structs, with capture and
 //! replay of every instance, and the BAL and g2o file formats.
 //!
-//! Not yet implemented: filled by the SLAM-problems issue.
+//! Implemented so far: the benchmark problem files — [`posegraph`] (g2o pose graphs with the
+//! `log` and `g2o` residual conventions) and [`bal`] (BAL bundle adjustment with the exact BAL
+//! projection). The six tasks and capture/replay come with the SLAM-problems issue.
 
 pub mod bal;
 pub mod posegraph;
