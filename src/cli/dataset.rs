@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::{Args, Subcommand, ValueEnum};
-use slamopt::dataset::synth::{self, SceneKind, SynthError, SynthOptions};
+use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
 use slamopt::dataset::{self, DatasetKind, FrameOptions, FrameReader, Sensor, SequenceSummary};
 
 /// Dataset subcommands.
@@ -193,18 +193,6 @@ fn print_table(s: &SequenceSummary) {
     for note in &s.notes {
         println!("note         {note}");
     }
-}
-
-/// True when an error chain holds a dataset error caused by bad input.
-pub fn is_bad_input(err: &anyhow::Error) -> bool {
-    err.chain().any(|cause| {
-        cause
-            .downcast_ref::<dataset::DatasetError>()
-            .is_some_and(dataset::DatasetError::is_bad_input)
-            || cause
-                .downcast_ref::<SynthError>()
-                .is_some_and(SynthError::is_bad_input)
-    })
 }
 
 /// Scenes of `--scene`.

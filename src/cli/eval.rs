@@ -174,13 +174,6 @@ pub struct RpeArgs {
     pairs_from_reference: bool,
 }
 
-/// True when the error chain holds an [`EvalError`] caused by the input (exit status 2).
-pub fn is_bad_input(err: &anyhow::Error) -> bool {
-    err.chain()
-        .filter_map(|cause| cause.downcast_ref::<EvalError>())
-        .any(EvalError::is_bad_input)
-}
-
 /// Runs an evaluation subcommand.
 pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
     match cmd {

@@ -48,21 +48,30 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 
 /// Exit status for an error: 2 when any cause in the chain is bad input, else 1.
 pub fn exit_status(err: &anyhow::Error) -> u8 {
+    use slamopt::dataset::{synth::SynthError, DatasetError};
+    use slamopt::eval::EvalError;
+    use slamopt::problems::{bal::BalError, posegraph::PoseGraphError};
+
     // Each library error type that can describe bad input is listed here.
     let bad_input = err.chain().any(|cause| {
         cause.is::<BadInput>()
-            || cause
-                .downcast_ref::<slamopt::problems::posegraph::PoseGraphError>()
-                .is_some_and(slamopt::problems::posegraph::PoseGraphError::is_bad_input)
-            || cause
-                .downcast_ref::<slamopt::problems::bal::BalError>()
-                .is_some_and(slamopt::problems::bal::BalError::is_bad_input)
+            || is_bad::<EvalError>(cause, EvalError::is_bad_input)
+            || is_bad::<PoseGraphError>(cause, PoseGraphError::is_bad_input)
+            || is_bad::<BalError>(cause, BalError::is_bad_input)
+            || is_bad::<DatasetError>(cause, DatasetError::is_bad_input)
+            || is_bad::<SynthError>(cause, SynthError::is_bad_input)
     });
-    let bad_input = bad_input || eval::is_bad_input(err);
-    let bad_input = bad_input || dataset::is_bad_input(err);
     if bad_input {
         2
     } else {
         1
     }
+}
+
+/// Whether `cause` is an `E` that `bad_input` classifies as bad input.
+fn is_bad<E: std::error::Error + 'static>(
+    cause: &(dyn std::error::Error + 'static),
+    bad_input: fn(&E) -> bool,
+) -> bool {
+    cause.downcast_ref::<E>().is_some_and(bad_input)
 }
