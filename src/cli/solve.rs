@@ -153,55 +153,12 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
             args.residual,
             built.non_pd_information,
         );
-        say!(
-            "{:>4} {:>14} {:>11} {:>10} {:>10} {:>10} {:>12} {:>4} {:>10} {:>10}",
-            "iter",
-            "cost",
-            "cost_change",
-            "|gradient|",
-            "|step|",
-            "tr_ratio",
-            "tr_radius/λ",
-            "acc",
-            "iter_time",
-            "total_time"
-        );
-        let initial = evaluate_cost(&built.problem)?;
-        say!(
-            "{:>4} {:>14.6e} {:>11.2e} {:>10} {:>10.2e} {:>10} {:>12} {:>4} {:>10} {:>10}",
-            0,
-            initial.cost,
-            0.0,
-            "-",
-            0.0,
-            "-",
-            "-",
-            "-",
-            "-",
-            "-"
-        );
     }
-    let mut total = Duration::ZERO;
-    let quiet = args.json;
-    let mut print_row = |s: &IterationSummary| {
-        total += s.iteration_time;
-        if quiet {
-            return;
-        }
-        say!(
-            "{:>4} {:>14.6e} {:>11.2e} {:>10.2e} {:>10.2e} {:>10.2e} {:>12.2e} {:>4} {:>10.2e} {:>10.2e}",
-            s.iteration,
-            s.cost,
-            s.cost_change,
-            s.gradient_max_norm,
-            s.step_norm,
-            s.rho,
-            s.lambda_or_radius,
-            if s.step_accepted { "yes" } else { "no" },
-            s.iteration_time.as_secs_f64(),
-            total.as_secs_f64(),
-        );
-    };
+    let mut table = IterationTable::new(args.json);
+    if !args.json {
+        table.print_header(evaluate_cost(&built.problem)?.cost);
+    }
+    let mut print_row = |s: &IterationSummary| table.print_row(s);
     let mut control = SolveControl::with_observer(&mut print_row);
     let report = solve(&mut built.problem, &options, &mut control)?;
     graph.update_from_problem(&built);
@@ -276,4 +233,75 @@ fn print_summary(report: &SolveReport, summary: &SolveJson) {
         "non-positive-definite information matrices projected: {}",
         summary.non_pd_information
     );
+}
+
+/// The Ceres-style per-iteration table both `solve` kinds print on stdout (nothing with
+/// `--json`): header and iteration 0 first, then one row per [`IterationSummary`].
+pub(super) struct IterationTable {
+    quiet: bool,
+    total: Duration,
+}
+
+impl IterationTable {
+    /// A table that prints nothing when `quiet`.
+    pub(super) fn new(quiet: bool) -> Self {
+        Self {
+            quiet,
+            total: Duration::ZERO,
+        }
+    }
+
+    /// Prints the header and the row of iteration 0.
+    pub(super) fn print_header(&self, initial_cost: f64) {
+        if self.quiet {
+            return;
+        }
+        say!(
+            "{:>4} {:>14} {:>11} {:>10} {:>10} {:>10} {:>12} {:>4} {:>10} {:>10}",
+            "iter",
+            "cost",
+            "cost_change",
+            "|gradient|",
+            "|step|",
+            "tr_ratio",
+            "tr_radius/λ",
+            "acc",
+            "iter_time",
+            "total_time"
+        );
+        say!(
+            "{:>4} {:>14.6e} {:>11.2e} {:>10} {:>10.2e} {:>10} {:>12} {:>4} {:>10} {:>10}",
+            0,
+            initial_cost,
+            0.0,
+            "-",
+            0.0,
+            "-",
+            "-",
+            "-",
+            "-",
+            "-"
+        );
+    }
+
+    /// Prints one iteration's row.
+    pub(super) fn print_row(&mut self, s: &IterationSummary) {
+        self.total += s.iteration_time;
+        if self.quiet {
+            return;
+        }
+        say!(
+            "{:>4} {:>14.6e} {:>11.2e} {:>10.2e} {:>10.2e} {:>10.2e} {:>12.2e} {:>4} {:>10.2e} {:>10.2e}",
+            s.iteration,
+            s.cost,
+            s.cost_change,
+            s.gradient_max_norm,
+            s.step_norm,
+            s.rho,
+            s.lambda_or_radius,
+            if s.step_accepted { "yes" } else { "no" },
+            s.iteration_time.as_secs_f64(),
+            self.total.as_secs_f64(),
+        );
+    }
 }

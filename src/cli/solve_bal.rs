@@ -11,6 +11,7 @@ use std::time::Duration;
 use clap::Args;
 use serde::Serialize;
 
+use super::solve::IterationTable;
 use slamopt::problems::bal::BalProblem;
 use slamopt::solver::{
     solve, IterationSummary, LinearSolverKind, Method, Schedule, SolveControl, SolverOptions,
@@ -122,54 +123,12 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
             bal.observations.len(),
             behind_initial
         );
-        say!(
-            "{:>4} {:>14} {:>11} {:>10} {:>10} {:>10} {:>12} {:>4} {:>10} {:>10}",
-            "iter",
-            "cost",
-            "cost_change",
-            "|gradient|",
-            "|step|",
-            "tr_ratio",
-            "tr_radius/λ",
-            "acc",
-            "iter_time",
-            "total_time"
-        );
-        say!(
-            "{:>4} {:>14.6e} {:>11.2e} {:>10} {:>10.2e} {:>10} {:>12} {:>4} {:>10} {:>10}",
-            0,
-            bal.cost(),
-            0.0,
-            "-",
-            0.0,
-            "-",
-            "-",
-            "-",
-            "-",
-            "-"
-        );
     }
-    let mut total = Duration::ZERO;
-    let quiet = args.json;
-    let mut print_row = |s: &IterationSummary| {
-        total += s.iteration_time;
-        if quiet {
-            return;
-        }
-        say!(
-            "{:>4} {:>14.6e} {:>11.2e} {:>10.2e} {:>10.2e} {:>10.2e} {:>12.2e} {:>4} {:>10.2e} {:>10.2e}",
-            s.iteration,
-            s.cost,
-            s.cost_change,
-            s.gradient_max_norm,
-            s.step_norm,
-            s.rho,
-            s.lambda_or_radius,
-            if s.step_accepted { "yes" } else { "no" },
-            s.iteration_time.as_secs_f64(),
-            total.as_secs_f64(),
-        );
-    };
+    let mut table = IterationTable::new(args.json);
+    if !args.json {
+        table.print_header(bal.cost());
+    }
+    let mut print_row = |s: &IterationSummary| table.print_row(s);
     let mut control = SolveControl::with_observer(&mut print_row);
     let report = solve(&mut built.problem, &options, &mut control)?;
     bal.update_from_problem(&built);
