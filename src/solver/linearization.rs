@@ -22,6 +22,7 @@ use rayon::ThreadPool;
 
 use super::linear::{BlockSparseMatrix, BlockStructure};
 use super::problem::{Differentiation, Information, Problem};
+use crate::solver::parallel::{balanced_boundaries, run_chunks, splitter};
 
 /// Residual blocks with up to this many parameter blocks are evaluated without allocation.
 const INLINE_PARAMETERS: usize = 8;
@@ -834,58 +835,6 @@ struct ParallelState {
 /// Chunks per thread (load balance against uneven residual costs).
 const CHUNKS_PER_THREAD: usize = 8;
 
-/// `chunks + 1` non-decreasing boundaries over `weights.len()` items, each chunk carrying about
-/// the same total weight.
-fn balanced_boundaries(weights: &[usize], chunks: usize) -> Vec<usize> {
-    let total: usize = weights.iter().sum();
-    let chunks = chunks.max(1);
-    let mut boundaries = Vec::with_capacity(chunks + 1);
-    boundaries.push(0);
-    let mut acc = 0usize;
-    let mut next = 1;
-    for (i, w) in weights.iter().enumerate() {
-        acc += w;
-        while next < chunks && acc * chunks >= next * total {
-            boundaries.push(i + 1);
-            next += 1;
-        }
-    }
-    while boundaries.len() < chunks {
-        boundaries.push(weights.len());
-    }
-    boundaries.push(weights.len());
-    boundaries
-}
-
-/// Runs `leaf(view, c)` for every chunk `c` in `c0..c1`, splitting `view` with
-/// `split(view, c0, mid)` into the parts for `c0..mid` and `mid..c1` and recursing with
-/// `rayon::join` (no allocation).
-fn run_chunks<T, S, L>(c0: usize, c1: usize, view: T, split: &S, leaf: &L)
-where
-    T: Send,
-    S: Fn(T, usize, usize) -> (T, T) + Sync,
-    L: Fn(T, usize) + Sync,
-{
-    if c1 <= c0 {
-        return;
-    }
-    if c1 - c0 == 1 {
-        leaf(view, c0);
-        return;
-    }
-    let mid = c0 + (c1 - c0) / 2;
-    let (left, right) = split(view, c0, mid);
-    rayon::join(
-        || run_chunks(c0, mid, left, split, leaf),
-        || run_chunks(mid, c1, right, split, leaf),
-    );
-}
-
-/// Pins the view type of a [`run_chunks`] split closure (one lifetime, not higher-ranked).
-fn splitter<T, F: Fn(T, usize, usize) -> (T, T)>(split: F) -> F {
-    split
-}
-
 /// The H values and gradient entries of the block columns from `first` on (a contiguous
 /// range of both, since H is stored column by column).
 #[derive(Debug)]
@@ -979,9 +928,9 @@ impl Linearizer {
             jacobians: vec![0.0; jacobian_len],
             weighted_jacobians: vec![0.0; jacobian_len],
             terms: vec![None; n],
-            residual_chunks: balanced_boundaries(&residual_weights, chunks),
+            residual_chunks: balanced_boundaries(residual_weights.iter().copied(), chunks),
             scratch: vec![DifferenceScratch::new(max_residual, max_ambient, max_tangent); chunks],
-            column_chunks: balanced_boundaries(&column_weights, threads),
+            column_chunks: balanced_boundaries(column_weights.iter().copied(), threads),
         });
     }
 

@@ -10,6 +10,7 @@ pub mod linearization;
 pub mod manifold;
 pub mod methods;
 pub mod options;
+mod parallel;
 pub mod problem;
 pub mod report;
 pub mod solve;

@@ -19,6 +19,8 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, SMatrix};
 use rayon::ThreadPool;
 
+use crate::solver::parallel::{balanced_boundaries, run_chunks, splitter};
+
 use super::{
     BlockSparseMatrix, BlockStructure, DenseCholesky, LinearSolver, LinearSolverError,
     SparseCholesky,
@@ -383,59 +385,6 @@ fn subtract_dynamic(f: &[f64], e: &[f64], na: usize, nb: usize, out: &mut [f64],
             }
         }
     }
-}
-
-/// `chunks + 1` non-decreasing boundaries over `weights.len()` items of about equal weight.
-fn balanced_boundaries(
-    weights: impl ExactSizeIterator<Item = usize> + Clone,
-    chunks: usize,
-) -> Vec<usize> {
-    let n = weights.len();
-    let total: usize = weights.clone().sum();
-    let chunks = chunks.max(1);
-    let mut boundaries = Vec::with_capacity(chunks + 1);
-    boundaries.push(0);
-    let (mut acc, mut next) = (0usize, 1);
-    for (i, w) in weights.enumerate() {
-        acc += w;
-        while next < chunks && acc * chunks >= next * total {
-            boundaries.push(i + 1);
-            next += 1;
-        }
-    }
-    while boundaries.len() < chunks {
-        boundaries.push(n);
-    }
-    boundaries.push(n);
-    boundaries
-}
-
-/// Runs `leaf(view, c)` for every chunk `c` in `c0..c1`, splitting `view` with
-/// `split(view, c0, mid)` and recursing with `rayon::join` (no allocation).
-fn run_chunks<T, S, L>(c0: usize, c1: usize, view: T, split: &S, leaf: &L)
-where
-    T: Send,
-    S: Fn(T, usize, usize) -> (T, T) + Sync,
-    L: Fn(T, usize) + Sync,
-{
-    if c1 <= c0 {
-        return;
-    }
-    if c1 - c0 == 1 {
-        leaf(view, c0);
-        return;
-    }
-    let mid = c0 + (c1 - c0) / 2;
-    let (left, right) = split(view, c0, mid);
-    rayon::join(
-        || run_chunks(c0, mid, left, split, leaf),
-        || run_chunks(mid, c1, right, split, leaf),
-    );
-}
-
-/// Pins the view type of a [`run_chunks`] split closure (one lifetime, not higher-ranked).
-fn splitter<T, F: Fn(T, usize, usize) -> (T, T)>(split: F) -> F {
-    split
 }
 
 /// The mutable per-point outputs of a contiguous range of eliminated blocks (from `first`):
