@@ -4,9 +4,10 @@
 //! (the couplings stored transposed), with a fixed camera, and with mixed reduced block sizes
 //! (the generic elimination path).
 
+mod support;
+
 use std::sync::Arc;
 
-use slamopt::problems::bal::{BalObservation, BalProblem, BalReprojection};
 use slamopt::solver::linear::{
     DenseCholesky, LinearSolver, SchurComplement, SchurFactorization, SparseCholesky,
 };
@@ -15,111 +16,7 @@ use slamopt::solver::{
     solve_simple, Euclidean, Information, LinearSolverKind, Method, Problem, RobustKernel,
     Schedule, SolverOptions,
 };
-
-/// A deterministic pseudo-random generator in [-0.5, 0.5).
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    }
-}
-
-/// Cameras on a ring looking at points near the origin (BAL cameras look down −z), with
-/// observations from the true projection plus noise and then perturbed parameters.
-fn synthetic_ba(cameras: usize, points: usize, seed: u64) -> BalProblem {
-    let mut rng = Lcg(seed);
-    let mut cams = Vec::new();
-    for c in 0..cameras {
-        let angle = 0.4 * rng.next();
-        cams.push([
-            0.1 * rng.next(),
-            angle,
-            0.1 * rng.next(),
-            0.5 * rng.next(),
-            0.5 * rng.next(),
-            -8.0 - c as f64 * 0.3,
-            500.0 + 50.0 * rng.next(),
-            -0.05 * rng.next(),
-            0.01 * rng.next(),
-        ]);
-    }
-    let pts: Vec<[f64; 3]> = (0..points)
-        .map(|_| [4.0 * rng.next(), 4.0 * rng.next(), 2.0 * rng.next()])
-        .collect();
-    let mut observations = Vec::new();
-    for p in 0..points {
-        // each point is seen by 2..=cameras cameras, starting at a varying camera
-        let count = 2 + p % (cameras - 1);
-        for k in 0..count {
-            observations.push(BalObservation {
-                camera: (p + k) % cameras,
-                point: p,
-                observed: [0.0, 0.0],
-            });
-        }
-    }
-    let mut bal = BalProblem {
-        cameras: cams,
-        points: pts,
-        observations,
-    };
-    for k in 0..bal.observations.len() {
-        let r = bal.observation_residual(&bal.observations[k]);
-        bal.observations[k].observed = [r[0] + rng.next(), r[1] + rng.next()];
-    }
-    for cam in &mut bal.cameras {
-        for v in cam.iter_mut().take(6) {
-            *v += 0.01 * rng.next();
-        }
-    }
-    for p in &mut bal.points {
-        for v in p.iter_mut() {
-            *v += 0.05 * rng.next();
-        }
-    }
-    bal
-}
-
-/// The same problem with the point blocks added before the camera blocks.
-fn points_first(bal: &BalProblem) -> Problem {
-    let mut problem = Problem::new();
-    let points: Vec<_> = bal
-        .points
-        .iter()
-        .map(|p| {
-            let id = problem
-                .add_parameter_block(p, Arc::new(Euclidean(3)))
-                .expect("point");
-            problem.set_marginalizable(id, true);
-            id
-        })
-        .collect();
-    let cameras: Vec<_> = bal
-        .cameras
-        .iter()
-        .map(|c| {
-            problem
-                .add_parameter_block(c, Arc::new(Euclidean(9)))
-                .expect("camera")
-        })
-        .collect();
-    for o in &bal.observations {
-        problem
-            .add_residual_block(
-                Box::new(BalReprojection::new(o.observed)),
-                Information::Identity,
-                RobustKernel::None,
-                &[cameras[o.camera], points[o.point]],
-            )
-            .expect("residual");
-    }
-    problem
-}
+use support::ba::{points_first, synthetic_ba};
 
 /// Linearises `problem` and checks that all solvers agree on `(H + D)⁻¹ g` for two dampings.
 fn assert_same_steps(problem: &Problem) {
@@ -183,20 +80,20 @@ fn assert_same_steps(problem: &Problem) {
 
 #[test]
 fn schur_and_cholesky_give_the_same_step_cameras_first() {
-    let bal = synthetic_ba(5, 40, 11);
+    let bal = synthetic_ba(5, 40, 11, 1.0);
     let built = bal.to_problem().expect("builds");
     assert_same_steps(&built.problem);
 }
 
 #[test]
 fn schur_and_cholesky_give_the_same_step_points_first() {
-    let bal = synthetic_ba(4, 25, 23);
-    assert_same_steps(&points_first(&bal));
+    let bal = synthetic_ba(4, 25, 23, 1.0);
+    assert_same_steps(&points_first(&bal, RobustKernel::None));
 }
 
 #[test]
 fn schur_and_cholesky_give_the_same_step_with_a_fixed_camera() {
-    let bal = synthetic_ba(6, 30, 5);
+    let bal = synthetic_ba(6, 30, 5, 1.0);
     let mut built = bal.to_problem().expect("builds");
     built.problem.set_fixed(built.camera_blocks[0], true);
     assert_same_steps(&built.problem);
@@ -204,7 +101,7 @@ fn schur_and_cholesky_give_the_same_step_with_a_fixed_camera() {
 
 #[test]
 fn schur_needs_marginalizable_blocks() {
-    let bal = synthetic_ba(3, 10, 1);
+    let bal = synthetic_ba(3, 10, 1, 1.0);
     let mut built = bal.to_problem().expect("builds");
     for id in built.point_blocks.clone() {
         built.problem.set_marginalizable(id, false);
@@ -250,7 +147,7 @@ impl slamopt::solver::ResidualFunction for TieToPoint {
 
 #[test]
 fn schur_and_cholesky_give_the_same_step_with_mixed_block_sizes() {
-    let bal = synthetic_ba(4, 20, 31);
+    let bal = synthetic_ba(4, 20, 31, 1.0);
     let mut built = bal.to_problem().expect("builds");
     for (k, point) in built
         .point_blocks
@@ -284,7 +181,7 @@ fn schur_and_cholesky_give_the_same_step_with_mixed_block_sizes() {
 /// nothing with a Cholesky solver, where g2o has no such shortcut.
 #[test]
 fn g2o_pose_only_dogleg_model_changes_only_the_schur_dogleg() {
-    let bal = synthetic_ba(6, 60, 7);
+    let bal = synthetic_ba(6, 60, 7, 1.0);
     let run = |linear: LinearSolverKind, pose_only: bool| {
         let mut built = bal.to_problem().expect("problem");
         let mut options = SolverOptions::new(Method::Dogleg, Schedule::G2o)

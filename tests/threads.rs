@@ -3,118 +3,18 @@
 //! synthetic bundle adjustments (cameras first and points first with a Huber kernel, every
 //! linear solver) and on a synthetic SE(2) pose graph with both residual conventions.
 
+mod support;
+
 use std::fmt::Write as _;
 use std::sync::Arc;
 
-use slamopt::problems::bal::{BalObservation, BalProblem, BalReprojection};
 use slamopt::problems::posegraph::{parse_g2o, ResidualConvention};
 use slamopt::solver::linear::{LinearSolver, SchurComplement, SchurFactorization};
 use slamopt::solver::linearization::Linearizer;
 use slamopt::solver::{
-    solve_simple, Euclidean, Information, LinearSolverKind, Method, Problem, RobustKernel,
-    Schedule, SolverOptions,
+    solve_simple, LinearSolverKind, Method, Problem, RobustKernel, Schedule, SolverOptions,
 };
-
-/// A deterministic pseudo-random generator in [-0.5, 0.5).
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    }
-}
-
-/// Cameras on a ring looking at points near the origin, noisy observations, perturbed start.
-fn synthetic_ba(cameras: usize, points: usize, seed: u64) -> BalProblem {
-    let mut rng = Lcg(seed);
-    let mut cams = Vec::new();
-    for c in 0..cameras {
-        cams.push([
-            0.1 * rng.next(),
-            0.4 * rng.next(),
-            0.1 * rng.next(),
-            0.5 * rng.next(),
-            0.5 * rng.next(),
-            -8.0 - c as f64 * 0.3,
-            500.0 + 50.0 * rng.next(),
-            -0.05 * rng.next(),
-            0.01 * rng.next(),
-        ]);
-    }
-    let pts: Vec<[f64; 3]> = (0..points)
-        .map(|_| [4.0 * rng.next(), 4.0 * rng.next(), 2.0 * rng.next()])
-        .collect();
-    let mut observations = Vec::new();
-    for p in 0..points {
-        for k in 0..2 + p % (cameras - 1) {
-            observations.push(BalObservation {
-                camera: (p + k) % cameras,
-                point: p,
-                observed: [0.0, 0.0],
-            });
-        }
-    }
-    let mut bal = BalProblem {
-        cameras: cams,
-        points: pts,
-        observations,
-    };
-    for k in 0..bal.observations.len() {
-        let r = bal.observation_residual(&bal.observations[k]);
-        bal.observations[k].observed = [r[0] + 3.0 * rng.next(), r[1] + 3.0 * rng.next()];
-    }
-    for cam in &mut bal.cameras {
-        for v in cam.iter_mut().take(6) {
-            *v += 0.01 * rng.next();
-        }
-    }
-    for p in &mut bal.points {
-        for v in p.iter_mut() {
-            *v += 0.05 * rng.next();
-        }
-    }
-    bal
-}
-
-/// The BA with the point blocks first (Schur couplings stored transposed) and a Huber kernel.
-fn points_first_huber(bal: &BalProblem) -> Problem {
-    let mut problem = Problem::new();
-    let points: Vec<_> = bal
-        .points
-        .iter()
-        .map(|p| {
-            let id = problem
-                .add_parameter_block(p, Arc::new(Euclidean(3)))
-                .expect("point");
-            problem.set_marginalizable(id, true);
-            id
-        })
-        .collect();
-    let cameras: Vec<_> = bal
-        .cameras
-        .iter()
-        .map(|c| {
-            problem
-                .add_parameter_block(c, Arc::new(Euclidean(9)))
-                .expect("camera")
-        })
-        .collect();
-    for o in &bal.observations {
-        problem
-            .add_residual_block(
-                Box::new(BalReprojection::new(o.observed)),
-                Information::Identity,
-                RobustKernel::Huber { delta: 1.0 },
-                &[cameras[o.camera], points[o.point]],
-            )
-            .expect("residual");
-    }
-    problem
-}
+use support::ba::{points_first, synthetic_ba, Lcg};
 
 /// A ring of SE(2) poses with odometry and every-fifth-pose loop closures, noisy start.
 fn ring_pose_graph(poses: usize) -> String {
@@ -211,9 +111,9 @@ fn assert_thread_invariant(make: &dyn Fn() -> Problem, options: &SolverOptions) 
 
 #[test]
 fn bundle_adjustment_is_bit_identical_for_every_thread_count() {
-    let bal = synthetic_ba(7, 150, 3);
+    let bal = synthetic_ba(7, 150, 3, 3.0);
     let cameras_first = || bal.to_problem().expect("problem").problem;
-    let points_first = || points_first_huber(&bal);
+    let points_first = || points_first(&bal, RobustKernel::Huber { delta: 1.0 });
     for linear in [
         LinearSolverKind::SparseSchur,
         LinearSolverKind::DenseSchur,
@@ -261,10 +161,10 @@ fn pool(threads: usize) -> Arc<rayon::ThreadPool> {
 /// ones bit for bit, at the start and at a perturbed point, for 1 to 4 pool threads.
 #[test]
 fn parallel_linearization_and_schur_equal_the_sequential_ones() {
-    let bal = synthetic_ba(6, 120, 9);
+    let bal = synthetic_ba(6, 120, 9, 3.0);
     for problem in [
         bal.to_problem().expect("problem").problem,
-        points_first_huber(&bal),
+        points_first(&bal, RobustKernel::Huber { delta: 1.0 }),
     ] {
         let mut sequential = Linearizer::new(&problem);
         let mut x = vec![0.0; sequential.ambient_dimension()];
@@ -320,7 +220,7 @@ fn parallel_linearization_and_schur_equal_the_sequential_ones() {
 /// threads.
 #[test]
 fn parallel_schur_reports_the_first_indefinite_point() {
-    let bal = synthetic_ba(5, 40, 5);
+    let bal = synthetic_ba(5, 40, 5, 3.0);
     let problem = bal.to_problem().expect("problem").problem;
     let mut lin = Linearizer::new(&problem);
     let mut x = vec![0.0; lin.ambient_dimension()];

@@ -4,6 +4,8 @@
 
 use std::path::PathBuf;
 
+pub mod ba;
+
 /// The shared data folder: `$SLAMOPT_DATA`, else `../shared/data` beside the checkout.
 pub fn data_root() -> PathBuf {
     std::env::var_os("SLAMOPT_DATA").map_or_else(
