@@ -20,8 +20,8 @@ use std::sync::Arc;
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
 
 use crate::solver::{
-    Euclidean, Information, JacobianSlots, ParameterBlockId, Problem, ProblemError,
-    ResidualFunction, RobustKernel,
+    write_row_major, Euclidean, Information, JacobianSlots, ParameterBlockId, Problem,
+    ProblemError, ResidualFunction, RobustKernel,
 };
 
 /// Number of values of a BAL camera: angle-axis (3), translation (3), f, k1, k2.
@@ -503,15 +503,6 @@ impl BalReprojection {
         d_e_d_camera.set_column(7, &d_e_d_k1);
         d_e_d_camera.set_column(8, &d_e_d_k2);
         (residual, d_e_d_camera, d_e_d_point)
-    }
-}
-
-/// Copies a fixed-size matrix into a row-major slice.
-fn write_row_major<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>, out: &mut [f64]) {
-    for r in 0..R {
-        for c in 0..C {
-            out[r * C + c] = m[(r, c)];
-        }
     }
 }
 

@@ -19,8 +19,8 @@ pub use kernel::RobustKernel;
 pub use manifold::Euclidean;
 pub use options::{LinearSolverKind, Method, ParseOptionError, Schedule, SolverOptions};
 pub use problem::{
-    Differentiation, Information, JacobianSlots, Manifold, ParameterBlock, ParameterBlockId,
-    Problem, ProblemError, ResidualBlock, ResidualBlockId, ResidualFunction,
+    write_row_major, Differentiation, Information, JacobianSlots, Manifold, ParameterBlock,
+    ParameterBlockId, Problem, ProblemError, ResidualBlock, ResidualBlockId, ResidualFunction,
 };
 pub use report::{
     CancelToken, CostSummary, IterationSummary, SolveControl, SolveReport, Termination, TimeSplit,

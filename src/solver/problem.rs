@@ -74,6 +74,19 @@ pub trait ResidualFunction: Debug + Send + Sync {
     }
 }
 
+/// Copies a fixed-size Jacobian block into its row-major slot (the layout of
+/// [`JacobianSlots`]); for residual functions.
+pub fn write_row_major<const R: usize, const C: usize>(
+    m: &nalgebra::SMatrix<f64, R, C>,
+    out: &mut [f64],
+) {
+    for r in 0..R {
+        for c in 0..C {
+            out[r * C + c] = m[(r, c)];
+        }
+    }
+}
+
 /// The information matrix Ω of a residual (the inverse measurement covariance).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Information {

@@ -17,7 +17,7 @@ use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
 
 use crate::geometry::se2::SE2;
 use crate::geometry::{hat, SE3};
-use crate::solver::{JacobianSlots, ResidualFunction};
+use crate::solver::{write_row_major, JacobianSlots, ResidualFunction};
 
 /// Writes `J_j = m` and `J_i = −m` (row-major) into the requested slots.
 fn write_jacobians<const N: usize>(
@@ -31,11 +31,9 @@ fn write_jacobians<const N: usize>(
         let Some(out) = slot.as_deref_mut() else {
             continue;
         };
-        let sign = if slot_index == 0 { -1.0 } else { 1.0 };
-        for r in 0..N {
-            for c in 0..N {
-                out[r * N + c] = sign * m[(r, c)];
-            }
+        write_row_major(m, out);
+        if slot_index == 0 {
+            out[..N * N].iter_mut().for_each(|v| *v = -*v);
         }
     }
 }
