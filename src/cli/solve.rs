@@ -78,29 +78,58 @@ pub struct G2oArgs {
 #[derive(Debug, Serialize)]
 struct SolveJson {
     file: String,
-    initial_cost: f64,
-    final_cost: f64,
+    #[serde(flatten)]
+    report: ReportJson,
     initial_chi2: f64,
     final_chi2: f64,
     /// design.md's `"chi2"` (= `final_chi2`, Σ eᵀΩe).
     chi2: f64,
-    iterations: usize,
-    successful_steps: usize,
-    rejected_steps: usize,
-    termination: String,
-    time_s: f64,
-    time_linear_solve_s: f64,
-    time_jacobian_s: f64,
-    time_residual_s: f64,
-    method: String,
-    schedule: String,
-    linear_solver: String,
-    /// Worker threads of the solve.
-    threads: usize,
     residual: String,
     vertices: usize,
     edges: usize,
     non_pd_information: usize,
+}
+
+/// The fields of a `--json` summary that every `solve` kind shares, taken from its report.
+#[derive(Debug, Serialize)]
+pub(super) struct ReportJson {
+    pub(super) initial_cost: f64,
+    pub(super) final_cost: f64,
+    pub(super) iterations: usize,
+    pub(super) successful_steps: usize,
+    pub(super) rejected_steps: usize,
+    pub(super) termination: String,
+    pub(super) time_s: f64,
+    pub(super) time_linear_solve_s: f64,
+    pub(super) time_jacobian_s: f64,
+    pub(super) time_residual_s: f64,
+    pub(super) method: String,
+    pub(super) schedule: String,
+    pub(super) linear_solver: String,
+    /// Worker threads of the solve.
+    pub(super) threads: usize,
+}
+
+impl ReportJson {
+    /// The shared fields of `report`, solved with `threads` worker threads.
+    pub(super) fn new(report: &SolveReport, threads: usize) -> Self {
+        Self {
+            initial_cost: report.initial_cost,
+            final_cost: report.final_cost,
+            iterations: report.iterations,
+            successful_steps: report.successful_steps,
+            rejected_steps: report.rejected_steps,
+            termination: report.termination.to_string(),
+            time_s: report.time.total.as_secs_f64(),
+            time_linear_solve_s: report.time.linear_solve.as_secs_f64(),
+            time_jacobian_s: report.time.jacobian_evaluation.as_secs_f64(),
+            time_residual_s: report.time.residual_evaluation.as_secs_f64(),
+            method: report.method.to_string(),
+            schedule: report.schedule.to_string(),
+            linear_solver: report.linear_solver.to_string(),
+            threads,
+        }
+    }
 }
 
 /// Runs a `solve` subcommand.
@@ -167,23 +196,10 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
     }
     let summary = SolveJson {
         file: args.file.display().to_string(),
-        initial_cost: report.initial_cost,
-        final_cost: report.final_cost,
+        report: ReportJson::new(&report, args.threads),
         initial_chi2: report.initial_chi2,
         final_chi2: report.final_chi2,
         chi2: report.final_chi2,
-        iterations: report.iterations,
-        successful_steps: report.successful_steps,
-        rejected_steps: report.rejected_steps,
-        termination: report.termination.to_string(),
-        time_s: report.time.total.as_secs_f64(),
-        time_linear_solve_s: report.time.linear_solve.as_secs_f64(),
-        time_jacobian_s: report.time.jacobian_evaluation.as_secs_f64(),
-        time_residual_s: report.time.residual_evaluation.as_secs_f64(),
-        method: report.method.to_string(),
-        schedule: report.schedule.to_string(),
-        linear_solver: report.linear_solver.to_string(),
-        threads: args.threads,
         residual: args.residual.to_string(),
         vertices: graph.vertices.len(),
         edges: graph.edges.len(),
@@ -203,9 +219,9 @@ fn print_summary(report: &SolveReport, summary: &SolveJson) {
     say!();
     say!(
         "method {} (schedule {}, linear solver {}), residual {}",
-        summary.method,
-        summary.schedule,
-        summary.linear_solver,
+        summary.report.method,
+        summary.report.schedule,
+        summary.report.linear_solver,
         summary.residual
     );
     say!(

@@ -11,7 +11,7 @@ use std::time::Duration;
 use clap::Args;
 use serde::Serialize;
 
-use super::solve::IterationTable;
+use super::solve::{IterationTable, ReportJson};
 use slamopt::problems::bal::BalProblem;
 use slamopt::solver::{
     solve, IterationSummary, LinearSolverKind, Method, Schedule, SolveControl, SolverOptions,
@@ -70,22 +70,10 @@ struct BalSolveJson {
     cameras: usize,
     points: usize,
     observations: usize,
-    initial_cost: f64,
-    final_cost: f64,
+    #[serde(flatten)]
+    report: ReportJson,
     behind_camera_initial: usize,
     behind_camera_final: usize,
-    iterations: usize,
-    successful_steps: usize,
-    rejected_steps: usize,
-    termination: String,
-    time_s: f64,
-    time_linear_solve_s: f64,
-    time_jacobian_s: f64,
-    time_residual_s: f64,
-    method: String,
-    schedule: String,
-    linear_solver: String,
-    threads: usize,
 }
 
 /// Runs `slamopt solve bal`.
@@ -140,22 +128,9 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
         cameras: bal.cameras.len(),
         points: bal.points.len(),
         observations: bal.observations.len(),
-        initial_cost: report.initial_cost,
-        final_cost: report.final_cost,
+        report: ReportJson::new(&report, args.threads),
         behind_camera_initial: behind_initial,
         behind_camera_final: bal.behind_camera_count(),
-        iterations: report.iterations,
-        successful_steps: report.successful_steps,
-        rejected_steps: report.rejected_steps,
-        termination: report.termination.to_string(),
-        time_s: report.time.total.as_secs_f64(),
-        time_linear_solve_s: report.time.linear_solve.as_secs_f64(),
-        time_jacobian_s: report.time.jacobian_evaluation.as_secs_f64(),
-        time_residual_s: report.time.residual_evaluation.as_secs_f64(),
-        method: report.method.to_string(),
-        schedule: report.schedule.to_string(),
-        linear_solver: report.linear_solver.to_string(),
-        threads: args.threads,
     };
     if args.json {
         let mut stdout = std::io::stdout().lock();
@@ -165,29 +140,29 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
         say!();
         say!(
             "method {} (schedule {}, linear solver {}), {} thread(s)",
-            summary.method,
-            summary.schedule,
-            summary.linear_solver,
-            summary.threads
+            summary.report.method,
+            summary.report.schedule,
+            summary.report.linear_solver,
+            summary.report.threads
         );
         say!(
             "cost (½Σr², exact BAL objective) {:.9e} → {:.9e}",
-            summary.initial_cost,
-            summary.final_cost
+            summary.report.initial_cost,
+            summary.report.final_cost
         );
         say!(
             "iterations {} ({} successful, {} rejected), termination {}",
-            summary.iterations,
-            summary.successful_steps,
-            summary.rejected_steps,
-            summary.termination
+            summary.report.iterations,
+            summary.report.successful_steps,
+            summary.report.rejected_steps,
+            summary.report.termination
         );
         say!(
             "time {:.4} s (residuals {:.4} s, jacobians {:.4} s, linear solver {:.4} s)",
-            summary.time_s,
-            summary.time_residual_s,
-            summary.time_jacobian_s,
-            summary.time_linear_solve_s
+            summary.report.time_s,
+            summary.report.time_residual_s,
+            summary.report.time_jacobian_s,
+            summary.report.time_linear_solve_s
         );
         say!(
             "observations behind their camera: {} initially, {} finally",
