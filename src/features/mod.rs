@@ -1,4 +1,8 @@
 //! The visual front end's features: image pyramid, FAST, ORB (orientation, steered BRIEF),
 //! quadtree distribution, descriptor matching and the bag-of-words vocabulary.
 //!
-//! Not yet implemented: filled by the visual front-end issue.
+//! Implemented so far: the shared types ([`KeyPoint`], [`Descriptor`], [`hamming_distance`]).
+
+pub mod keypoint;
+
+pub use keypoint::{hamming_distance, Descriptor, KeyPoint};

@@ -8,3 +8,9 @@
 
 pub mod bal;
 pub mod posegraph;
+pub mod task;
+
+pub use task::{
+    Backend, ConfigError, KernelKind, RoundReport, TaskControl, TaskKind, TaskOutcome, TaskReport,
+    TaskSolverConfig,
+};

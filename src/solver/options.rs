@@ -5,7 +5,7 @@ use std::fmt;
 use std::str::FromStr;
 use std::time::Duration;
 
-use serde::Serialize;
+use serde::{Deserialize, Deserializer, Serialize};
 
 /// The nonlinear least-squares method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
@@ -160,6 +160,21 @@ impl FromStr for LinearSolverKind {
         }
     }
 }
+
+/// Deserialises an option enum through its `FromStr`, so configuration files accept the same
+/// names and aliases as the command line and an unknown name is an error listing the valid ones.
+macro_rules! deserialize_via_from_str {
+    ($($ty:ty),*) => {$(
+        impl<'de> Deserialize<'de> for $ty {
+            fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+                let text = String::deserialize(deserializer)?;
+                text.parse().map_err(serde::de::Error::custom)
+            }
+        }
+    )*};
+}
+
+deserialize_via_from_str!(Method, Schedule, LinearSolverKind);
 
 /// All solver settings. Build with [`SolverOptions::new`] to get the schedule's defaults, then
 /// override fields.
