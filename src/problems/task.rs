@@ -331,7 +331,7 @@ impl TaskSolverConfig {
                     ),
                 ));
             }
-            if iterations.iter().any(|&n| n == 0) {
+            if iterations.contains(&0) {
                 return Err(err("iterations", "every round needs at least 1".into()));
             }
         }
