@@ -11,6 +11,7 @@ pub mod posegraph;
 pub mod task;
 
 pub use task::{
-    Backend, ConfigError, KernelKind, RoundReport, TaskControl, TaskKind, TaskOutcome, TaskReport,
-    TaskSolverConfig,
+    orb_constants, run_round, Backend, ConfigError, KernelKind, RoundReport, Task, TaskConfigs,
+    TaskControl, TaskCounts, TaskError, TaskKind, TaskOutcome, TaskReport, TaskSolverConfig,
+    TaskTimer,
 };

@@ -9,12 +9,14 @@
 
 use std::fmt;
 use std::str::FromStr;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::solver::{
-    CancelToken, LinearSolverKind, Method, RobustKernel, Schedule, SolverOptions, Termination,
+    solve, CancelToken, LinearSolverKind, Method, Problem, RobustKernel, Schedule, SolveControl,
+    SolverError, SolverOptions, Termination,
 };
 
 /// The six optimization tasks of the SLAM system (keys used in config, DB, CLI and UI).
@@ -280,6 +282,58 @@ impl Default for TaskSolverConfig {
     }
 }
 
+/// The solver configurations of all six tasks (each task reads only its own entry). In JSON an
+/// object keyed by task key; absent tasks get [`TaskSolverConfig::default`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskConfigs {
+    /// `pose`.
+    pub pose: TaskSolverConfig,
+    /// `local_ba`.
+    pub local_ba: TaskSolverConfig,
+    /// `global_ba`.
+    pub global_ba: TaskSolverConfig,
+    /// `sim3`.
+    pub sim3: TaskSolverConfig,
+    /// `essential_graph`.
+    pub essential_graph: TaskSolverConfig,
+    /// `rotation_graph`.
+    pub rotation_graph: TaskSolverConfig,
+}
+
+impl TaskConfigs {
+    /// The configuration of `task`.
+    pub fn get(&self, task: TaskKind) -> &TaskSolverConfig {
+        match task {
+            TaskKind::Pose => &self.pose,
+            TaskKind::LocalBa => &self.local_ba,
+            TaskKind::GlobalBa => &self.global_ba,
+            TaskKind::Sim3 => &self.sim3,
+            TaskKind::EssentialGraph => &self.essential_graph,
+            TaskKind::RotationGraph => &self.rotation_graph,
+        }
+    }
+
+    /// The configuration of `task`, mutable.
+    pub fn get_mut(&mut self, task: TaskKind) -> &mut TaskSolverConfig {
+        match task {
+            TaskKind::Pose => &mut self.pose,
+            TaskKind::LocalBa => &mut self.local_ba,
+            TaskKind::GlobalBa => &mut self.global_ba,
+            TaskKind::Sim3 => &mut self.sim3,
+            TaskKind::EssentialGraph => &mut self.essential_graph,
+            TaskKind::RotationGraph => &mut self.rotation_graph,
+        }
+    }
+
+    /// Validates all six; the first error names `task.field`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        TaskKind::ALL
+            .into_iter()
+            .try_for_each(|task| self.get(task).validate(task))
+    }
+}
+
 /// A configuration value that is out of range or inconsistent; names the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{field}: {reason}")]
@@ -535,6 +589,159 @@ pub struct TaskReport {
     pub termination: Option<Termination>,
 }
 
+/// Why a task call could not run (a call that ran reports its [`TaskOutcome`] instead).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TaskError {
+    /// The task's solver configuration is invalid.
+    #[error("invalid solver configuration: {0}")]
+    Config(#[from] ConfigError),
+    /// The input is inconsistent (an index out of range, a non-finite value...); names the field.
+    #[error("invalid {task} input: {field}: {reason}")]
+    Input {
+        /// The task.
+        task: TaskKind,
+        /// The offending field (`observations[12].point`).
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The solver could not run.
+    #[error("solver: {0}")]
+    Solver(#[from] SolverError),
+}
+
+/// One of the six tasks: a plain, serialisable input, an output, and the solve that follows
+/// ORB-SLAM2's schedule with the task's own solver configuration. Capture and replay are
+/// generic over this trait.
+pub trait Task {
+    /// Which task this is.
+    const KIND: TaskKind;
+    /// Everything the task needs, independent of any SLAM map (capturable).
+    type Input: Serialize + DeserializeOwned + Clone + fmt::Debug;
+    /// The updated estimates and per-observation flags.
+    type Output: Serialize + DeserializeOwned + Clone + fmt::Debug;
+    /// Solves one call of the task.
+    fn solve(
+        input: &Self::Input,
+        config: &TaskSolverConfig,
+        control: &TaskControl,
+    ) -> Result<(Self::Output, TaskReport), TaskError>;
+}
+
+/// CPU time consumed so far by the calling thread (`/proc/thread-self/schedstat`, nanosecond
+/// resolution); `None` where that is unavailable (non-Linux).
+pub fn thread_cpu_time() -> Option<Duration> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let nanos: u64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(Duration::from_nanos(nanos))
+}
+
+/// Wall and thread-CPU stopwatch of one task call.
+#[derive(Debug, Clone, Copy)]
+pub struct TaskTimer {
+    wall_start: Instant,
+    cpu_start: Option<Duration>,
+}
+
+impl TaskTimer {
+    /// Starts both clocks.
+    pub fn start() -> Self {
+        TaskTimer {
+            wall_start: Instant::now(),
+            cpu_start: thread_cpu_time(),
+        }
+    }
+
+    /// `(wall, cpu)` seconds since [`TaskTimer::start`] (cpu 0 when unavailable).
+    pub fn elapsed_s(&self) -> (f64, f64) {
+        let wall = self.wall_start.elapsed().as_secs_f64();
+        let cpu = match (self.cpu_start, thread_cpu_time()) {
+            (Some(start), Some(now)) => now.saturating_sub(start).as_secs_f64(),
+            _ => 0.0,
+        };
+        (wall, cpu)
+    }
+}
+
+/// Runs one solver round (one ORB-SLAM2 `optimize(n)`) on `problem` with `options`, honouring
+/// the control's cancellation, and reports it. The problem holds the round's result.
+pub fn run_round(
+    problem: &mut Problem,
+    options: &SolverOptions,
+    control: &TaskControl,
+) -> Result<RoundReport, SolverError> {
+    let mut solve_control = SolveControl::none();
+    if let Some(token) = &control.cancel {
+        solve_control = solve_control.cancel_with(token.clone());
+    }
+    let report = solve(problem, options, &mut solve_control)?;
+    Ok(RoundReport {
+        max_iterations: options.max_iterations,
+        iterations: report.iterations,
+        initial_cost: report.initial_cost,
+        final_cost: report.final_cost,
+        active_edges: report.residual_blocks,
+        termination: report.termination,
+        time_s: report.time.total.as_secs_f64(),
+    })
+}
+
+/// The counts a task knows at the end of a call, for [`TaskReport::new`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TaskCounts {
+    /// Variables, fixed ones included.
+    pub vertices: usize,
+    /// Edges built.
+    pub edges: usize,
+    /// Edges classified as inliers at the end.
+    pub inliers: usize,
+    /// Edges classified as outliers at the end.
+    pub outliers: usize,
+}
+
+impl TaskReport {
+    /// Assembles the report of a call from its rounds: iterations summed, initial cost of the
+    /// first round, final cost and termination of the last; the outcome is `Aborted` when the
+    /// last round was cancelled, else `outcome`.
+    pub fn new(
+        task: TaskKind,
+        config: &TaskSolverConfig,
+        timer: &TaskTimer,
+        rounds: Vec<RoundReport>,
+        counts: TaskCounts,
+        outcome: TaskOutcome,
+    ) -> Self {
+        let (wall_time_s, cpu_time_s) = timer.elapsed_s();
+        let termination = rounds.last().map(|r| r.termination);
+        let outcome = if termination == Some(Termination::Cancelled) {
+            TaskOutcome::Aborted
+        } else {
+            outcome
+        };
+        TaskReport {
+            task,
+            backend: config.backend,
+            method: config.method,
+            schedule: config.schedule,
+            linear_solver: config
+                .linear_solver
+                .unwrap_or_else(|| task.default_linear_solver()),
+            wall_time_s,
+            cpu_time_s,
+            iterations: rounds.iter().map(|r| r.iterations).sum(),
+            initial_cost: rounds.first().map_or(0.0, |r| r.initial_cost),
+            final_cost: rounds.last().map_or(0.0, |r| r.final_cost),
+            rounds,
+            vertices: counts.vertices,
+            edges: counts.edges,
+            inliers: counts.inliers,
+            outliers: counts.outliers,
+            outcome,
+            termination,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -634,6 +841,40 @@ mod tests {
             config.validate(TaskKind::GlobalBa).unwrap_err().field,
             "global_ba.backend"
         );
+    }
+
+    #[test]
+    fn task_configs_are_per_task() {
+        let configs: TaskConfigs =
+            serde_json::from_str(r#"{"local_ba": {"method": "gn"}, "sim3": {"method": "dl"}}"#)
+                .unwrap();
+        assert_eq!(configs.get(TaskKind::LocalBa).method, Method::GaussNewton);
+        assert_eq!(configs.get(TaskKind::Sim3).method, Method::Dogleg);
+        assert_eq!(
+            configs.get(TaskKind::Pose).method,
+            Method::LevenbergMarquardt
+        );
+        configs.validate().unwrap();
+        let err = serde_json::from_str::<TaskConfigs>(r#"{"posegraph": {}}"#).unwrap_err();
+        assert!(
+            err.to_string().contains("unknown field `posegraph`"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn thread_cpu_time_advances_with_work() {
+        let Some(before) = thread_cpu_time() else {
+            eprintln!("skipping: /proc/thread-self/schedstat unavailable");
+            return;
+        };
+        let mut x = 0u64;
+        for i in 0..20_000_000u64 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+        }
+        std::hint::black_box(x);
+        let after = thread_cpu_time().unwrap();
+        assert!(after > before);
     }
 
     #[test]
