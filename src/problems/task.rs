@@ -868,13 +868,18 @@ mod tests {
             eprintln!("skipping: /proc/thread-self/schedstat unavailable");
             return;
         };
+        // Busy work until the clock moves (it is updated at scheduler ticks), for at most 10 s
+        // of wall time so a starved machine cannot hang the test.
+        let wall = Instant::now();
         let mut x = 0u64;
-        for i in 0..20_000_000u64 {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+        let mut after = before;
+        while after <= before && wall.elapsed() < Duration::from_secs(10) {
+            for i in 0..1_000_000u64 {
+                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(i));
+            }
+            after = thread_cpu_time().unwrap();
         }
-        std::hint::black_box(x);
-        let after = thread_cpu_time().unwrap();
-        assert!(after > before);
+        assert!(after > before, "thread CPU time did not advance in 10 s of busy work");
     }
 
     #[test]
