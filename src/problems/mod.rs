@@ -6,7 +6,15 @@
 //! `log` and `g2o` residual conventions) and [`bal`] (BAL bundle adjustment with the exact BAL
 //! projection). The six tasks and capture/replay come with the SLAM-problems issue.
 
+pub mod ba_edges;
+mod ba_problem;
+pub mod ba_synth;
+pub mod ba_types;
 pub mod bal;
+pub mod capture;
+pub mod global_ba;
+pub mod local_ba;
+pub mod pose;
 pub mod posegraph;
 pub mod task;
 
