@@ -5,6 +5,7 @@
 
 mod dataset;
 mod eval;
+mod replay;
 mod solve;
 mod solve_bal;
 
@@ -30,6 +31,8 @@ enum Command {
     /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
     #[command(subcommand)]
     Solve(solve::SolveCommand),
+    /// Re-solve a captured task call, with other methods or all of them; export BA captures to BAL.
+    Replay(replay::ReplayArgs),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -43,6 +46,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(cmd) => eval::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
+        Command::Replay(args) => replay::run(&args),
     }
 }
 
@@ -50,7 +54,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
-    use slamopt::problems::{bal::BalError, posegraph::PoseGraphError};
+    use slamopt::problems::{bal::BalError, capture::CaptureError, posegraph::PoseGraphError};
 
     // Each library error type that can describe bad input is listed here.
     let bad_input = err.chain().any(|cause| {
@@ -58,6 +62,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<EvalError>(cause, EvalError::is_bad_input)
             || is_bad::<PoseGraphError>(cause, PoseGraphError::is_bad_input)
             || is_bad::<BalError>(cause, BalError::is_bad_input)
+            || is_bad::<CaptureError>(cause, CaptureError::is_bad_input)
             || is_bad::<DatasetError>(cause, DatasetError::is_bad_input)
             || is_bad::<SynthError>(cause, SynthError::is_bad_input)
     });

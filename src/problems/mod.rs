@@ -6,6 +6,7 @@
 //! `log` and `g2o` residual conventions) and [`bal`] (BAL bundle adjustment with the exact BAL
 //! projection). The six tasks and capture/replay come with the SLAM-problems issue.
 
+pub mod ba_bal;
 pub mod ba_edges;
 mod ba_problem;
 pub mod ba_synth;
