@@ -45,9 +45,9 @@ fn local_ba_capture(name: &str) -> (PathBuf, Capture) {
         &TaskSolverConfig::default(),
         &TaskControl::default(),
     )
-    .unwrap();
+    .expect("synthetic local BA solves");
     let path = scratch(name);
-    capture.write(&path).unwrap();
+    capture.write(&path).expect("capture written");
     (path, capture)
 }
 
