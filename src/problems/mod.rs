@@ -2,9 +2,11 @@
 //! `essential_graph`, `rotation_graph`) as builders over plain input structs, with capture and
 //! replay of every instance, and the BAL and g2o file formats.
 //!
-//! Implemented so far: the benchmark problem files — [`posegraph`] (g2o pose graphs with the
-//! `log` and `g2o` residual conventions) and [`bal`] (BAL bundle adjustment with the exact BAL
-//! projection). The six tasks and capture/replay come with the SLAM-problems issue.
+//! Benchmark problem files: [`posegraph`] (g2o pose graphs with the `log` and `g2o` residual
+//! conventions) and [`bal`] (BAL bundle adjustment with the exact BAL projection).
+//! Bundle-adjustment tasks: [`pose`], [`local_ba`], [`global_ba`] over the inputs of
+//! [`ba_types`], with the projection edges of [`ba_edges`], synthetic scenes in [`ba_synth`] and
+//! the BAL export in [`ba_bal`]. [`capture`] writes and replays one task call.
 
 pub mod ba_bal;
 pub mod ba_edges;
