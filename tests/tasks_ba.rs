@@ -357,3 +357,43 @@ fn bad_capture_files_name_the_file() {
     assert!(err.contains("missing.json"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn local_ba_erases_observations_behind_the_camera() {
+    let synth = scene(0.0, 0.3, 37);
+    let mut input = local_input(&synth);
+    // Move point 0 behind every camera that sees it: its observations must all be erased,
+    // whatever their χ².
+    let point = 0;
+    input.scene.points[point][2] = -5.0;
+    let observing: Vec<(usize, usize)> = input
+        .scene
+        .observations
+        .iter()
+        .filter(|o| o.point == point)
+        .map(|o| (o.keyframe, o.point))
+        .collect();
+    assert!(observing.len() >= 2);
+    let (out, report) = LocalBaTask::solve(
+        &input,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    for pair in &observing {
+        assert!(
+            out.erase.contains(pair),
+            "{pair:?} not erased: {:?}",
+            out.erase
+        );
+    }
+    assert!(report.final_cost.is_finite());
+    // The other points are unaffected by the deactivated edges of point 0.
+    let others: Vec<(usize, usize)> = out
+        .erase
+        .iter()
+        .filter(|(_, p)| *p != point)
+        .copied()
+        .collect();
+    assert!(others.len() <= 2, "{others:?}");
+}
