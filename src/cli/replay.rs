@@ -251,7 +251,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         captured.iterations
     );
     say!(
-        "{:<7} {:<8} {:<15} {:>6} {:>17} {:>17} {:>8} {:>9} {:>10}  termination",
+        "{:<7} {:<8} {:<15} {:>6} {:>17} {:>17} {:>8} {:>9} {:>10}  {:<21} outcome",
         "method",
         "schedule",
         "linear",
@@ -260,11 +260,12 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         "final cost",
         "inliers",
         "outliers",
-        "time ms"
+        "time ms",
+        "termination"
     );
     for row in &rows {
         say!(
-            "{:<7} {:<8} {:<15} {:>6} {:>17.9e} {:>17.9e} {:>8} {:>9} {:>10.2}  {}{}",
+            "{:<7} {:<8} {:<15} {:>6} {:>17.9e} {:>17.9e} {:>8} {:>9} {:>10.2}  {:<21} {}{}",
             short_method(row.method),
             row.schedule.name(),
             row.linear_solver.name(),
@@ -275,6 +276,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
             row.outliers,
             row.time_ms,
             row.termination.as_deref().unwrap_or("-"),
+            row.outcome,
             match row.reproduces_capture {
                 Some(true) => "  (final cost identical to the capture)",
                 Some(false) => "  (final cost DIFFERS from the capture)",

@@ -10,6 +10,7 @@
 
 use super::ba_problem::SceneProblem;
 use super::ba_types::{GlobalBaInput, GlobalBaOutput};
+use super::pose::completed_or_failed;
 use super::task::{
     orb_constants, run_round, Task, TaskControl, TaskCounts, TaskError, TaskKind, TaskOutcome,
     TaskReport, TaskSolverConfig, TaskTimer,
@@ -68,7 +69,7 @@ impl Task for GlobalBaTask {
         } else {
             let options = config.solver_options(task, iterations);
             rounds.push(run_round(&mut built.problem, &options, control)?);
-            TaskOutcome::Completed
+            completed_or_failed(&rounds)
         };
         let (keyframes, points) = built.write_back(scene);
         let optimized_points = built.point_blocks.iter().map(Option::is_some).collect();

@@ -18,6 +18,7 @@
 
 use super::ba_problem::SceneProblem;
 use super::ba_types::{LocalBaInput, LocalBaOutput};
+use super::pose::completed_or_failed;
 use super::task::{
     orb_constants, run_round, Task, TaskControl, TaskCounts, TaskError, TaskKind, TaskOutcome,
     TaskReport, TaskSolverConfig, TaskTimer,
@@ -113,6 +114,9 @@ impl Task for LocalBaTask {
             }
         }
 
+        if outcome == TaskOutcome::Completed {
+            outcome = completed_or_failed(&rounds);
+        }
         let outliers: Vec<bool> = built.edges.iter().map(|e| built.is_bad(e)).collect();
         let erase = built
             .edges

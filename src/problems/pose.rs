@@ -156,8 +156,22 @@ impl Task for PoseTask {
             inliers: n - bad,
             outliers: bad,
         };
-        let report = TaskReport::new(task, config, &timer, rounds, counts, TaskOutcome::Completed);
+        let outcome = completed_or_failed(&rounds);
+        let report = TaskReport::new(task, config, &timer, rounds, counts, outcome);
         Ok((output, report))
+    }
+}
+
+/// `SolverFailed` when some round's linear solver failed (the estimate is that round's last
+/// accepted state), else `Completed`.
+pub(crate) fn completed_or_failed(rounds: &[super::task::RoundReport]) -> TaskOutcome {
+    let failed = rounds
+        .iter()
+        .any(|r| r.termination == crate::solver::Termination::LinearSolverFailure);
+    if failed {
+        TaskOutcome::SolverFailed
+    } else {
+        TaskOutcome::Completed
     }
 }
 
