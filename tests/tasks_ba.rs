@@ -397,3 +397,19 @@ fn local_ba_erases_observations_behind_the_camera() {
         .collect();
     assert!(others.len() <= 2, "{others:?}");
 }
+
+#[test]
+fn replay_of_tasks_not_built_here_is_a_clear_error() {
+    let synth = scene(0.0, 0.0, 43);
+    let (pose_input, _) = synth.pose_input(1, &Vector6::zeros());
+    let (_, _, mut capture) = Capture::solve_and_record::<PoseTask>(
+        &pose_input,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    capture.task = TaskKind::Sim3;
+    let err = replay(&capture, &TaskSolverConfig::default()).unwrap_err();
+    assert!(err.is_bad_input());
+    assert_eq!(err.to_string(), "replay of task sim3 is not supported yet");
+}

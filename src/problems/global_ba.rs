@@ -3,7 +3,7 @@
 //!
 //! All keyframes (those in `scene.fixed_keyframes` held constant; ORB-SLAM2 fixes keyframe
 //! id 0), all observed points (marginalised; points without observations are left out and
-//! returned unchanged), one binary edge per observation with Huber √5.99 (mono, sic) /
+//! returned unchanged, and so are keyframes without observations), one binary edge per observation with Huber √5.99 (mono, sic) /
 //! √7.815 (stereo) when `robust` is set and no kernel otherwise. A single solve of
 //! `input.iterations` iterations (the configuration's `iterations`, when set, wins); no outlier
 //! rejection. The abort flag ([`TaskControl::cancel`], ORB-SLAM2's `mbStopGBA`) stops the solve.
