@@ -879,7 +879,10 @@ mod tests {
             }
             after = thread_cpu_time().unwrap();
         }
-        assert!(after > before, "thread CPU time did not advance in 10 s of busy work");
+        assert!(
+            after > before,
+            "thread CPU time did not advance in 10 s of busy work"
+        );
     }
 
     #[test]
