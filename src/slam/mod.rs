@@ -3,3 +3,7 @@
 //! optimization goes through [`crate::problems`].
 //!
 //! Not yet implemented: filled by the tracking/mapping and loop-closing issues.
+
+pub mod rng;
+pub mod triangulation;
+pub mod two_view;
