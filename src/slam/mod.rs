@@ -2,8 +2,15 @@
 //! tree, keyframe database), tracking, local mapping, loop closing and relocalisation. Every
 //! optimization goes through [`crate::problems`].
 //!
-//! Not yet implemented: filled by the tracking/mapping and loop-closing issues.
+//! Implemented so far: the multi-view geometry that tracking, relocalisation and loop closing
+//! call, as pure functions over plain inputs — [`rng`] (seeded SplitMix64 for every RANSAC),
+//! [`triangulation`] (DLT triangulation, parallax and reprojection checks), [`two_view`]
+//! (ORB-SLAM2's monocular initializer: H/F RANSAC, model selection, motion recovery), [`pnp`]
+//! (EPnP + ORB-SLAM2's PnP RANSAC) and [`sim3_solver`] (Horn's similarity + ORB-SLAM2's Sim3
+//! RANSAC). The map, tracking, local mapping and loop closing come with their issues.
 
+pub mod pnp;
 pub mod rng;
+pub mod sim3_solver;
 pub mod triangulation;
 pub mod two_view;

@@ -32,6 +32,11 @@ pub fn null_vector(a: &DMatrix<f64>) -> Option<DVector<f64>> {
     Some(v_t.row(smallest).transpose())
 }
 
+/// `x > 0`, false for NaN (a readable form of the NaN-safe `!(x > 0.0)` checks).
+pub fn is_positive(x: f64) -> bool {
+    x > 0.0
+}
+
 /// The 3×4 projection matrix `K [R | t]` of a camera with pose `T_cw = (R, t)`.
 pub fn projection_matrix(k: &Matrix3<f64>, r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix3x4<f64> {
     let mut rt = Matrix3x4::zeros();

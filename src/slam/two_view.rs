@@ -16,7 +16,9 @@ use thiserror::Error;
 
 use crate::geometry::PinholeCamera;
 use crate::slam::rng::SeededRng;
-use crate::slam::triangulation::{null_vector, parallax_cosine, projection_matrix, triangulate};
+use crate::slam::triangulation::{
+    is_positive, null_vector, parallax_cosine, projection_matrix, triangulate,
+};
 
 /// χ² (2 dof, 95 %) threshold for the homography transfer errors and the fundamental score.
 pub const CHI2_TWO_DOF: f64 = 5.991;
@@ -731,12 +733,15 @@ pub fn reconstruct_fundamental(
     Ok((r, t, check))
 }
 
+/// One motion hypothesis of a homography: `(R₂₁, t₂₁` (unit)`, plane normal n)`.
+pub type HomographyHypothesis = (Matrix3<f64>, Vector3<f64>, Vector3<f64>);
+
 /// Faugeras' 8 motion hypotheses `(R, t, n)` of a calibrated homography `A = K⁻¹ H K` with
 /// singular values `d₁ > d₂ > d₃` (ORB-SLAM2's `ReconstructH`, cases `d' = d₂` and `d' = −d₂`).
 pub fn homography_hypotheses(
     h21: &Matrix3<f64>,
     k: &Matrix3<f64>,
-) -> Result<Vec<(Matrix3<f64>, Vector3<f64>, Vector3<f64>)>, TwoViewError> {
+) -> Result<Vec<HomographyHypothesis>, TwoViewError> {
     let model = TwoViewModel::Homography;
     let k_inv = k.try_inverse().ok_or(TwoViewError::NoModel { model })?;
     let a = k_inv * h21 * k;
@@ -757,7 +762,7 @@ pub fn homography_hypotheses(
         svd.singular_values[1],
         svd.singular_values[2],
     );
-    if d1 / d2 < 1.00001 || d2 / d3 < 1.00001 || !(d3 > 0.0) {
+    if d1 / d2 < 1.00001 || d2 / d3 < 1.00001 || !is_positive(d3) {
         return Err(TwoViewError::RepeatedSingularValues);
     }
     let aux1 = ((d1 * d1 - d2 * d2) / (d1 * d1 - d3 * d3)).sqrt();
@@ -869,4 +874,99 @@ pub fn reconstruct_homography(
     }
     let (r, t, _) = hypotheses[index];
     Ok((r, t, check))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use nalgebra::Rotation3;
+
+    fn k() -> Matrix3<f64> {
+        PinholeCamera::new(500.0, 500.0, 320.0, 240.0).matrix()
+    }
+
+    fn grid() -> Vec<Vector2<f64>> {
+        (0..5)
+            .flat_map(|i| {
+                (0..4).map(move |j| {
+                    Vector2::new(40.0 + 120.0 * i as f64 + j as f64, 30.0 + 100.0 * j as f64)
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn normalisation_gives_zero_mean_unit_mean_deviation() {
+        let (points, t) = normalize_points(&grid()).unwrap();
+        let n = points.len() as f64;
+        let mean = points.iter().fold(Vector2::zeros(), |a, p| a + p) / n;
+        let dev = points
+            .iter()
+            .fold(Vector2::zeros(), |a: Vector2<f64>, p| a + p.abs())
+            / n;
+        assert_relative_eq!(mean, Vector2::zeros(), epsilon = 1e-12);
+        assert_relative_eq!(dev, Vector2::new(1.0, 1.0), epsilon = 1e-12);
+        let p = grid()[3];
+        let mapped = t * Vector3::new(p.x, p.y, 1.0);
+        assert_relative_eq!(Vector2::new(mapped.x, mapped.y), points[3], epsilon = 1e-12);
+        assert!(normalize_points(&[Vector2::new(1.0, 1.0); 4]).is_none());
+    }
+
+    #[test]
+    fn dlt_homography_is_exact_on_exact_correspondences() {
+        let h = Matrix3::new(1.1, 0.02, 5.0, -0.03, 0.95, -3.0, 1e-4, -2e-4, 1.0);
+        let p1 = grid();
+        let p2: Vec<Vector2<f64>> = p1
+            .iter()
+            .map(|p| {
+                let q = h * Vector3::new(p.x, p.y, 1.0);
+                Vector2::new(q.x / q.z, q.y / q.z)
+            })
+            .collect();
+        let (n1, t1) = normalize_points(&p1).unwrap();
+        let (n2, t2) = normalize_points(&p2).unwrap();
+        let estimate = t2.try_inverse().unwrap() * compute_h21(&n1[..8], &n2[..8]).unwrap() * t1;
+        let estimate = estimate / estimate[(2, 2)];
+        assert_relative_eq!(estimate, h, epsilon = 1e-9);
+        let pairs: Vec<(usize, usize)> = (0..p1.len()).map(|i| (i, i)).collect();
+        let (score, inliers) =
+            check_homography(&h, &h.try_inverse().unwrap(), &p1, &p2, &pairs, 1.0);
+        assert!(inliers.iter().all(|&b| b));
+        assert_relative_eq!(score, 2.0 * CHI2_TWO_DOF * p1.len() as f64, epsilon = 1e-6);
+    }
+
+    #[test]
+    fn eight_point_fundamental_has_rank_two_and_satisfies_the_epipolar_constraint() {
+        let r = *Rotation3::from_euler_angles(0.05, -0.1, 0.02).matrix();
+        let t = Vector3::new(-0.5, 0.1, 0.05);
+        let k = k();
+        let mut p1 = Vec::new();
+        let mut p2 = Vec::new();
+        for i in 0..12 {
+            let x = Vector3::new(
+                -1.0 + 0.2 * i as f64,
+                0.5 - 0.09 * (i * i % 7) as f64,
+                3.0 + 0.4 * (i % 5) as f64,
+            );
+            let a = k * x;
+            let b = k * (r * x + t);
+            p1.push(Vector2::new(a.x / a.z, a.y / a.z));
+            p2.push(Vector2::new(b.x / b.z, b.y / b.z));
+        }
+        let (n1, t1) = normalize_points(&p1).unwrap();
+        let (n2, t2) = normalize_points(&p2).unwrap();
+        let f = t2.transpose() * compute_f21(&n1, &n2).unwrap() * t1;
+        assert!(f.determinant().abs() < 1e-12 * f.norm().powi(3));
+        for (a, b) in p1.iter().zip(&p2) {
+            let residual = Vector3::new(b.x, b.y, 1.0).dot(&(f * Vector3::new(a.x, a.y, 1.0)));
+            assert!(residual.abs() < 1e-9 * f.norm(), "{residual}");
+        }
+        // The essential matrix decomposes into the true rotation among its two candidates and
+        // the true translation direction up to sign.
+        let (r1, r2, t_unit) = decompose_essential(&(k.transpose() * f * k)).unwrap();
+        let close = |a: &Matrix3<f64>| (a - r).norm() < 1e-6;
+        assert!(close(&r1) || close(&r2));
+        assert!((t_unit.dot(&t.normalize()).abs() - 1.0).abs() < 1e-9);
+    }
 }
