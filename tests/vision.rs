@@ -853,3 +853,35 @@ fn sim3_ransac_with_outliers_recovers_the_similarity() {
         assert_eq!(again.as_ref(), Some(&solution), "deterministic with a seed");
     }
 }
+
+#[test]
+fn two_view_success_rates_at_one_pixel_noise() {
+    // ORB-SLAM2's exact rules versus the optional inlier refit, σ = 1 px, 20 % outliers.
+    let trials = 10u64;
+    let mut rates = Vec::new();
+    for planar in [false, true] {
+        for refit in [false, true] {
+            let options = TwoViewOptions {
+                refit_inliers: refit,
+                ..TwoViewOptions::default()
+            };
+            let mut correct = 0;
+            for seed in 0..trials {
+                let scene = if planar {
+                    two_view_scene(200 + seed, 0.0, 0.8, 300, true, 1.0, 0.2, 1.0)
+                } else {
+                    two_view_scene(300 + seed, 0.2, 0.0, 300, false, 1.0, 0.2, 1.0)
+                };
+                if let Ok(r) = run_two_view(&scene, seed, &options) {
+                    let good = rotation_angle_deg(&r.rotation, &scene.rotation) <= 0.5
+                        && angle_between_deg(&r.translation, &scene.translation) <= 2.0;
+                    correct += usize::from(good);
+                }
+            }
+            println!("two-view planar={planar} refit={refit}: {correct}/{trials} within 0.5° / 2°");
+            rates.push(correct);
+        }
+    }
+    assert!(rates[1] >= rates[0] && rates[3] >= rates[2], "{rates:?}");
+    assert!(rates[1] >= 8 && rates[3] >= 7, "{rates:?}");
+}
