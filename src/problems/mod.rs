@@ -7,7 +7,9 @@
 //! projection). The six tasks and capture/replay come with the SLAM-problems issue.
 
 pub mod bal;
+pub mod pose_graph_tasks;
 pub mod posegraph;
+pub mod sim3;
 pub mod task;
 
 pub use task::{

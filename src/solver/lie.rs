@@ -9,6 +9,7 @@
 //! | [`SO3Manifold`] | `[qx, qy, qz, qw]` | `[ωx, ωy, ωz]` |
 //! | [`SE3Manifold`] | `[tx, ty, tz, qx, qy, qz, qw]` (`SE3::to_storage`) | `[ω, υ]` |
 //! | [`Sim3Manifold`] | `[t(3), q(4), s]` (`Sim3::to_storage`) | `[ω, υ, σ]`, `s = e^σ` |
+//! | [`Sim3G2oManifold`] | as `Sim3Manifold` | as `Sim3Manifold`, updated with `Sim3::exp_g2o` |
 //!
 //! SE(2) takes translation first so that its tangent (and so the Lie-log residual of
 //! `problems::posegraph`) lines up with GTSAM's `Pose2` and with the information ordering of
@@ -135,6 +136,42 @@ impl Manifold for Sim3Manifold {
             "Sim3(fixed scale)"
         } else {
             "Sim3"
+        }
+    }
+}
+
+/// Sim(3) like [`Sim3Manifold`] but updated with g2o's own exponential as bundled with
+/// ORB-SLAM2 ([`Sim3::exp_g2o`], small-angle coefficient bug included), as
+/// `VertexSim3Expmap::oplusImpl` does: `S ← exp_g2o(δ)·S`, σ zeroed when `fix_scale`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Sim3G2oManifold {
+    /// Hold the scale constant (the update's σ is set to 0).
+    pub fix_scale: bool,
+}
+
+impl Manifold for Sim3G2oManifold {
+    fn ambient_size(&self) -> usize {
+        8
+    }
+
+    fn tangent_size(&self) -> usize {
+        7
+    }
+
+    fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        let mut step = Vector7::from_column_slice(&delta[..7]);
+        if self.fix_scale {
+            step[6] = 0.0;
+        }
+        let updated = Sim3::exp_g2o(&step) * Sim3::from_storage(x);
+        out[..8].copy_from_slice(&updated.to_storage());
+    }
+
+    fn name(&self) -> &'static str {
+        if self.fix_scale {
+            "Sim3-g2o(fixed scale)"
+        } else {
+            "Sim3-g2o"
         }
     }
 }
