@@ -318,6 +318,13 @@ impl ResidualFunction for So3RelativeEdge {
     }
 }
 
+/// The first N stored values of a parameter block.
+fn copy_storage<const N: usize>(values: &[f64]) -> [f64; N] {
+    let mut out = [0.0; N];
+    out.copy_from_slice(&values[..N]);
+    out
+}
+
 fn build_error(task: TaskKind) -> impl Fn(crate::solver::ProblemError) -> TaskError {
     move |e| {
         input_error(
@@ -404,16 +411,21 @@ impl Task for EssentialGraphTask {
         } else {
             run_single_round(task, &mut problem, config, control)?
         };
-        let poses: Vec<Sim3> = if outcome == TaskOutcome::SolverFailed {
-            graph.poses.clone()
+        // The stored values are copied as they are, so the fixed keyframe is bit for bit
+        // the input's.
+        let poses: Vec<[f64; 8]> = if outcome == TaskOutcome::SolverFailed {
+            input.poses.clone()
         } else {
             ids.iter()
-                .map(|id| Sim3::from_storage(problem.parameters(*id)))
+                .map(|id| copy_storage(problem.parameters(*id)))
                 .collect()
         };
         let output = EssentialGraphOutput {
-            poses: poses.iter().map(Sim3::to_storage).collect(),
-            corrected: poses.iter().map(|s| s.to_se3().to_storage()).collect(),
+            corrected: poses
+                .iter()
+                .map(|s| Sim3::from_storage(s).to_se3().to_storage())
+                .collect(),
+            poses,
         };
         let report = TaskReport::new(task, config, &timer, rounds, counts, outcome);
         Ok((output, report))
@@ -485,9 +497,7 @@ impl Task for RotationGraphTask {
             initial
         } else {
             ids.iter()
-                .map(|id| {
-                    SO3Manifold::to_storage(&SO3Manifold::from_storage(problem.parameters(*id)))
-                })
+                .map(|id| copy_storage(problem.parameters(*id)))
                 .collect()
         };
         let report = TaskReport::new(task, config, &timer, rounds, counts, outcome);
@@ -666,4 +676,177 @@ pub fn rotation_graph_to_g2o(input: &RotationGraphInput) -> String {
         initialised_vertices: 0,
     };
     to_g2o_string(&graph)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::sim3::jacobian_check::{analytic, assert_close, numeric};
+    use super::*;
+    use crate::solver::Manifold;
+
+    fn pose(w: [f64; 3], t: [f64; 3], s: f64) -> Sim3 {
+        Sim3::new(SO3::exp(&Vector3::from(w)), Vector3::from(t), s)
+    }
+
+    #[test]
+    fn right_jacobian_matches_finite_differences() {
+        for xi in [
+            Vector7::from_column_slice(&[0.3, -0.2, 0.5, 1.0, -0.5, 0.2, 0.3]),
+            Vector7::from_column_slice(&[1e-7, 0.0, 2e-7, 0.1, 0.2, 0.3, -1e-6]),
+            Vector7::from_column_slice(&[2.0, 0.5, -1.0, 3.0, 1.0, -2.0, -0.7]),
+        ] {
+            let jr = sim3_right_jacobian(&xi);
+            let base = Sim3::exp(&xi);
+            let h = 1e-6;
+            for k in 0..7 {
+                let mut d = Vector7::zeros();
+                d[k] = h;
+                // exp(ξ)·exp(J_r δ) = exp(ξ + δ)  ⇔  J_r δ ≈ log(exp(ξ)⁻¹·exp(ξ + δ)).
+                let plus = (base.inverse() * Sim3::exp(&(xi + d))).log();
+                let minus = (base.inverse() * Sim3::exp(&(xi - d))).log();
+                let column = (plus - minus) / (2.0 * h);
+                assert!(
+                    (column - jr.column(k)).norm() < 1e-6,
+                    "ξ = {xi:?}, column {k}: {column} vs {}",
+                    jr.column(k)
+                );
+            }
+            let inverse = sim3_right_jacobian_inverse(&xi).unwrap();
+            assert!((inverse * jr - Matrix7::identity()).abs().max() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn ad_is_the_lie_bracket_and_exponentiates_to_the_adjoint() {
+        let x = Vector7::from_column_slice(&[0.3, -0.2, 0.5, 1.0, -0.5, 0.2, 0.3]);
+        // exp(ad_x) = Ad(exp(x)).
+        let mut term = Matrix7::identity();
+        let mut sum = Matrix7::identity();
+        for k in 1..60 {
+            term = term * sim3_ad(&x) / k as f64;
+            sum += term;
+        }
+        assert!((sum - Sim3::exp(&x).adjoint()).abs().max() < 1e-10);
+    }
+
+    #[test]
+    fn sim3_relative_jacobians_match_central_differences() {
+        let s_iw = pose([0.1, 0.4, -0.2], [1.0, -2.0, 0.5], 1.3);
+        let s_jw = pose([-0.3, 0.2, 0.1], [0.5, 1.0, -1.5], 0.8);
+        // A measurement near and one far from the current relative pose.
+        for noise in [
+            [0.01, -0.02, 0.01, 0.05, 0.02, -0.03, 0.02],
+            [0.4, -0.3, 0.6, 1.0, -2.0, 0.5, 0.4],
+        ] {
+            let z = Sim3::exp(&Vector7::from_column_slice(&noise)) * s_jw * s_iw.inverse();
+            for fix_scale in [false, true] {
+                let f = Sim3RelativeEdge {
+                    measurement: z,
+                    maps: Sim3Maps::Exact,
+                    fix_scale,
+                    differentiation: Differentiation::Analytic,
+                };
+                let manifold = Sim3Maps::Exact.manifold(fix_scale);
+                let (xi, xj) = (s_iw.to_storage(), s_jw.to_storage());
+                for block in 0..2 {
+                    let a = analytic(&f, &[&xi, &xj], block, 7);
+                    let n = numeric(&f, manifold.as_ref(), &[&xi, &xj], block, 1e-6);
+                    assert_close(
+                        &a,
+                        &n,
+                        1e-6,
+                        &format!("block {block} fix_scale={fix_scale} noise={noise:?}"),
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn so3_relative_jacobians_match_central_differences() {
+        let r_iw = SO3::exp(&Vector3::new(0.3, -1.0, 0.4));
+        let r_jw = SO3::exp(&Vector3::new(-0.5, 0.2, 1.1));
+        for noise in [[0.01, 0.02, -0.01], [0.8, -0.5, 0.9]] {
+            let z = SO3::exp(&Vector3::from(noise)) * r_jw * r_iw.inverse();
+            let f = So3RelativeEdge {
+                measurement: z,
+                differentiation: Differentiation::Analytic,
+            };
+            let (xi, xj) = (
+                SO3Manifold::to_storage(&r_iw),
+                SO3Manifold::to_storage(&r_jw),
+            );
+            for block in 0..2 {
+                let a = analytic(&f, &[&xi, &xj], block, 3);
+                let n = numeric(&f, &SO3Manifold as &dyn Manifold, &[&xi, &xj], block, 1e-6);
+                assert_close(&a, &n, 1e-6, &format!("block {block}"));
+            }
+        }
+    }
+
+    #[test]
+    fn reanchoring_follows_the_reference_keyframe() {
+        let initial = pose([0.1, 0.2, 0.3], [1.0, 0.0, 0.0], 1.0);
+        let optimised = pose([0.15, 0.2, 0.25], [1.1, -0.1, 0.0], 1.2);
+        let x = Vector3::new(0.5, -1.0, 4.0);
+        let moved = reanchor_point(&initial, &optimised, &x);
+        // The point keeps its coordinates in the reference camera (up to the scale change).
+        let before = initial.transform_point(&x);
+        let after = optimised.transform_point(&moved);
+        assert!((before - after).norm() < 1e-12);
+    }
+
+    #[test]
+    fn guess_from_rotations_keeps_camera_centres() {
+        let s = pose([0.1, 0.2, 0.3], [1.0, 2.0, -1.0], 1.5);
+        let input = PoseGraphInput {
+            poses: vec![s.to_storage()],
+            fixed: 0,
+            fix_scale: false,
+            edges: vec![],
+            sim3_maps: Sim3Maps::G2o,
+        };
+        let new_rotation = SO3::exp(&Vector3::new(-0.2, 0.1, 0.4));
+        let rotations = RotationGraphOutput {
+            rotations: vec![SO3Manifold::to_storage(&new_rotation)],
+        };
+        let guess = essential_graph_guess_from_rotations(&input, &rotations).unwrap();
+        let g = Sim3::from_storage(&guess.poses[0]);
+        let centre = |p: &Sim3| -(p.rotation().inverse().rotate(&p.translation())) / p.scale();
+        assert!((centre(&g) - centre(&s)).norm() < 1e-12);
+        assert!((g.rotation().matrix() - new_rotation.matrix()).abs().max() < 1e-12);
+        assert_eq!(g.scale(), s.scale());
+    }
+
+    #[test]
+    fn bad_indices_name_the_field() {
+        let s = Sim3::identity().to_storage();
+        let input = PoseGraphInput {
+            poses: vec![s, s],
+            fixed: 0,
+            fix_scale: false,
+            edges: vec![GraphEdge {
+                i: 0,
+                j: 2,
+                measurement: s,
+                kind: GraphEdgeKind::SpanningTree,
+            }],
+            sim3_maps: Sim3Maps::G2o,
+        };
+        let err = input
+            .validate(TaskKind::EssentialGraph)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("edges[0].j"), "{err}");
+        let input = PoseGraphInput {
+            fixed: 5,
+            edges: vec![],
+            ..input
+        };
+        let err = input
+            .validate(TaskKind::RotationGraph)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("fixed"), "{err}");
+    }
 }

@@ -532,3 +532,192 @@ impl Task for Sim3Task {
         Ok((output, report))
     }
 }
+
+/// Finite-difference checks shared by the loop tasks' unit tests.
+#[cfg(test)]
+pub(crate) mod jacobian_check {
+    use nalgebra::DMatrix;
+
+    use crate::solver::{Manifold, ResidualFunction};
+
+    /// The analytic Jacobian of block `block` (row-major → matrix).
+    pub fn analytic(
+        function: &dyn ResidualFunction,
+        params: &[&[f64]],
+        block: usize,
+        tangent: usize,
+    ) -> DMatrix<f64> {
+        let n = function.residual_size();
+        let mut storage: Vec<Vec<f64>> = params.iter().map(|_| vec![0.0; n * tangent]).collect();
+        let mut residual = vec![0.0; n];
+        {
+            let mut slots: Vec<Option<&mut [f64]>> =
+                storage.iter_mut().map(|s| Some(s.as_mut_slice())).collect();
+            assert!(function.evaluate(params, &mut residual, Some(&mut slots)));
+        }
+        DMatrix::from_row_slice(n, tangent, &storage[block])
+    }
+
+    /// Central differences on the manifold with step `h`.
+    pub fn numeric(
+        function: &dyn ResidualFunction,
+        manifold: &dyn Manifold,
+        params: &[&[f64]],
+        block: usize,
+        h: f64,
+    ) -> DMatrix<f64> {
+        let n = function.residual_size();
+        let t = manifold.tangent_size();
+        let mut jacobian = DMatrix::zeros(n, t);
+        for d in 0..t {
+            let mut column = [vec![0.0; n], vec![0.0; n]];
+            for (side, sign) in [1.0, -1.0].into_iter().enumerate() {
+                let mut delta = vec![0.0; t];
+                delta[d] = sign * h;
+                let mut moved = vec![0.0; manifold.ambient_size()];
+                manifold.plus(params[block], &delta, &mut moved);
+                let mut replaced: Vec<&[f64]> = params.to_vec();
+                replaced[block] = &moved;
+                assert!(function.evaluate(&replaced, &mut column[side], None));
+            }
+            for r in 0..n {
+                jacobian[(r, d)] = (column[0][r] - column[1][r]) / (2.0 * h);
+            }
+        }
+        jacobian
+    }
+
+    /// Asserts analytic ≈ numeric (relative to the Jacobian's size).
+    pub fn assert_close(
+        analytic: &DMatrix<f64>,
+        numeric: &DMatrix<f64>,
+        tolerance: f64,
+        what: &str,
+    ) {
+        let diff = (analytic - numeric).abs().max();
+        let scale = 1.0 + numeric.abs().max();
+        assert!(
+            diff <= tolerance * scale,
+            "{what}: max |analytic − numeric| = {diff:e}\nanalytic {analytic}\nnumeric {numeric}"
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::jacobian_check::{analytic, assert_close, numeric};
+    use super::*;
+    use crate::geometry::SO3;
+
+    fn s12() -> Sim3 {
+        Sim3::new(
+            SO3::exp(&Vector3::new(0.2, -0.1, 0.3)),
+            Vector3::new(0.4, -0.2, 0.1),
+            1.4,
+        )
+    }
+
+    fn camera() -> Intrinsics {
+        Intrinsics {
+            fx: 520.0,
+            fy: 515.0,
+            cx: 320.0,
+            cy: 240.0,
+        }
+    }
+
+    fn edge(direction: ProjectionDirection, fix_scale: bool) -> Sim3Projection {
+        Sim3Projection {
+            direction,
+            camera: camera(),
+            point: Vector3::new(0.3, -0.4, 3.0),
+            observed: Vector2::new(300.0, 250.0),
+            fix_scale,
+            differentiation: Differentiation::Analytic,
+        }
+    }
+
+    #[test]
+    fn projection_jacobians_match_central_differences_both_directions() {
+        for maps in [Sim3Maps::Exact, Sim3Maps::G2o] {
+            for fix_scale in [false, true] {
+                let manifold = maps.manifold(fix_scale);
+                for direction in [ProjectionDirection::Forward, ProjectionDirection::Inverse] {
+                    let f = edge(direction, fix_scale);
+                    let x = s12().to_storage();
+                    let a = analytic(&f, &[&x], 0, 7);
+                    let n = numeric(&f, manifold.as_ref(), &[&x], 0, 1e-6);
+                    assert_close(
+                        &a,
+                        &n,
+                        1e-6,
+                        &format!("{direction:?} {maps:?} fix_scale={fix_scale}"),
+                    );
+                    if fix_scale {
+                        assert!(a.column(6).iter().all(|v| *v == 0.0));
+                    } else if direction == ProjectionDirection::Inverse {
+                        // Scaling moves S12⁻¹·P1 off its ray (t ≠ 0); for the forward edge it
+                        // moves S12·P2 along the ray, which does not change the projection.
+                        assert!(a.column(6).abs().max() > 1.0, "σ column should be non-zero");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn residual_is_zero_at_consistent_correspondence() {
+        let s = s12();
+        let p2 = Vector3::new(0.1, 0.2, 2.5);
+        let p1 = s.transform_point(&p2);
+        let k = camera();
+        let forward = Sim3Projection {
+            observed: k.project(&p1),
+            point: p2,
+            ..edge(ProjectionDirection::Forward, false)
+        };
+        let inverse = Sim3Projection {
+            observed: k.project(&p2),
+            point: p1,
+            ..edge(ProjectionDirection::Inverse, false)
+        };
+        for f in [forward, inverse] {
+            let mut r = [1.0; 2];
+            assert!(f.evaluate(&[&s.to_storage()], &mut r, None));
+            assert!(r.iter().all(|v| v.abs() < 1e-9), "{r:?}");
+        }
+    }
+
+    #[test]
+    fn invalid_input_names_the_field() {
+        let input = Sim3Input {
+            k1: camera(),
+            k2: Intrinsics {
+                fx: -1.0,
+                ..camera()
+            },
+            s12: s12().to_storage(),
+            fix_scale: false,
+            matches: vec![],
+            inv_sigma2: vec![1.0],
+            th2: 10.0,
+            sim3_maps: Sim3Maps::G2o,
+        };
+        let err = input.validate().unwrap_err().to_string();
+        assert!(err.contains("k2.fx"), "{err}");
+        let input = Sim3Input {
+            k2: camera(),
+            matches: vec![Sim3Match {
+                p1: [0.0, 0.0, 1.0],
+                p2: [0.0, 0.0, 1.0],
+                x1: [1.0, 1.0],
+                octave1: 0,
+                x2: [1.0, 1.0],
+                octave2: 3,
+            }],
+            ..input
+        };
+        let err = input.validate().unwrap_err().to_string();
+        assert!(err.contains("matches[0].octave2"), "{err}");
+    }
+}
