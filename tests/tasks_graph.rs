@@ -1,0 +1,675 @@
+//! The loop tasks `sim3`, `essential_graph` and `rotation_graph` on synthetic problems with
+//! known ground truth: drifted keyframe loops closed by one loop edge, and Sim(3) alignments
+//! between two keyframes with planted outlier matches.
+
+use nalgebra::{Vector2, Vector3};
+use slamopt::geometry::{Sim3, Vector7, SO3};
+use slamopt::problems::pose_graph_tasks::{
+    essential_graph_guess_from_rotations, reanchor_points, rotation_graph_to_g2o, to_g2o,
+    AnchoredPoint, EssentialGraphTask, GraphEdge, GraphEdgeKind, PoseGraphInput, RotationGraphTask,
+};
+use slamopt::problems::posegraph::parse_g2o;
+use slamopt::problems::sim3::{Intrinsics, Sim3Input, Sim3Maps, Sim3Match, Sim3Task};
+use slamopt::problems::{Task, TaskControl, TaskOutcome, TaskSolverConfig};
+use slamopt::solver::{Method, Schedule};
+
+/// A small deterministic generator (SplitMix64) so the tests need no extra crate.
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [lo, hi).
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Approximately normal (sum of 12 uniforms − 6), standard deviation `sigma`.
+    fn normal(&mut self, sigma: f64) -> f64 {
+        (0..12).map(|_| self.uniform(0.0, 1.0)).sum::<f64>() * sigma - 6.0 * sigma
+    }
+
+    fn vector3(&mut self, sigma: f64) -> Vector3<f64> {
+        Vector3::new(self.normal(sigma), self.normal(sigma), self.normal(sigma))
+    }
+}
+
+/// A drifted loop: the truth, the input (initial poses from noisy, biased odometry), and
+/// the index of the fixed loop keyframe.
+struct LoopScene {
+    truth: Vec<Sim3>,
+    input: PoseGraphInput,
+}
+
+/// `n` keyframes on a circle of radius 4 m looking outward, world → camera poses `S_iw`
+/// (s = 1). Odometry edges k → k+1 and covisibility edges k → k+2 carry noise with a bias
+/// (yaw, forward and — when `mono` — scale drift); the loop edge (n−1 → 0) is exact.
+/// Initial poses chain the noisy odometry from the fixed keyframe 0.
+fn loop_scene(n: usize, mono: bool, seed: u64) -> LoopScene {
+    let mut rng = Rng(seed);
+    let truth: Vec<Sim3> = (0..n)
+        .map(|k| {
+            let angle = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+            // Camera z axis points outward, y down: R_wc columns (x, y, z) in the world.
+            let z = Vector3::new(angle.cos(), angle.sin(), 0.0);
+            let y = Vector3::new(0.0, 0.0, -1.0);
+            let x = y.cross(&z);
+            let r_wc = nalgebra::Matrix3::from_columns(&[x, y, z]);
+            let centre = Vector3::new(
+                4.0 * angle.cos(),
+                4.0 * angle.sin(),
+                0.3 * (3.0 * angle).sin(),
+            );
+            let r_cw = SO3::from_matrix(&r_wc.transpose());
+            Sim3::new(r_cw, -(r_cw.rotate(&centre)), 1.0)
+        })
+        .collect();
+    let noisy = |rng: &mut Rng| {
+        let bias_rotation = Vector3::new(0.0, 0.012, 0.0);
+        let bias_translation = Vector3::new(0.0, 0.0, 0.01);
+        let w = bias_rotation + rng.vector3(0.003);
+        let v = bias_translation + rng.vector3(0.005);
+        let sigma = if mono { 0.012 + rng.normal(0.002) } else { 0.0 };
+        Sim3::exp(&Vector7::from_column_slice(&[
+            w.x, w.y, w.z, v.x, v.y, v.z, sigma,
+        ]))
+    };
+    let mut edges = Vec::new();
+    let mut odometry = Vec::new();
+    for k in 0..n - 1 {
+        let z = noisy(&mut rng) * truth[k + 1] * truth[k].inverse();
+        odometry.push(z);
+        edges.push(GraphEdge {
+            i: k,
+            j: k + 1,
+            measurement: z.to_storage(),
+            kind: GraphEdgeKind::SpanningTree,
+        });
+    }
+    for k in 0..n - 2 {
+        let z = noisy(&mut rng) * truth[k + 2] * truth[k].inverse();
+        edges.push(GraphEdge {
+            i: k,
+            j: k + 2,
+            measurement: z.to_storage(),
+            kind: GraphEdgeKind::Covisibility,
+        });
+    }
+    edges.push(GraphEdge {
+        i: n - 1,
+        j: 0,
+        measurement: (truth[0] * truth[n - 1].inverse()).to_storage(),
+        kind: GraphEdgeKind::Loop,
+    });
+    let mut poses = vec![truth[0]];
+    for z in &odometry {
+        let last = *poses.last().expect("poses start with the fixed keyframe");
+        poses.push(*z * last);
+    }
+    LoopScene {
+        truth,
+        input: PoseGraphInput {
+            poses: poses.iter().map(Sim3::to_storage).collect(),
+            fixed: 0,
+            fix_scale: !mono,
+            edges,
+            sim3_maps: Sim3Maps::G2o,
+        },
+    }
+}
+
+fn centre(s: &Sim3) -> Vector3<f64> {
+    -(s.rotation().inverse().rotate(&s.translation())) / s.scale()
+}
+
+/// Mean camera-centre error against the truth, metres.
+fn centre_error(poses: &[[f64; 8]], truth: &[Sim3]) -> f64 {
+    poses
+        .iter()
+        .zip(truth)
+        .map(|(p, t)| (centre(&Sim3::from_storage(p)) - centre(t)).norm())
+        .sum::<f64>()
+        / truth.len() as f64
+}
+
+/// Mean rotation error against the truth, radians.
+fn rotation_error(rotations: impl Iterator<Item = SO3>, truth: &[Sim3]) -> f64 {
+    rotations
+        .zip(truth)
+        .map(|(r, t)| (r * t.rotation().inverse()).log().norm())
+        .sum::<f64>()
+        / truth.len() as f64
+}
+
+fn converging_configs() -> Vec<TaskSolverConfig> {
+    vec![
+        TaskSolverConfig::default(),
+        TaskSolverConfig::with_method(Method::Dogleg, Schedule::G2o),
+        TaskSolverConfig::with_method(Method::LevenbergMarquardt, Schedule::Ceres),
+        TaskSolverConfig::with_method(Method::Dogleg, Schedule::Ceres),
+        TaskSolverConfig::with_method(Method::SubspaceDogleg, Schedule::Ceres),
+    ]
+}
+
+fn describe(config: &TaskSolverConfig) -> String {
+    format!("{}/{}", config.method, config.schedule)
+}
+
+#[test]
+fn essential_graph_closes_a_drifted_monocular_loop_with_every_method() {
+    let scene = loop_scene(40, true, 7);
+    let before = centre_error(&scene.input.poses, &scene.truth);
+    assert!(
+        before > 0.5,
+        "the scene should drift (mean centre error {before})"
+    );
+    for maps in [Sim3Maps::G2o, Sim3Maps::Exact] {
+        let input = PoseGraphInput {
+            sim3_maps: maps,
+            ..scene.input.clone()
+        };
+        for config in converging_configs() {
+            let (output, report) =
+                EssentialGraphTask::solve(&input, &config, &TaskControl::default()).unwrap();
+            let after = centre_error(&output.poses, &scene.truth);
+            println!(
+                "{maps:?} {}: centre error {before:.4} → {after:.4} m, cost {:.3e} → {:.3e}, {} iterations",
+                describe(&config),
+                report.initial_cost,
+                report.final_cost,
+                report.iterations
+            );
+            assert_eq!(
+                report.outcome,
+                TaskOutcome::Completed,
+                "{}",
+                describe(&config)
+            );
+            assert!(
+                after < 0.15 * before,
+                "{maps:?} {}: centre error {before} → {after}",
+                describe(&config)
+            );
+            assert_eq!(
+                output.poses[0], input.poses[0],
+                "the loop keyframe must stay fixed"
+            );
+            assert!(report.final_cost < 1e-2 * report.initial_cost);
+            assert_eq!(report.method, config.method);
+            assert_eq!(report.vertices, 40);
+            assert_eq!(report.edges, input.edges.len());
+            assert!(report.iterations <= 20);
+        }
+    }
+}
+
+#[test]
+fn essential_graph_with_numeric_jacobians_matches_the_analytic_solution() {
+    let scene = loop_scene(30, true, 11);
+    let analytic = TaskSolverConfig::default();
+    let numeric = TaskSolverConfig {
+        numeric_jacobians: true,
+        ..TaskSolverConfig::default()
+    };
+    let input = PoseGraphInput {
+        sim3_maps: Sim3Maps::Exact,
+        ..scene.input.clone()
+    };
+    let (a, _) = EssentialGraphTask::solve(&input, &analytic, &TaskControl::default()).unwrap();
+    let (n, report) = EssentialGraphTask::solve(&input, &numeric, &TaskControl::default()).unwrap();
+    let before = centre_error(&input.poses, &scene.truth);
+    let after = centre_error(&n.poses, &scene.truth);
+    assert!(after < 0.15 * before, "numeric: {before} → {after}");
+    for (p, q) in a.poses.iter().zip(&n.poses) {
+        let d = (Sim3::from_storage(p).inverse() * Sim3::from_storage(q))
+            .log()
+            .norm();
+        assert!(d < 1e-4, "analytic and numeric solutions differ by {d}");
+    }
+    assert_eq!(report.outcome, TaskOutcome::Completed);
+}
+
+#[test]
+fn essential_graph_with_fixed_scale_keeps_every_scale_at_one() {
+    let scene = loop_scene(36, false, 3);
+    let before = centre_error(&scene.input.poses, &scene.truth);
+    for config in converging_configs() {
+        let (output, report) =
+            EssentialGraphTask::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+        let after = centre_error(&output.poses, &scene.truth);
+        println!(
+            "fix_scale {}: centre error {before:.4} → {after:.4} m",
+            describe(&config)
+        );
+        assert!(
+            after < 0.15 * before,
+            "{}: {before} → {after}",
+            describe(&config)
+        );
+        assert!(
+            output.poses.iter().all(|p| p[7] == 1.0),
+            "{}",
+            describe(&config)
+        );
+        assert_eq!(output.poses[0], scene.input.poses[0]);
+        // The corrected SE(3) pose is [R | t/s] = the Sim(3) itself when s = 1.
+        for (s, t) in output.poses.iter().zip(&output.corrected) {
+            let difference = s[..7]
+                .iter()
+                .zip(t)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(difference < 1e-14, "{s:?} vs {t:?}");
+        }
+        assert_eq!(report.outcome, TaskOutcome::Completed);
+    }
+}
+
+#[test]
+fn essential_graph_gauss_newton_with_fixed_scale_does_not_panic() {
+    // §3.5: with the scale locked the σ columns are zero, H is singular and plain
+    // Gauss-Newton's Cholesky is expected to fail; whatever happens must be reported.
+    let scene = loop_scene(30, false, 5);
+    let config = TaskSolverConfig::with_method(Method::GaussNewton, Schedule::G2o);
+    let (output, report) =
+        EssentialGraphTask::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+    println!(
+        "GN with fix_scale: outcome {:?}, termination {:?}, {} iterations",
+        report.outcome, report.termination, report.iterations
+    );
+    match report.outcome {
+        TaskOutcome::SolverFailed => assert_eq!(output.poses, scene.input.poses),
+        TaskOutcome::Completed => {
+            assert!(output.poses.iter().all(|p| p[7] == 1.0));
+            assert!(report.final_cost <= report.initial_cost);
+        }
+        other => panic!("unexpected outcome {other:?}"),
+    }
+    // Without the scale lock Gauss-Newton converges.
+    let mono = loop_scene(30, true, 5);
+    let input = PoseGraphInput {
+        sim3_maps: Sim3Maps::Exact,
+        ..mono.input.clone()
+    };
+    let (output, report) =
+        EssentialGraphTask::solve(&input, &config, &TaskControl::default()).unwrap();
+    assert_eq!(report.outcome, TaskOutcome::Completed);
+    let before = centre_error(&input.poses, &mono.truth);
+    let after = centre_error(&output.poses, &mono.truth);
+    assert!(after < 0.15 * before, "GN mono: {before} → {after}");
+}
+
+#[test]
+fn rotation_graph_reduces_the_rotation_error_and_seeds_the_essential_graph() {
+    let scene = loop_scene(40, true, 21);
+    let initial_rotations = scene
+        .input
+        .poses
+        .iter()
+        .map(|p| Sim3::from_storage(p).rotation());
+    let before = rotation_error(initial_rotations, &scene.truth);
+    for config in converging_configs() {
+        let (output, report) =
+            RotationGraphTask::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+        let rotations = output
+            .rotations
+            .iter()
+            .map(|q| slamopt::solver::lie::SO3Manifold::from_storage(q));
+        let after = rotation_error(rotations, &scene.truth);
+        println!(
+            "rotation graph {}: {before:.4} → {after:.4} rad",
+            describe(&config)
+        );
+        assert!(
+            after < 0.2 * before,
+            "{}: {before} → {after}",
+            describe(&config)
+        );
+        assert_eq!(output.rotations[0][..], scene.input.poses[0][3..7]);
+        assert_eq!(report.outcome, TaskOutcome::Completed);
+    }
+    let (rotations, _) = RotationGraphTask::solve(
+        &scene.input,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    let guess = essential_graph_guess_from_rotations(&scene.input, &rotations).unwrap();
+    // Same camera centres, better rotations.
+    let guessed = centre_error(&guess.poses, &scene.truth);
+    let initial = centre_error(&scene.input.poses, &scene.truth);
+    assert!((guessed - initial).abs() < 1e-9);
+    let (output, _) = EssentialGraphTask::solve(
+        &guess,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    let after = centre_error(&output.poses, &scene.truth);
+    assert!(
+        after < 0.15 * initial,
+        "seeded essential graph: {initial} → {after}"
+    );
+}
+
+#[test]
+fn map_points_move_with_their_reference_keyframes() {
+    let scene = loop_scene(30, true, 9);
+    let (output, _) = EssentialGraphTask::solve(
+        &scene.input,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    // A point 3 m in front of keyframe 20, placed with the drifted pose, ends up near the same
+    // point placed with the true pose.
+    let r = 20;
+    let in_camera = Vector3::new(0.2, -0.1, 3.0);
+    let drifted = Sim3::from_storage(&scene.input.poses[r])
+        .inverse()
+        .transform_point(&in_camera);
+    let truth = scene.truth[r].inverse().transform_point(&in_camera);
+    let moved = reanchor_points(
+        &scene.input,
+        &output,
+        &[AnchoredPoint {
+            reference: r,
+            position: [drifted.x, drifted.y, drifted.z],
+        }],
+    )
+    .unwrap();
+    let moved = Vector3::from(moved[0]);
+    assert!(
+        (moved - truth).norm() < 0.2 * (drifted - truth).norm(),
+        "{drifted} → {moved}, truth {truth}"
+    );
+    let err = reanchor_points(
+        &scene.input,
+        &output,
+        &[AnchoredPoint {
+            reference: 99,
+            position: [0.0; 3],
+        }],
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("points[0].reference"), "{err}");
+}
+
+#[test]
+fn graph_inputs_export_to_g2o_text() {
+    let scene = loop_scene(12, true, 1);
+    let text = to_g2o(&scene.input);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 12 + 1 + scene.input.edges.len());
+    assert!(lines[0].starts_with("VERTEX_SIM3:QUAT 0 "));
+    assert_eq!(lines[0].split_whitespace().count(), 2 + 8);
+    assert_eq!(lines[12], "FIX 0");
+    let edge: Vec<&str> = lines[13].split_whitespace().collect();
+    assert_eq!(edge[0], "EDGE_SIM3:QUAT");
+    assert_eq!(edge.len(), 3 + 8 + 28);
+    let value: f64 = edge[3].parse().unwrap();
+    assert_eq!(value, scene.input.edges[0].measurement[0]);
+
+    // The rotation graph is a standard SE(3) graph that slamopt reads back.
+    let graph = parse_g2o(&rotation_graph_to_g2o(&scene.input), "rotation.g2o").unwrap();
+    assert_eq!(graph.vertices.len(), 12);
+    assert_eq!(graph.edges.len(), scene.input.edges.len());
+    assert_eq!(graph.fixed, vec![0]);
+    assert!(graph.vertices.iter().all(|v| v.estimate[..3] == [0.0; 3]));
+}
+
+#[test]
+fn graph_inputs_round_trip_through_json() {
+    let scene = loop_scene(8, true, 2);
+    let json = serde_json::to_string(&scene.input).unwrap();
+    let back: PoseGraphInput = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, scene.input);
+    assert!(json.contains("\"spanning-tree\"") && json.contains("\"loop\""));
+    let err =
+        serde_json::from_str::<PoseGraphInput>(&json.replace("\"fixed\"", "\"fixd\"")).unwrap_err();
+    assert!(err.to_string().contains("fixd"), "{err}");
+}
+
+/// A Sim(3) alignment scene: true S12, matches (some planted outliers).
+struct Sim3Scene {
+    truth: Sim3,
+    input: Sim3Input,
+    outliers: Vec<bool>,
+}
+
+fn camera() -> Intrinsics {
+    Intrinsics {
+        fx: 517.3,
+        fy: 516.5,
+        cx: 318.6,
+        cy: 255.3,
+    }
+}
+
+fn inv_sigma2() -> Vec<f64> {
+    (0..8).map(|level| 1.2f64.powi(-2 * level)).collect()
+}
+
+fn sim3_scene(matches: usize, outliers: usize, scale: f64, seed: u64) -> Sim3Scene {
+    let mut rng = Rng(seed);
+    let truth = Sim3::new(
+        SO3::exp(&Vector3::new(0.05, -0.2, 0.03)),
+        Vector3::new(0.3, -0.05, 0.2),
+        scale,
+    );
+    let k = camera();
+    let mut list = Vec::new();
+    let mut flags = Vec::new();
+    for m in 0..matches {
+        let p1 = Vector3::new(
+            rng.uniform(-1.5, 1.5),
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(2.0, 6.0),
+        );
+        let p2 = truth.inverse().transform_point(&p1);
+        let (octave1, octave2) = ((rng.next_u64() % 8) as usize, (rng.next_u64() % 8) as usize);
+        let noise = |rng: &mut Rng, octave: usize| {
+            let sigma = 1.2f64.powi(octave as i32);
+            Vector2::new(rng.normal(sigma), rng.normal(sigma))
+        };
+        let mut x1 = k.project(&p1) + noise(&mut rng, octave1);
+        let x2 = k.project(&p2) + noise(&mut rng, octave2);
+        let outlier = m < outliers;
+        if outlier {
+            x1 = Vector2::new(rng.uniform(0.0, 640.0), rng.uniform(0.0, 480.0));
+        }
+        flags.push(outlier);
+        list.push(Sim3Match {
+            p1: p1.into(),
+            p2: p2.into(),
+            x1: x1.into(),
+            octave1,
+            x2: x2.into(),
+            octave2,
+        });
+    }
+    let start = Sim3::exp(&Vector7::from_column_slice(&[
+        0.03,
+        -0.02,
+        0.04,
+        0.05,
+        0.04,
+        -0.06,
+        if scale == 1.0 { 0.0 } else { 0.08 },
+    ])) * truth;
+    Sim3Scene {
+        truth,
+        input: Sim3Input {
+            k1: k,
+            k2: k,
+            s12: start.to_storage(),
+            fix_scale: scale == 1.0,
+            matches: list,
+            inv_sigma2: inv_sigma2(),
+            th2: 10.0,
+            sim3_maps: Sim3Maps::G2o,
+        },
+        outliers: flags,
+    }
+}
+
+fn sim3_distance(a: &Sim3, b: &Sim3) -> f64 {
+    (a.inverse() * *b).log().norm()
+}
+
+#[test]
+fn sim3_recovers_a_scaled_alignment_and_rejects_planted_outliers() {
+    let scene = sim3_scene(80, 12, 1.35, 17);
+    let start = Sim3::from_storage(&scene.input.s12);
+    for config in converging_configs() {
+        let (output, report) =
+            Sim3Task::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+        let result = Sim3::from_storage(&output.s12);
+        let error = sim3_distance(&result, &scene.truth);
+        println!(
+            "sim3 {}: distance to truth {:.2e} → {error:.2e}, scale {:.5} (true 1.35), {} inliers, rounds {:?}",
+            describe(&config),
+            sim3_distance(&start, &scene.truth),
+            result.scale(),
+            output.n_inliers,
+            report.rounds.iter().map(|r| r.max_iterations).collect::<Vec<_>>()
+        );
+        assert!(error < 5e-3, "{}: {error}", describe(&config));
+        assert!((result.scale() - 1.35).abs() < 5e-3);
+        for (k, (&inlier, &outlier)) in output.inliers.iter().zip(&scene.outliers).enumerate() {
+            if outlier {
+                assert!(!inlier, "{}: planted outlier {k} kept", describe(&config));
+            }
+        }
+        assert!(
+            output.n_inliers >= 80 - 12 - 4,
+            "{} inliers",
+            output.n_inliers
+        );
+        assert_eq!(
+            output.n_inliers,
+            output.inliers.iter().filter(|b| **b).count()
+        );
+        // Outliers were removed, so the second round had 10 iterations.
+        assert_eq!(report.rounds.len(), 2);
+        assert_eq!(report.rounds[0].max_iterations, 5);
+        assert_eq!(report.rounds[1].max_iterations, 10);
+        assert_eq!(report.edges, 160);
+        assert_eq!(report.inliers, 2 * output.n_inliers);
+        assert_eq!(report.method, config.method);
+    }
+}
+
+#[test]
+fn sim3_with_fixed_scale_keeps_the_scale_and_runs_five_more_iterations_without_outliers() {
+    let scene = sim3_scene(60, 0, 1.0, 4);
+    for numeric_jacobians in [false, true] {
+        let config = TaskSolverConfig {
+            numeric_jacobians,
+            ..TaskSolverConfig::default()
+        };
+        let (output, report) =
+            Sim3Task::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+        let result = Sim3::from_storage(&output.s12);
+        assert_eq!(result.scale(), 1.0, "numeric={numeric_jacobians}");
+        assert!(sim3_distance(&result, &scene.truth) < 5e-3);
+        assert!(output.n_inliers >= 57, "{}", output.n_inliers);
+        if output.n_inliers == 60 && report.rounds.len() == 2 {
+            // No pair removed after the first round: the second round has 5 iterations.
+            assert_eq!(report.rounds[1].max_iterations, 5);
+        }
+    }
+}
+
+#[test]
+fn sim3_honours_configured_iterations() {
+    let scene = sim3_scene(40, 5, 1.2, 8);
+    let config = TaskSolverConfig {
+        iterations: Some(vec![3, 7, 2]),
+        ..TaskSolverConfig::default()
+    };
+    let (_, report) = Sim3Task::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+    assert_eq!(report.rounds[0].max_iterations, 3);
+    assert_eq!(report.rounds[1].max_iterations, 7);
+}
+
+#[test]
+fn sim3_returns_zero_with_fewer_than_ten_correspondences() {
+    // Only 8 matches: ORB-SLAM2 optimises once, then gives up.
+    let few = sim3_scene(8, 0, 1.3, 5);
+    let (output, report) = Sim3Task::solve(
+        &few.input,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    assert_eq!(output.n_inliers, 0);
+    assert!(output.inliers.iter().all(|b| !b));
+    assert_eq!(output.s12, few.input.s12, "S12 is left unchanged");
+    assert_eq!(report.outcome, TaskOutcome::TooFewConstraints);
+    assert_eq!(report.rounds.len(), 1);
+
+    // 30 matches of which 24 are outliers: fewer than 10 survive the first round.
+    let noisy = sim3_scene(30, 24, 1.3, 6);
+    let (output, report) = Sim3Task::solve(
+        &noisy.input,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    assert_eq!(output.n_inliers, 0);
+    assert_eq!(report.outcome, TaskOutcome::TooFewConstraints);
+    assert_eq!(output.s12, noisy.input.s12);
+}
+
+#[test]
+fn sim3_input_round_trips_through_json_with_default_threshold() {
+    let scene = sim3_scene(10, 0, 1.1, 3);
+    let json = serde_json::to_string(&scene.input).unwrap();
+    let back: Sim3Input = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, scene.input);
+    let mut value: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let object = value.as_object_mut().unwrap();
+    object.remove("th2");
+    object.remove("sim3_maps");
+    let back: Sim3Input = serde_json::from_value(value).unwrap();
+    assert_eq!(back.th2, 10.0);
+    assert_eq!(back.sim3_maps, Sim3Maps::G2o);
+}
+
+#[test]
+fn each_loop_task_reads_its_own_method() {
+    let graph = loop_scene(10, true, 1).input;
+    let sim3 = sim3_scene(20, 0, 1.1, 1).input;
+    let dl = TaskSolverConfig::with_method(Method::Dogleg, Schedule::G2o);
+    let sdl = TaskSolverConfig::with_method(Method::SubspaceDogleg, Schedule::Ceres);
+    let gn = TaskSolverConfig::with_method(Method::GaussNewton, Schedule::G2o);
+    let control = TaskControl::default();
+    assert_eq!(
+        Sim3Task::solve(&sim3, &gn, &control).unwrap().1.method,
+        Method::GaussNewton
+    );
+    assert_eq!(
+        EssentialGraphTask::solve(&graph, &dl, &control)
+            .unwrap()
+            .1
+            .method,
+        Method::Dogleg
+    );
+    assert_eq!(
+        RotationGraphTask::solve(&graph, &sdl, &control)
+            .unwrap()
+            .1
+            .method,
+        Method::SubspaceDogleg
+    );
+    let bad = TaskSolverConfig::with_method(Method::SubspaceDogleg, Schedule::G2o);
+    let err = EssentialGraphTask::solve(&graph, &bad, &control).unwrap_err();
+    assert!(err.to_string().contains("essential_graph.method"), "{err}");
+}
