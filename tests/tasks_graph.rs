@@ -50,6 +50,7 @@ struct LoopScene {
 /// `n` keyframes on a circle of radius 4 m looking outward, world → camera poses `S_iw`
 /// (s = 1). Odometry edges k → k+1 and covisibility edges k → k+2 carry noise with a bias
 /// (yaw, forward and — when `mono` — scale drift); the loop edge (n−1 → 0) is exact.
+/// Scale drift e^0.48 ≈ 1.62 in total.
 /// Initial poses chain the noisy odometry from the fixed keyframe 0.
 fn loop_scene(n: usize, mono: bool, seed: u64) -> LoopScene {
     let mut rng = Rng(seed);
@@ -70,12 +71,19 @@ fn loop_scene(n: usize, mono: bool, seed: u64) -> LoopScene {
             Sim3::new(r_cw, -(r_cw.rotate(&centre)), 1.0)
         })
         .collect();
+    // The bias accumulates to 0.48 rad of yaw, 0.4 m forward and (mono) 62 % scale drift
+    // around the loop whatever n is.
+    let per_step = 40.0 / n as f64;
     let noisy = |rng: &mut Rng| {
-        let bias_rotation = Vector3::new(0.0, 0.012, 0.0);
-        let bias_translation = Vector3::new(0.0, 0.0, 0.01);
+        let bias_rotation = Vector3::new(0.0, 0.012, 0.0) * per_step;
+        let bias_translation = Vector3::new(0.0, 0.0, 0.01) * per_step;
         let w = bias_rotation + rng.vector3(0.003);
         let v = bias_translation + rng.vector3(0.005);
-        let sigma = if mono { 0.012 + rng.normal(0.002) } else { 0.0 };
+        let sigma = if mono {
+            0.012 * per_step + rng.normal(0.002)
+        } else {
+            0.0
+        };
         Sim3::exp(&Vector7::from_column_slice(&[
             w.x, w.y, w.z, v.x, v.y, v.z, sigma,
         ]))
@@ -233,6 +241,75 @@ fn essential_graph_with_numeric_jacobians_matches_the_analytic_solution() {
         assert!(d < 1e-4, "analytic and numeric solutions differ by {d}");
     }
     assert_eq!(report.outcome, TaskOutcome::Completed);
+    // ORB-SLAM2's own configuration: g2o's maps and numeric Jacobians.
+    let faithful = PoseGraphInput {
+        sim3_maps: Sim3Maps::G2o,
+        ..scene.input.clone()
+    };
+    let (g, _) = EssentialGraphTask::solve(&faithful, &numeric, &TaskControl::default()).unwrap();
+    let after = centre_error(&g.poses, &scene.truth);
+    assert!(
+        after < 0.15 * before,
+        "numeric with g2o maps: {before} → {after}"
+    );
+}
+
+#[test]
+fn loop_tasks_are_deterministic() {
+    let scene = loop_scene(30, true, 13);
+    let config = TaskSolverConfig::default();
+    let (a, ra) =
+        EssentialGraphTask::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+    let (b, rb) =
+        EssentialGraphTask::solve(&scene.input, &config, &TaskControl::default()).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(ra.final_cost.to_bits(), rb.final_cost.to_bits());
+    let sim3 = sim3_scene(50, 5, 1.2, 13).input;
+    let (a, ra) = Sim3Task::solve(&sim3, &config, &TaskControl::default()).unwrap();
+    let (b, rb) = Sim3Task::solve(&sim3, &config, &TaskControl::default()).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(ra.final_cost.to_bits(), rb.final_cost.to_bits());
+}
+
+#[test]
+fn essential_graph_of_realistic_size_times_every_method() {
+    // §3.8: N keyframes, a few edges each (here 2N − 2). With g2o's bundled Sim(3) maps the
+    // monocular residuals of nearly aligned keyframes go through the small-angle branch with
+    // the coefficient bug (see `geometry`): the cost is distorted there, and Ceres-style LM
+    // stalls on it (parameter tolerance, centre error barely reduced); with the exact maps
+    // every method converges.
+    let scene = loop_scene(300, true, 31);
+    let before = centre_error(&scene.input.poses, &scene.truth);
+    for maps in [Sim3Maps::Exact, Sim3Maps::G2o] {
+        let input = PoseGraphInput {
+            sim3_maps: maps,
+            ..scene.input.clone()
+        };
+        for config in converging_configs() {
+            let (output, report) =
+                EssentialGraphTask::solve(&input, &config, &TaskControl::default()).unwrap();
+            let after = centre_error(&output.poses, &scene.truth);
+            println!(
+                "essential graph N=300, {} edges, {maps:?} maps, {}: {:.1} ms wall, {} iterations ({:?}), cost {:.3e} → {:.3e}, centre error {before:.3} → {after:.3} m",
+                report.edges,
+                describe(&config),
+                report.wall_time_s * 1e3,
+                report.iterations,
+                report.termination,
+                report.initial_cost,
+                report.final_cost
+            );
+            let ceres_lm =
+                config.method == Method::LevenbergMarquardt && config.schedule == Schedule::Ceres;
+            if maps == Sim3Maps::Exact || !ceres_lm {
+                assert!(
+                    after < 0.3 * before,
+                    "{maps:?} {}: {before} → {after}",
+                    describe(&config)
+                );
+            }
+        }
+    }
 }
 
 #[test]
