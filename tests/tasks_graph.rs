@@ -750,3 +750,36 @@ fn each_loop_task_reads_its_own_method() {
     let err = EssentialGraphTask::solve(&graph, &bad, &control).unwrap_err();
     assert!(err.to_string().contains("essential_graph.method"), "{err}");
 }
+
+#[test]
+fn sim3_gauss_newton_with_fixed_scale_reports_instead_of_panicking() {
+    // The σ column is zero with the scale locked: the 7×7 normal matrix is singular and
+    // Gauss-Newton's Cholesky fails; LM's damping copes.
+    let scene = sim3_scene(40, 0, 1.0, 12);
+    let gn = TaskSolverConfig::with_method(Method::GaussNewton, Schedule::G2o);
+    let (output, report) = Sim3Task::solve(&scene.input, &gn, &TaskControl::default()).unwrap();
+    println!(
+        "sim3 GN fix_scale: outcome {:?}, termination {:?}, {} inliers",
+        report.outcome, report.termination, output.n_inliers
+    );
+    match report.outcome {
+        TaskOutcome::SolverFailed => assert_eq!(output.s12, scene.input.s12),
+        TaskOutcome::Completed => assert_eq!(Sim3::from_storage(&output.s12).scale(), 1.0),
+        other => panic!("unexpected outcome {other:?}"),
+    }
+    let exact = Sim3Input {
+        sim3_maps: Sim3Maps::Exact,
+        ..scene.input.clone()
+    };
+    let (output, report) = Sim3Task::solve(
+        &exact,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .unwrap();
+    assert_eq!(report.outcome, TaskOutcome::Completed);
+    // 40 matches with octave noise up to 3.6 px: the minimum itself is ≈ 1e-2 from the truth.
+    assert!(sim3_distance(&Sim3::from_storage(&output.s12), &scene.truth) < 3e-2);
+    assert_eq!(Sim3::from_storage(&output.s12).scale(), 1.0);
+    assert_eq!(output.n_inliers, 40);
+}
