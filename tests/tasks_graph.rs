@@ -276,21 +276,30 @@ fn essential_graph_of_realistic_size_times_every_method() {
     // §3.8: N keyframes, a few edges each (here 2N − 2). With g2o's bundled Sim(3) maps the
     // monocular residuals of nearly aligned keyframes go through the small-angle branch with
     // the coefficient bug (see `geometry`): the cost is distorted there, and Ceres-style LM
-    // stalls on it (parameter tolerance, centre error barely reduced); with the exact maps
-    // every method converges.
+    // stalls on it (centre error barely reduced), also with g2o's numeric Jacobians (ORB-SLAM2's
+    // own configuration, where g2o's LM stops early too); with the exact maps every method
+    // converges to the same solution.
     let scene = loop_scene(300, true, 31);
     let before = centre_error(&scene.input.poses, &scene.truth);
-    for maps in [Sim3Maps::Exact, Sim3Maps::G2o] {
+    for (maps, numeric_jacobians) in [
+        (Sim3Maps::Exact, false),
+        (Sim3Maps::G2o, false),
+        (Sim3Maps::G2o, true),
+    ] {
         let input = PoseGraphInput {
             sim3_maps: maps,
             ..scene.input.clone()
         };
         for config in converging_configs() {
+            let config = TaskSolverConfig {
+                numeric_jacobians,
+                ..config
+            };
             let (output, report) =
                 EssentialGraphTask::solve(&input, &config, &TaskControl::default()).unwrap();
             let after = centre_error(&output.poses, &scene.truth);
             println!(
-                "essential graph N=300, {} edges, {maps:?} maps, {}: {:.1} ms wall, {} iterations ({:?}), cost {:.3e} → {:.3e}, centre error {before:.3} → {after:.3} m",
+                "essential graph N=300, {} edges, {maps:?} maps, numeric {numeric_jacobians}, {}: {:.1} ms wall, {} iterations ({:?}), cost {:.3e} → {:.3e}, centre error {before:.3} → {after:.3} m",
                 report.edges,
                 describe(&config),
                 report.wall_time_s * 1e3,
