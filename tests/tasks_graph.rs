@@ -792,3 +792,25 @@ fn sim3_gauss_newton_with_fixed_scale_reports_instead_of_panicking() {
     assert_eq!(Sim3::from_storage(&output.s12).scale(), 1.0);
     assert_eq!(output.n_inliers, 40);
 }
+
+#[test]
+fn the_fixed_keyframe_comes_back_bit_for_bit_even_when_not_normalised() {
+    let mut scene = loop_scene(20, true, 19);
+    let control = TaskControl::default();
+    let config = TaskSolverConfig::default();
+    let (normalised, _) = EssentialGraphTask::solve(&scene.input, &config, &control).unwrap();
+    // A quaternion stored with norm 2 (as a file might hold it) is the same rotation.
+    for v in &mut scene.input.poses[0][3..7] {
+        *v *= 2.0;
+    }
+    let (output, _) = EssentialGraphTask::solve(&scene.input, &config, &control).unwrap();
+    assert_eq!(output.poses[0], scene.input.poses[0]);
+    for (a, b) in output.poses.iter().zip(&normalised.poses).skip(1) {
+        let d = (Sim3::from_storage(a).inverse() * Sim3::from_storage(b))
+            .log()
+            .norm();
+        assert!(d < 1e-9, "same problem, different solution ({d})");
+    }
+    let (rotations, _) = RotationGraphTask::solve(&scene.input, &config, &control).unwrap();
+    assert_eq!(rotations.rotations[0][..], scene.input.poses[0][3..7]);
+}

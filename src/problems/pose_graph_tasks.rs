@@ -16,15 +16,22 @@
 //!
 //! where `J_r⁻¹` is the inverse right Jacobian of Sim(3) ([`sim3_right_jacobian_inverse`]).
 //! With `fix_scale` the σ columns are zero, as central differences through the fixed-scale
-//! manifold give: H is then singular along the 7 σ directions, which LM's λ and dogleg's
-//! damping absorb while plain Gauss-Newton's Cholesky fails (§3.5 scale note; the task then
-//! reports [`TaskOutcome::SolverFailed`] and returns the initial poses). `numeric_jacobians`
-//! selects g2o's central differences with h = 1e-9 instead.
+//! manifold give: H is then singular along every vertex's σ direction, which LM's λ and
+//! dogleg's damping absorb while plain Gauss-Newton's Cholesky fails (§3.5 scale note; the
+//! task then reports [`TaskOutcome::SolverFailed`] and the last accepted poses).
+//! `numeric_jacobians` selects g2o's central differences with h = 1e-9 instead.
 //!
 //! Sim(3) maps: by default ([`Sim3Maps::G2o`]) the residual uses g2o's bundled `log` and the
 //! update g2o's bundled `exp`, as ORB-SLAM2 (including the small-angle coefficient bug of its
 //! copy, see [`crate::geometry`]); the analytic Jacobians are those of the exact maps, which
 //! agree with g2o's except inside that bug's branch. [`Sim3Maps::Exact`] uses the exact maps.
+//! The bug matters for monocular graphs: near the optimum the relative errors have small
+//! rotations and non-zero σ, exactly the broken branch, so g2o's log under-reports their
+//! translation part. On a synthetic 300-keyframe loop (`tests/tasks_graph.rs`) every method
+//! reaches the same optimum with the exact maps (mean centre error 1.38 → 0.063 m), while
+//! with g2o's maps the methods stop at 0.107–0.145 m and Ceres-style LM stalls near the start
+//! (≈ 1.1 m). Choose `"sim3_maps": "exact"` in the input unless faithfulness to ORB-SLAM2 is
+//! the point. Stereo / RGB-D graphs (σ = 0 everywhere) are unaffected.
 //!
 //! # Rotation graph
 //! Vertices `R_iw ∈ SO(3)` (the rotations of the same `S_iw`), `R ← Exp(δ)·R`, residual
@@ -374,10 +381,12 @@ impl Task for EssentialGraphTask {
         let mut problem = Problem::new();
         let manifold = input.sim3_maps.manifold(input.fix_scale);
         let mut ids: Vec<ParameterBlockId> = Vec::with_capacity(graph.poses.len());
-        for pose in &graph.poses {
+        // The validated input values are used verbatim, so the fixed keyframe comes back bit
+        // for bit (Sim3::from_storage normalises the quaternion at every evaluation).
+        for pose in &input.poses {
             ids.push(
                 problem
-                    .add_parameter_block(&pose.to_storage(), Arc::clone(&manifold))
+                    .add_parameter_block(pose, Arc::clone(&manifold))
                     .map_err(build_error(task))?,
             );
         }
@@ -411,15 +420,11 @@ impl Task for EssentialGraphTask {
         } else {
             run_single_round(task, &mut problem, config, control)?
         };
-        // The stored values are copied as they are, so the fixed keyframe is bit for bit
-        // the input's.
-        let poses: Vec<[f64; 8]> = if outcome == TaskOutcome::SolverFailed {
-            input.poses.clone()
-        } else {
-            ids.iter()
-                .map(|id| copy_storage(problem.parameters(*id)))
-                .collect()
-        };
+        // The last accepted estimate (the initial one when the first step already failed).
+        let poses: Vec<[f64; 8]> = ids
+            .iter()
+            .map(|id| copy_storage(problem.parameters(*id)))
+            .collect();
         let output = EssentialGraphOutput {
             corrected: poses
                 .iter()
@@ -452,11 +457,7 @@ impl Task for RotationGraphTask {
         let graph = input.parse(task)?;
         let mut problem = Problem::new();
         let manifold = Arc::new(SO3Manifold);
-        let initial: Vec<[f64; 4]> = graph
-            .poses
-            .iter()
-            .map(|s| SO3Manifold::to_storage(&s.rotation()))
-            .collect();
+        let initial: Vec<[f64; 4]> = input.poses.iter().map(|s| copy_storage(&s[3..7])).collect();
         let mut ids = Vec::with_capacity(initial.len());
         for rotation in &initial {
             ids.push(
@@ -493,13 +494,10 @@ impl Task for RotationGraphTask {
         } else {
             run_single_round(task, &mut problem, config, control)?
         };
-        let rotations = if outcome == TaskOutcome::SolverFailed {
-            initial
-        } else {
-            ids.iter()
-                .map(|id| copy_storage(problem.parameters(*id)))
-                .collect()
-        };
+        let rotations = ids
+            .iter()
+            .map(|id| copy_storage(problem.parameters(*id)))
+            .collect();
         let report = TaskReport::new(task, config, &timer, rounds, counts, outcome);
         Ok((RotationGraphOutput { rotations }, report))
     }

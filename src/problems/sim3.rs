@@ -18,6 +18,12 @@
 //! Sim(3) maps: with [`Sim3Maps::G2o`] (the default, as ORB-SLAM2) the vertex is updated with
 //! g2o's bundled `exp` ([`crate::geometry::Sim3::exp_g2o`], small-angle coefficient bug
 //! included); [`Sim3Maps::Exact`] uses the exact exponential. The projection edges need no log.
+//!
+//! With `fix_scale` the σ column of every Jacobian is zero, so Gauss-Newton's normal matrix is
+//! singular: its Cholesky fails and the call reports [`TaskOutcome::SolverFailed`] with S12
+//! unchanged (LM and dogleg are damped and work). Counts in the report: 1 vertex (the points
+//! are constants of the edges, not fixed vertices as in g2o), 2 edges per match, inliers and
+//! outliers counted in edges.
 
 use std::sync::Arc;
 
