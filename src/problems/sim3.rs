@@ -406,17 +406,15 @@ impl Task for Sim3Task {
         let task = TaskKind::Sim3;
         config.validate(task)?;
         let timer = TaskTimer::start();
-        let initial = input.validate()?;
+        // Validated, then used verbatim (an unchanged S12 comes back bit for bit).
+        input.validate()?;
         let iterations = config.iterations_for(task);
         let problem_error = |e: crate::solver::ProblemError| {
             input_error(task, "s12".into(), format!("cannot build the problem: {e}"))
         };
         let mut problem = Problem::new();
         let vertex = problem
-            .add_parameter_block(
-                &initial.to_storage(),
-                input.sim3_maps.manifold(input.fix_scale),
-            )
+            .add_parameter_block(&input.s12, input.sim3_maps.manifold(input.fix_scale))
             .map_err(problem_error)?;
         let kernel = config.kernel(Some(input.th2.sqrt()));
         let differentiation = differentiation_for(config);
@@ -465,7 +463,7 @@ impl Task for Sim3Task {
         };
         let unchanged = |rounds, outcome| {
             let output = Sim3Output {
-                s12: initial.to_storage(),
+                s12: input.s12,
                 inliers: vec![false; pairs.len()],
                 n_inliers: 0,
             };
@@ -522,9 +520,10 @@ impl Task for Sim3Task {
             .map(|pair| problem.residual_block(pair[0].0).active && chi2_within(&problem, pair))
             .collect();
         let n_inliers = inliers.iter().filter(|b| **b).count();
-        let s12 = Sim3::from_storage(problem.parameters(vertex));
+        let mut s12 = [0.0; 8];
+        s12.copy_from_slice(problem.parameters(vertex));
         let output = Sim3Output {
-            s12: s12.to_storage(),
+            s12,
             inliers,
             n_inliers,
         };
