@@ -4,6 +4,7 @@
 
 use nalgebra::{Vector2, Vector3};
 use slamopt::geometry::{Sim3, Vector7, SO3};
+use slamopt::problems::capture::{replay, Capture};
 use slamopt::problems::pose_graph_tasks::{
     essential_graph_guess_from_rotations, reanchor_points, rotation_graph_to_g2o, to_g2o,
     AnchoredPoint, EssentialGraphTask, GraphEdge, GraphEdgeKind, PoseGraphInput, RotationGraphTask,
@@ -813,4 +814,104 @@ fn the_fixed_keyframe_comes_back_bit_for_bit_even_when_not_normalised() {
     }
     let (rotations, _) = RotationGraphTask::solve(&scene.input, &config, &control).unwrap();
     assert_eq!(rotations.rotations[0][..], scene.input.poses[0][3..7]);
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("slamopt-tasks-graph-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+#[test]
+fn captured_loop_tasks_replay_bit_for_bit() {
+    let graph = loop_scene(25, true, 23).input;
+    let sim3 = sim3_scene(40, 4, 1.2, 23).input;
+    let config = TaskSolverConfig::default();
+    let control = TaskControl::default();
+    let captures = [
+        Capture::solve_and_record::<EssentialGraphTask>(&graph, &config, &control)
+            .unwrap()
+            .2,
+        Capture::solve_and_record::<RotationGraphTask>(&graph, &config, &control)
+            .unwrap()
+            .2,
+        Capture::solve_and_record::<Sim3Task>(&sim3, &config, &control)
+            .unwrap()
+            .2,
+    ];
+    for capture in captures {
+        let text = capture.to_json().unwrap();
+        let back = Capture::from_json(&text, "capture.json").unwrap();
+        let report = replay(&back, &back.config).unwrap();
+        assert_eq!(
+            report.final_cost.to_bits(),
+            capture.report.final_cost.to_bits(),
+            "{}",
+            capture.task
+        );
+        assert_eq!(report.iterations, capture.report.iterations);
+    }
+}
+
+#[test]
+fn replay_exports_graph_captures_to_g2o_and_runs_all_methods() {
+    let graph = loop_scene(15, true, 29).input;
+    let control = TaskControl::default();
+    let (_, _, capture) = Capture::solve_and_record::<EssentialGraphTask>(
+        &graph,
+        &TaskSolverConfig::default(),
+        &control,
+    )
+    .unwrap();
+    let path = scratch("essential.json");
+    capture.write(&path).unwrap();
+    let out_path = scratch("essential.g2o");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_slamopt"))
+        .args([
+            "replay",
+            path.to_str().unwrap(),
+            "--export-g2o",
+            out_path.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&out_path).unwrap(), to_g2o(&graph));
+
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_slamopt"))
+        .args(["replay", path.to_str().unwrap(), "--all-methods", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rows.len(), 7);
+
+    // A Sim3 capture has no graph to export: exit status 2 with a message.
+    let (_, _, sim3) = Capture::solve_and_record::<Sim3Task>(
+        &sim3_scene(20, 0, 1.1, 2).input,
+        &TaskSolverConfig::default(),
+        &control,
+    )
+    .unwrap();
+    let sim3_path = scratch("sim3.json");
+    sim3.write(&sim3_path).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_slamopt"))
+        .args([
+            "replay",
+            sim3_path.to_str().unwrap(),
+            "--export-g2o",
+            out_path.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--export-g2o needs"));
 }
