@@ -399,7 +399,7 @@ fn local_ba_erases_observations_behind_the_camera() {
 }
 
 #[test]
-fn replay_of_tasks_not_built_here_is_a_clear_error() {
+fn replay_of_a_mislabelled_capture_is_a_clear_error() {
     let synth = scene(0.0, 0.0, 43);
     let (pose_input, _) = synth.pose_input(1, &Vector6::zeros());
     let (_, _, mut capture) = Capture::solve_and_record::<PoseTask>(
@@ -408,8 +408,12 @@ fn replay_of_tasks_not_built_here_is_a_clear_error() {
         &TaskControl::default(),
     )
     .unwrap();
+    // Every task replays now; a pose input relabelled as sim3 is a clear content error.
     capture.task = TaskKind::Sim3;
     let err = replay(&capture, &TaskSolverConfig::default()).unwrap_err();
     assert!(err.is_bad_input());
-    assert_eq!(err.to_string(), "replay of task sim3 is not supported yet");
+    assert!(
+        err.to_string().starts_with("capture of task sim3: input: "),
+        "{err}"
+    );
 }
