@@ -2,7 +2,7 @@
 //! captured solver configuration or with overrides (`--method`, `--schedule`, `--linear`,
 //! `--iterations`, `--threads`), or with every method × schedule combination
 //! (`--all-methods`, a comparison table or a JSON array); `--export-bal` writes a BA capture as
-//! a BAL problem instead of solving.
+//! a BAL problem and `--export-g2o` a pose-graph capture as g2o text instead of solving.
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -14,6 +14,9 @@ use slamopt::problems::ba_bal::scene_to_bal;
 use slamopt::problems::capture::{replay, Capture};
 use slamopt::problems::global_ba::GlobalBaTask;
 use slamopt::problems::local_ba::LocalBaTask;
+use slamopt::problems::pose_graph_tasks::{
+    rotation_graph_to_g2o, to_g2o, EssentialGraphTask, RotationGraphTask,
+};
 use slamopt::problems::{TaskKind, TaskReport, TaskSolverConfig};
 use slamopt::solver::{LinearSolverKind, Method, Schedule};
 
@@ -65,6 +68,11 @@ pub struct ReplayArgs {
     /// to this file and exit without solving.
     #[arg(long)]
     pub export_bal: Option<PathBuf>,
+    /// Write an essential_graph capture as a g2o Sim(3) graph (`VERTEX_SIM3:QUAT` /
+    /// `EDGE_SIM3:QUAT`) or a rotation_graph capture as an SE(3) graph with zero translations
+    /// to this file and exit without solving.
+    #[arg(long, conflicts_with = "export_bal")]
+    pub export_g2o: Option<PathBuf>,
     /// Print JSON on stdout and nothing else.
     #[arg(long)]
     pub json: bool,
@@ -193,9 +201,51 @@ fn export_bal(capture: &Capture, out: &PathBuf, json: bool) -> anyhow::Result<()
     Ok(())
 }
 
+fn export_g2o(capture: &Capture, out: &PathBuf, json: bool) -> anyhow::Result<()> {
+    let (text, input) = match capture.task {
+        TaskKind::EssentialGraph => {
+            let input = capture.input::<EssentialGraphTask>()?;
+            (to_g2o(&input), input)
+        }
+        TaskKind::RotationGraph => {
+            let input = capture.input::<RotationGraphTask>()?;
+            (rotation_graph_to_g2o(&input), input)
+        }
+        other => {
+            return Err(super::BadInput(format!(
+                "--export-g2o needs an essential_graph or rotation_graph capture, this one is of task {other}"
+            ))
+            .into())
+        }
+    };
+    std::fs::write(out, text)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+    if json {
+        let summary = serde_json::json!({
+            "g2o": out.display().to_string(),
+            "vertices": input.poses.len(),
+            "edges": input.edges.len(),
+            "fixed": input.fixed,
+        });
+        say!("{summary}");
+    } else {
+        say!(
+            "wrote {}: {} vertices, {} edges, vertex {} fixed",
+            out.display(),
+            input.poses.len(),
+            input.edges.len(),
+            input.fixed
+        );
+    }
+    Ok(())
+}
+
 /// Runs `slamopt replay`.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let capture = Capture::read(&args.file)?;
+    if let Some(out) = &args.export_g2o {
+        return export_g2o(&capture, out, args.json);
+    }
     if let Some(out) = &args.export_bal {
         return export_bal(&capture, out, args.json);
     }

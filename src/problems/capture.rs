@@ -31,6 +31,8 @@ use serde::{Deserialize, Serialize};
 use super::global_ba::GlobalBaTask;
 use super::local_ba::LocalBaTask;
 use super::pose::PoseTask;
+use super::pose_graph_tasks::{EssentialGraphTask, RotationGraphTask};
+use super::sim3::Sim3Task;
 use super::task::{Task, TaskControl, TaskError, TaskKind, TaskReport, TaskSolverConfig};
 
 /// The `format` string of a capture file.
@@ -277,10 +279,9 @@ pub fn replay_with_output(
         TaskKind::Pose => replay_task::<PoseTask>(capture, config, control),
         TaskKind::LocalBa => replay_task::<LocalBaTask>(capture, config, control),
         TaskKind::GlobalBa => replay_task::<GlobalBaTask>(capture, config, control),
-        // The Sim3 and pose-graph tasks are added here when they are merged.
-        TaskKind::Sim3 | TaskKind::EssentialGraph | TaskKind::RotationGraph => {
-            Err(CaptureError::Unsupported(capture.task))
-        }
+        TaskKind::Sim3 => replay_task::<Sim3Task>(capture, config, control),
+        TaskKind::EssentialGraph => replay_task::<EssentialGraphTask>(capture, config, control),
+        TaskKind::RotationGraph => replay_task::<RotationGraphTask>(capture, config, control),
     }
 }
 

@@ -6,7 +6,9 @@
 //! conventions) and [`bal`] (BAL bundle adjustment with the exact BAL projection).
 //! Bundle-adjustment tasks: [`pose`], [`local_ba`], [`global_ba`] over the inputs of
 //! [`ba_types`], with the projection edges of [`ba_edges`], synthetic scenes in [`ba_synth`] and
-//! the BAL export in [`ba_bal`]. [`capture`] writes and replays one task call.
+//! the BAL export in [`ba_bal`]. Loop tasks: [`sim3`] and, in [`pose_graph_tasks`],
+//! `essential_graph` and `rotation_graph` with their g2o export. [`capture`] writes and
+//! replays one task call.
 
 pub mod ba_bal;
 pub mod ba_edges;
@@ -18,7 +20,9 @@ pub mod capture;
 pub mod global_ba;
 pub mod local_ba;
 pub mod pose;
+pub mod pose_graph_tasks;
 pub mod posegraph;
+pub mod sim3;
 pub mod task;
 
 pub use task::{
