@@ -85,9 +85,6 @@ pub enum CaptureError {
         /// The task in the capture.
         found: TaskKind,
     },
-    /// Replay of this task is not built into this version.
-    #[error("replay of task {0} is not supported yet")]
-    Unsupported(TaskKind),
     /// Serialising a capture failed.
     #[error("serialising the capture: {0}")]
     Serialize(String),
@@ -104,8 +101,7 @@ impl CaptureError {
             | CaptureError::Parse { .. }
             | CaptureError::Format { .. }
             | CaptureError::Content { .. }
-            | CaptureError::WrongTask { .. }
-            | CaptureError::Unsupported(_) => true,
+            | CaptureError::WrongTask { .. } => true,
             CaptureError::Task(e) => matches!(e, TaskError::Config(_) | TaskError::Input { .. }),
             CaptureError::Serialize(_) => false,
         }
