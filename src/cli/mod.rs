@@ -3,8 +3,12 @@
 //!
 //! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
 
+mod compare;
+mod config;
 mod dataset;
 mod eval;
+mod history;
+mod import;
 mod solve;
 mod solve_bal;
 
@@ -30,6 +34,25 @@ enum Command {
     /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
     #[command(subcommand)]
     Solve(solve::SolveCommand),
+    /// Import an external TUM trajectory as a run, with APE/RPE against the dataset's ground truth.
+    ImportTrajectory(import::ImportArgs),
+    /// List the runs of the history (table, --csv, --json; filters).
+    History(history::HistoryArgs),
+    /// Show one run.
+    Show(history::ShowArgs),
+    /// Export runs (csv, json, tum trajectory, evo_res-like table).
+    Export(history::ExportArgs),
+    /// Tag a run.
+    Tag(history::TagArgs),
+    /// Attach a note to a run.
+    Note(history::NoteArgs),
+    /// Delete a run and everything attached to it.
+    Delete(history::DeleteArgs),
+    /// Experiment configurations: validate (`check`), expand a sweep grid (`expand`).
+    #[command(subcommand)]
+    Config(config::ConfigCommand),
+    /// Compare two runs or groups of runs (ids, config hashes or tags) with statistics.
+    Compare(compare::CompareArgs),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -43,6 +66,15 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(cmd) => eval::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
+        Command::ImportTrajectory(args) => import::run(args),
+        Command::History(args) => history::history(args),
+        Command::Show(args) => history::show(args),
+        Command::Export(args) => history::export(args),
+        Command::Tag(args) => history::tag(args),
+        Command::Note(args) => history::note(args),
+        Command::Delete(args) => history::delete(args),
+        Command::Compare(args) => compare::run(args),
+        Command::Config(cmd) => config::run(cmd),
     }
 }
 
@@ -50,7 +82,9 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
+    use slamopt::experiment::ConfigFileError;
     use slamopt::problems::{bal::BalError, posegraph::PoseGraphError};
+    use slamopt::store::StoreError;
 
     // Each library error type that can describe bad input is listed here.
     let bad_input = err.chain().any(|cause| {
@@ -60,6 +94,8 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<BalError>(cause, BalError::is_bad_input)
             || is_bad::<DatasetError>(cause, DatasetError::is_bad_input)
             || is_bad::<SynthError>(cause, SynthError::is_bad_input)
+            || is_bad::<StoreError>(cause, StoreError::is_bad_input)
+            || is_bad::<ConfigFileError>(cause, ConfigFileError::is_bad_input)
     });
     if bad_input {
         2
