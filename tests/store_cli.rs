@@ -377,3 +377,97 @@ fn import_errors_name_the_file_or_folder() {
                 == 0
     );
 }
+
+fn slamopt_plain(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_slamopt"))
+        .args(args)
+        .output()
+        .expect("run slamopt")
+}
+
+#[test]
+fn config_check_and_expand_name_bad_fields_and_exit_2() {
+    let dir = temp_dir("config");
+    let good = dir.join("good.json");
+    std::fs::write(
+        &good,
+        r#"{"tasks": {"local_ba": {"method": "dl"}}, "seed": 4}"#,
+    )
+    .expect("write");
+    let checked = json_of(&slamopt_plain(&[
+        "config",
+        "check",
+        good.to_str().expect("utf-8"),
+        "--json",
+    ]));
+    assert_eq!(checked["hash"].as_str().map(str::len), Some(16));
+    assert_eq!(checked["config"]["tasks"]["local_ba"]["method"], "dogleg");
+
+    let cases = [
+        (
+            "syntax.json",
+            "{\"seed\": 1,\n  \"tasks\": }",
+            "syntax.json",
+        ),
+        (
+            "method.json",
+            r#"{"tasks": {"local_ba": {"method": "newton"}}}"#,
+            "tasks.local_ba.method",
+        ),
+        (
+            "field.json",
+            r#"{"tasks": {"pose": {"lambda": 1}}}"#,
+            "lambda",
+        ),
+        (
+            "dataset.json",
+            r#"{"dataset": "/no/such/slamopt/dataset"}"#,
+            "dataset",
+        ),
+        (
+            "data.json",
+            r#"{"PoseOptimization": {"main": ["ceres", "Dogleg"]}}"#,
+            "tasks.pose.backend",
+        ),
+    ];
+    for (name, text, expected) in cases {
+        let path = dir.join(name);
+        std::fs::write(&path, text).expect("write");
+        let output = slamopt_plain(&["config", "check", path.to_str().expect("utf-8")]);
+        assert_eq!(output.status.code(), Some(2), "{name}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            stderr.contains(name) && stderr.contains(expected),
+            "{name}: {stderr}"
+        );
+        assert!(output.stdout.is_empty(), "{name}: nothing on stdout");
+    }
+    let absent = slamopt_plain(&["config", "check", "/no/such/config.json"]);
+    assert_eq!(absent.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&absent.stderr).contains("/no/such/config.json"));
+
+    let expanded = json_of(&slamopt_plain(&[
+        "config",
+        "expand",
+        "--grid",
+        "local_ba.method=lm,dl;pose.method=lm,gn",
+        "--json",
+    ]));
+    let configs = expanded["configs"].as_array().expect("configs");
+    assert_eq!(configs.len(), 4);
+    assert_eq!(
+        configs[1]["config"]["tasks"]["pose"]["method"],
+        "gauss-newton"
+    );
+    let permuted = json_of(&slamopt_plain(&[
+        "config",
+        "expand",
+        "--permute-methods",
+        "sim3",
+        "--json",
+    ]));
+    assert_eq!(permuted["configs"].as_array().expect("configs").len(), 7);
+    let bad = slamopt_plain(&["config", "expand", "--grid", "local_ba.method=lm,newton"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("tasks.local_ba.method"));
+}

@@ -143,8 +143,10 @@ fn every_record_type_round_trips() {
     assert_eq!(finished.error.as_deref(), Some("tracking lost at frame 80"));
     assert!(finished.finished_at.is_some());
 
-    let mut tasks = TaskConfigs::default();
-    tasks.local_ba = TaskSolverConfig::with_method(Method::Dogleg, Schedule::G2o);
+    let mut tasks = TaskConfigs {
+        local_ba: TaskSolverConfig::with_method(Method::Dogleg, Schedule::G2o),
+        ..TaskConfigs::default()
+    };
     tasks.pose.iterations = Some(vec![5, 5, 5, 5]);
     store.set_task_configs(id, &tasks).expect("task configs");
     assert_eq!(store.task_configs(id).expect("read"), tasks);

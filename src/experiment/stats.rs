@@ -495,11 +495,11 @@ mod tests {
         // python (scipy 1.17.1):
         //   from scipy.stats import wilcoxon
         //   a = [1.83, 0.50, 1.62, 2.48, 1.68, 1.88, 1.55, 3.06, 1.30]
-        //   b = [0.878, 0.647, 0.598, 2.05, 1.06, 1.29, 1.06, 3.14, 1.29]
+        //   b = [0.878, 0.647, 0.598, 2.05, 1.06, 1.29, 1.06, 3.15, 1.29]
         //   r = wilcoxon(b, a, method="exact"); print(r.statistic, r.pvalue)
         //   -> 5.0 0.0390625
         let a = [1.83, 0.50, 1.62, 2.48, 1.68, 1.88, 1.55, 3.06, 1.30];
-        let b = [0.878, 0.647, 0.598, 2.05, 1.06, 1.29, 1.06, 3.14, 1.29];
+        let b = [0.878, 0.647, 0.598, 2.05, 1.06, 1.29, 1.06, 3.15, 1.29];
         let r = wilcoxon_signed_rank(&a, &b).expect("valid");
         assert_eq!(r.method, WilcoxonMethod::Exact);
         assert_eq!(r.statistic, 5.0);
