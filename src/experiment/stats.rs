@@ -22,6 +22,10 @@ pub const ALPHA: f64 = 0.05;
 /// Number of bootstrap resamples.
 pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
 
+/// Fewest pairs with which a two-sided Wilcoxon test can reach p < 0.05 (the smallest exact
+/// p-value with `n` pairs is `2/2ⁿ`: 0.0625 for 5, 0.03125 for 6).
+pub const MIN_PAIRS_FOR_SIGNIFICANCE: usize = 6;
+
 /// Largest sample size (non-zero differences) for the exact Wilcoxon distribution.
 pub const WILCOXON_EXACT_MAX_N: usize = 25;
 
@@ -414,6 +418,15 @@ pub fn compare_samples(a: &[f64], b: &[f64], seed: u64) -> Result<SampleComparis
         .then(|| wilcoxon_signed_rank(a, b))
         .transpose()?;
     let (significant, verdict_text) = match &wilcoxon {
+        Some(w) if a.len() < MIN_PAIRS_FOR_SIGNIFICANCE => (
+            false,
+            format!(
+                "{}; with {} pair(s) the Wilcoxon test cannot reach p < {ALPHA} (at least \
+                 {MIN_PAIRS_FOR_SIGNIFICANCE} needed): repeat the runs",
+                verdict(w.p_value, difference),
+                a.len()
+            ),
+        ),
         Some(w) => (w.p_value < ALPHA, verdict(w.p_value, difference)),
         None => {
             let significant = !ci.contains_zero();
@@ -595,6 +608,13 @@ mod tests {
             result.verdict.contains("no significant difference"),
             "{}",
             result.verdict
+        );
+        let single = compare_samples(&[1.0], &[2.0], 7).expect("valid");
+        assert!(!single.significant);
+        assert!(
+            single.verdict.contains("at least 6 needed"),
+            "{}",
+            single.verdict
         );
         let b = [5.0, 5.5, 4.9, 5.1, 5.3, 5.2];
         let unpaired = compare_samples(&a, &b, 7).expect("valid");

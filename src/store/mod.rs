@@ -200,7 +200,7 @@ impl Store {
         if !path.is_file() {
             return Err(StoreError::Open {
                 path: path.to_path_buf(),
-                reason: "no such database file".into(),
+                reason: "no such database file (import-trajectory and run create it)".into(),
             });
         }
         Store::open_with(path, OpenFlags::SQLITE_OPEN_READ_WRITE)
