@@ -471,3 +471,44 @@ fn config_check_and_expand_name_bad_fields_and_exit_2() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("tasks.local_ba.method"));
 }
+
+#[test]
+fn concurrent_import_processes_lose_no_rows() {
+    let (Some(estimate), Some(dataset)) = (
+        support::shared_data("tum/fr1_rpy_first100_dvo_estimate.txt"),
+        support::shared_data("tum/rgbd_dataset_freiburg1_rpy"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("processes");
+    let db = dir.join("shared.sqlite");
+    const PROCESSES: usize = 4;
+    let children: Vec<std::process::Child> = (0..PROCESSES)
+        .map(|i| {
+            Command::new(env!("CARGO_BIN_EXE_slamopt"))
+                .arg("import-trajectory")
+                .arg(&estimate)
+                .arg("--dataset")
+                .arg(&dataset)
+                .args(["--name", &format!("writer{i}"), "--db"])
+                .arg(&db)
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .expect("spawn import")
+        })
+        .collect();
+    for mut child in children {
+        assert!(child.wait().expect("wait").success());
+    }
+    let store = slamopt::store::Store::open_existing(&db).expect("open");
+    assert_eq!(store.count_rows("runs").expect("count"), PROCESSES);
+    assert_eq!(
+        store.count_rows("evaluations").expect("count"),
+        2 * PROCESSES
+    );
+    assert_eq!(
+        store.count_rows("trajectory_poses").expect("count"),
+        100 * PROCESSES
+    );
+    assert_eq!(store.integrity_check().expect("check"), "ok");
+}
