@@ -4,5 +4,7 @@
 //! Implemented so far: the shared types ([`KeyPoint`], [`Descriptor`], [`hamming_distance`]).
 
 pub mod keypoint;
+pub mod matcher;
+pub mod vocabulary;
 
 pub use keypoint::{hamming_distance, Descriptor, KeyPoint};
