@@ -7,6 +7,7 @@ mod dataset;
 mod eval;
 mod solve;
 mod solve_bal;
+mod vocab;
 
 use clap::{Parser, Subcommand};
 
@@ -30,6 +31,9 @@ enum Command {
     /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
     #[command(subcommand)]
     Solve(solve::SolveCommand),
+    /// Bag-of-words vocabulary: `train` on dataset images, `info` about a file.
+    #[command(subcommand)]
+    Vocab(vocab::VocabCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -43,6 +47,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(cmd) => eval::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
+        Command::Vocab(cmd) => vocab::run(cmd),
     }
 }
 
@@ -50,6 +55,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
+    use slamopt::features::vocabulary::VocabularyError;
     use slamopt::problems::{bal::BalError, posegraph::PoseGraphError};
 
     // Each library error type that can describe bad input is listed here.
@@ -60,6 +66,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<BalError>(cause, BalError::is_bad_input)
             || is_bad::<DatasetError>(cause, DatasetError::is_bad_input)
             || is_bad::<SynthError>(cause, SynthError::is_bad_input)
+            || is_bad::<VocabularyError>(cause, VocabularyError::is_bad_input)
     });
     if bad_input {
         2
