@@ -937,22 +937,43 @@ fn assign(data: &[Descriptor], indices: &[u32], centres: &[Descriptor]) -> Vec<u
 /// Per-bit majority of binary descriptors (DBoW2's `FORB::meanValue`: a bit is set when at least
 /// half of the descriptors have it); `None` for no descriptors.
 pub fn majority<'a>(descriptors: impl IntoIterator<Item = &'a Descriptor>) -> Option<Descriptor> {
+    const LANE_ONES: u64 = 0x0101_0101_0101_0101;
+    // lanes[word][bit]: byte lane j counts bit `bit` of byte 8·word + j, for up to 255
+    // descriptors before it is flushed into `counts` (bit index 8·byte + bit).
     let mut counts = [0u32; 256];
+    let mut lanes = [[0u64; 8]; 4];
+    let mut pending = 0u32;
     let mut n = 0u32;
-    for descriptor in descriptors {
-        n += 1;
-        for (byte_index, &byte) in descriptor.iter().enumerate() {
-            let mut bits = byte;
-            while bits != 0 {
-                let bit = bits.trailing_zeros() as usize;
-                counts[byte_index * 8 + bit] += 1;
-                bits &= bits - 1;
+    let flush = |lanes: &mut [[u64; 8]; 4], counts: &mut [u32; 256]| {
+        for (word, bits) in lanes.iter_mut().enumerate() {
+            for (bit, lane) in bits.iter_mut().enumerate() {
+                for (j, count) in lane.to_le_bytes().iter().enumerate() {
+                    counts[(8 * word + j) * 8 + bit] += u32::from(*count);
+                }
+                *lane = 0;
             }
+        }
+    };
+    for descriptor in descriptors {
+        for (word, chunk) in descriptor.chunks_exact(8).enumerate() {
+            let mut bytes = [0u8; 8];
+            bytes.copy_from_slice(chunk);
+            let value = u64::from_le_bytes(bytes);
+            for (bit, lane) in lanes[word].iter_mut().enumerate() {
+                *lane += (value >> bit) & LANE_ONES;
+            }
+        }
+        n += 1;
+        pending += 1;
+        if pending == 255 {
+            flush(&mut lanes, &mut counts);
+            pending = 0;
         }
     }
     if n == 0 {
         return None;
     }
+    flush(&mut lanes, &mut counts);
     let mut mean = [0u8; 32];
     for (bit, &count) in counts.iter().enumerate() {
         if 2 * count >= n {
@@ -1111,6 +1132,26 @@ mod tests {
             words.sort_unstable();
             words.dedup();
             assert_eq!(words.len(), 10, "seed {seed}: clusters merged");
+        }
+    }
+
+    #[test]
+    fn majority_matches_a_naive_bit_count_beyond_the_lane_flush() {
+        let mut rng = SplitMix64::new(5);
+        for n in [1usize, 2, 254, 255, 256, 511, 1000] {
+            let descriptors: Vec<Descriptor> =
+                (0..n).map(|_| random_descriptor(&mut rng)).collect();
+            let mut expected = [0u8; 32];
+            for bit in 0..256 {
+                let count = descriptors
+                    .iter()
+                    .filter(|d| d[bit / 8] & (1 << (bit % 8)) != 0)
+                    .count();
+                if 2 * count >= n {
+                    expected[bit / 8] |= 1 << (bit % 8);
+                }
+            }
+            assert_eq!(majority(&descriptors), Some(expected), "n = {n}");
         }
     }
 
