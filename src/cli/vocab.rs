@@ -22,7 +22,8 @@ use super::BadInput;
 pub enum VocabCommand {
     /// Train a vocabulary (hierarchical k-means, TF-IDF) on the images of dataset folders.
     Train(TrainArgs),
-    /// Describe a vocabulary file (k, levels, words, training metadata).
+    /// Describe a vocabulary file (k, levels, words, training metadata); slamopt's binary
+    /// format or DBoW2's text format (`ORBvoc.txt`).
     Info(InfoArgs),
 }
 
@@ -189,7 +190,7 @@ struct InfoJson<'a> {
 }
 
 fn info(args: &InfoArgs) -> anyhow::Result<()> {
-    let vocabulary = Vocabulary::load(&args.file)?;
+    let vocabulary = Vocabulary::load_any(&args.file)?;
     let bytes = file_size(&args.file);
     let summary = InfoJson {
         file: args.file.display().to_string(),

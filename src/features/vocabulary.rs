@@ -47,6 +47,11 @@
 //! | … | 40 per node | for node ids 1 … `node_count − 1`: `parent` (u32, < id), `descriptor` (32 bytes), `weight` (f32; 0 for inner nodes) |
 //! | end − 8 | 8 | `checksum` (u64, FNV-1a 64 of all preceding bytes) |
 //!
+//! [`Vocabulary::from_dbow2_text`] also reads DBoW2's text format (ORB-SLAM2's `ORBvoc.txt`:
+//! a line `k L scoring weighting`, then one line `parent isLeaf d0 … d31 weight` per node in id
+//! order, the root implicit); only L1 scoring with TF-IDF weights (`0 0`) is accepted.
+//! [`Vocabulary::load_any`] picks the format by the magic bytes.
+//!
 //! The root (id 0) has no record. Children of a node are its records in id order, the words are
 //! the nodes without children in id order. A load error names the file, the byte offset and the
 //! field.
@@ -111,6 +116,16 @@ pub enum VocabularyError {
         /// What is wrong.
         message: String,
     },
+    /// A line of a DBoW2 text vocabulary (`ORBvoc.txt`) is malformed.
+    #[error("{path}:{line}: {message}")]
+    TextFormat {
+        /// The file.
+        path: PathBuf,
+        /// The 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
     /// Bad training options or training data.
     #[error("vocabulary training: {0}")]
     Training(String),
@@ -123,6 +138,7 @@ impl VocabularyError {
             self,
             VocabularyError::Read { .. }
                 | VocabularyError::Format { .. }
+                | VocabularyError::TextFormat { .. }
                 | VocabularyError::Training(_)
         )
     }
@@ -666,6 +682,142 @@ impl Vocabulary {
             ));
         }
         Ok(vocabulary)
+    }
+
+    /// Parses DBoW2's text format (ORB-SLAM2's `ORBvoc.txt`); `origin` names the source in
+    /// errors, which carry the 1-based line.
+    pub fn from_dbow2_text(text: &str, origin: &Path) -> Result<Vocabulary, VocabularyError> {
+        let error = |line: usize, message: String| VocabularyError::TextFormat {
+            path: origin.to_path_buf(),
+            line,
+            message,
+        };
+        let mut lines = text.lines().enumerate().map(|(i, line)| (i + 1, line));
+        let (_, header) = lines.next().ok_or_else(|| {
+            error(
+                1,
+                "empty file; expected `k L scoring weighting`".to_string(),
+            )
+        })?;
+        let fields: Vec<&str> = header.split_whitespace().collect();
+        let numbers: Option<Vec<u32>> = fields.iter().map(|f| f.parse().ok()).collect();
+        let [k, levels, scoring, weighting] = match numbers.as_deref() {
+            Some(&[k, levels, scoring, weighting]) => [k, levels, scoring, weighting],
+            _ => {
+                return Err(error(
+                    1,
+                    format!("expected `k L scoring weighting` (4 integers), got `{header}`"),
+                ))
+            }
+        };
+        if k < 2 || !(1..=16).contains(&levels) {
+            return Err(error(
+                1,
+                format!("k = {k} must be ≥ 2 and L = {levels} within 1..=16"),
+            ));
+        }
+        if scoring != 0 || weighting != 0 {
+            return Err(error(
+                1,
+                format!(
+                    "scoring {scoring} / weighting {weighting}: only 0 0 (L1, TF-IDF) is supported"
+                ),
+            ));
+        }
+        let mut parents = Vec::new();
+        let mut descriptors = Vec::new();
+        let mut weights = Vec::new();
+        let mut leaf_flags = Vec::new();
+        let mut line_of_record = Vec::new();
+        for (number, line) in lines {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            if fields.is_empty() {
+                continue;
+            }
+            if fields.len() != 35 {
+                return Err(error(
+                    number,
+                    format!(
+                        "expected 35 fields (parent isLeaf 32 bytes weight), got {}",
+                        fields.len()
+                    ),
+                ));
+            }
+            let parent: u32 = fields[0]
+                .parse()
+                .map_err(|_| error(number, format!("parent `{}` is not an integer", fields[0])))?;
+            let leaf = match fields[1] {
+                "0" => false,
+                "1" => true,
+                other => return Err(error(number, format!("isLeaf `{other}` is not 0 or 1"))),
+            };
+            let mut descriptor = [0u8; 32];
+            for (byte, field) in descriptor.iter_mut().zip(&fields[2..34]) {
+                *byte = field.parse().map_err(|_| {
+                    error(
+                        number,
+                        format!("descriptor byte `{field}` is not within 0..=255"),
+                    )
+                })?;
+            }
+            let weight: f32 = fields[34]
+                .parse()
+                .ok()
+                .filter(|w: &f32| w.is_finite() && *w >= 0.0)
+                .ok_or_else(|| {
+                    error(
+                        number,
+                        format!("weight `{}` is not a finite number ≥ 0", fields[34]),
+                    )
+                })?;
+            parents.push(parent);
+            descriptors.push(descriptor);
+            weights.push(if leaf { weight } else { 0.0 });
+            leaf_flags.push(leaf);
+            line_of_record.push(number);
+        }
+        let info = TrainingInfo {
+            extractor: "DBoW2 text vocabulary".to_string(),
+            sources: vec![origin.display().to_string()],
+            ..TrainingInfo::default()
+        };
+        let line_of = |record: usize| line_of_record.get(record).copied().unwrap_or(2);
+        let vocabulary = assemble(k, levels, &parents, &descriptors, &weights, info).map_err(
+            |(record, field, message)| error(line_of(record), format!("{field}: {message}")),
+        )?;
+        for (record, &leaf) in leaf_flags.iter().enumerate() {
+            if leaf != vocabulary.nodes[record + 1].word.is_some() {
+                return Err(error(
+                    line_of(record),
+                    format!(
+                        "isLeaf {} disagrees with the tree (node {} has {} children)",
+                        u8::from(leaf),
+                        record + 1,
+                        vocabulary.nodes[record + 1].children.len()
+                    ),
+                ));
+            }
+        }
+        Ok(vocabulary)
+    }
+
+    /// Reads a vocabulary file in slamopt's binary format or DBoW2's text format (by the
+    /// magic bytes).
+    pub fn load_any(path: &Path) -> Result<Vocabulary, VocabularyError> {
+        let bytes = std::fs::read(path).map_err(|source| VocabularyError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if bytes.starts_with(FILE_MAGIC) {
+            return Vocabulary::from_bytes(&bytes, path);
+        }
+        let text = std::str::from_utf8(&bytes).map_err(|err| VocabularyError::Format {
+            path: path.to_path_buf(),
+            offset: err.valid_up_to(),
+            field: "magic",
+            message: "neither a slamopt vocabulary nor a DBoW2 text vocabulary".to_string(),
+        })?;
+        Vocabulary::from_dbow2_text(text, path)
     }
 
     /// Writes the vocabulary file.
@@ -1331,6 +1483,73 @@ mod tests {
         assert!(
             text.contains(&format!("byte offset {first_record}, field `parent`")),
             "{text}"
+        );
+    }
+
+    /// The DBoW2 text lines of a vocabulary (as `saveToTextFile` writes them).
+    fn dbow2_text(vocabulary: &Vocabulary) -> String {
+        let mut text = format!("{} {} 0 0\n", vocabulary.k, vocabulary.levels);
+        for node in &vocabulary.nodes[1..] {
+            let bytes: Vec<String> = node.descriptor.iter().map(u8::to_string).collect();
+            text.push_str(&format!(
+                "{} {} {} {}\n",
+                node.parent,
+                u8::from(node.word.is_some()),
+                bytes.join(" "),
+                node.weight
+            ));
+        }
+        text
+    }
+
+    #[test]
+    fn dbow2_text_vocabularies_load_with_the_same_tree_and_weights() {
+        let (images, _) = clustered(20, 30, 20, 8, 29);
+        let vocabulary = Vocabulary::train(&images, &options(4, 3, 2)).expect("trains");
+        let text = dbow2_text(&vocabulary);
+        let loaded = Vocabulary::from_dbow2_text(&text, Path::new("ORBvoc.txt")).expect("loads");
+        assert_eq!(loaded.nodes, vocabulary.nodes);
+        assert_eq!(loaded.words, vocabulary.words);
+        let probe = &images[0];
+        assert_eq!(loaded.transform(probe, 1), vocabulary.transform(probe, 1));
+
+        let origin = Path::new("ORBvoc.txt");
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        let message = |lines: &[String]| {
+            Vocabulary::from_dbow2_text(&lines.join("\n"), origin)
+                .expect_err("malformed")
+                .to_string()
+        };
+        let mut bad = lines.clone();
+        bad[0] = "10 6 1 0".to_string();
+        assert!(
+            message(&bad).starts_with("ORBvoc.txt:1: scoring 1"),
+            "{}",
+            message(&bad)
+        );
+        bad = lines.clone();
+        bad[3] = bad[3].replacen(' ', " 300 ", 2).replacen(" 300 ", " ", 1);
+        assert!(
+            message(&bad).starts_with("ORBvoc.txt:4:"),
+            "{}",
+            message(&bad)
+        );
+        bad = lines.clone();
+        bad[2] = format!("{} extra", bad[2]);
+        assert!(
+            message(&bad).contains("ORBvoc.txt:3: expected 35 fields"),
+            "{}",
+            message(&bad)
+        );
+        // A leaf flag contradicting the tree: the first node has children.
+        let first: Vec<&str> = lines[1].split_whitespace().collect();
+        let mut flipped: Vec<String> = first.iter().map(|f| f.to_string()).collect();
+        flipped[1] = "1".to_string();
+        lines[1] = flipped.join(" ");
+        assert!(
+            message(&lines).contains("ORBvoc.txt:2: isLeaf 1 disagrees"),
+            "{}",
+            message(&lines)
         );
     }
 
