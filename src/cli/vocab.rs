@@ -93,8 +93,12 @@ const EXTRACTOR_NAME: &str = "slamopt ORB";
 
 /// Extracts up to `features` ORB descriptors from a grey image. This is the one place the
 /// vocabulary CLI calls the ORB extractor; until `features::orb` lands it reports that it is
-/// missing. Integration: replace the body with a call to the extractor, e.g.
-/// `Ok(OrbExtractor::new(features, 1.2, 8, 20, 7).extract(image)?.descriptors)`.
+/// missing. Integration (with `use slamopt::features::{ImageView, OrbExtractor, OrbParams};`):
+/// ```text
+/// let params = OrbParams { features, ..OrbParams::default() };
+/// let view = ImageView::new(image.width as usize, image.height as usize, &image.pixels)?;
+/// Ok(OrbExtractor::new(params)?.extract(view)?.1)
+/// ```
 fn extract_descriptors(image: &GreyImage, features: usize) -> anyhow::Result<Vec<Descriptor>> {
     let _ = (image.width, features);
     anyhow::bail!("ORB extractor not available yet (features::orb has not landed in this build)")

@@ -1,7 +1,9 @@
 //! The visual front end's features: image pyramid, FAST, ORB (orientation, steered BRIEF),
 //! quadtree distribution, descriptor matching and the bag-of-words vocabulary.
 //!
-//! Implemented so far: the shared types ([`KeyPoint`], [`Descriptor`], [`hamming_distance`]).
+//! Implemented so far: the shared types ([`KeyPoint`], [`Descriptor`], [`hamming_distance`]),
+//! ORB-SLAM2's matcher building blocks ([`matcher`]) and the bag-of-words vocabulary
+//! ([`vocabulary`]).
 
 pub mod keypoint;
 pub mod matcher;
