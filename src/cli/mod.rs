@@ -12,6 +12,7 @@ mod import;
 mod replay;
 mod solve;
 mod solve_bal;
+mod vocab;
 
 use clap::{Parser, Subcommand};
 
@@ -56,6 +57,8 @@ enum Command {
     Config(config::ConfigCommand),
     /// Compare two runs or groups of runs (ids, config hashes or tags) with statistics.
     Compare(compare::CompareArgs),
+    /// Bag-of-words vocabulary: `train` on dataset images, `info` about a file.
+    Vocab(vocab::VocabCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -79,6 +82,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Delete(args) => history::delete(args),
         Command::Compare(args) => compare::run(args),
         Command::Config(cmd) => config::run(cmd),
+        Command::Vocab(cmd) => vocab::run(cmd),
     }
 }
 
@@ -87,6 +91,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
     use slamopt::experiment::ConfigFileError;
+    use slamopt::features::vocabulary::VocabularyError;
     use slamopt::problems::{bal::BalError, capture::CaptureError, posegraph::PoseGraphError};
     use slamopt::store::StoreError;
 
@@ -101,6 +106,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<SynthError>(cause, SynthError::is_bad_input)
             || is_bad::<StoreError>(cause, StoreError::is_bad_input)
             || is_bad::<ConfigFileError>(cause, ConfigFileError::is_bad_input)
+            || is_bad::<VocabularyError>(cause, VocabularyError::is_bad_input)
     });
     if bad_input {
         2
