@@ -58,6 +58,7 @@ enum Command {
     /// Compare two runs or groups of runs (ids, config hashes or tags) with statistics.
     Compare(compare::CompareArgs),
     /// Bag-of-words vocabulary: `train` on dataset images, `info` about a file.
+    #[command(subcommand)]
     Vocab(vocab::VocabCommand),
 }
 
