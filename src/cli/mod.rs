@@ -8,6 +8,7 @@ mod eval;
 mod replay;
 mod solve;
 mod solve_bal;
+mod vocab;
 
 use clap::{Parser, Subcommand};
 
@@ -33,6 +34,9 @@ enum Command {
     Solve(solve::SolveCommand),
     /// Re-solve a captured task call, with other methods or all of them; export BA captures to BAL.
     Replay(replay::ReplayArgs),
+    /// Bag-of-words vocabulary: `train` on dataset images, `info` about a file.
+    #[command(subcommand)]
+    Vocab(vocab::VocabCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -47,6 +51,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
         Command::Replay(args) => replay::run(&args),
+        Command::Vocab(cmd) => vocab::run(cmd),
     }
 }
 
@@ -55,6 +60,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
     use slamopt::problems::{bal::BalError, capture::CaptureError, posegraph::PoseGraphError};
+    use slamopt::features::vocabulary::VocabularyError;
 
     // Each library error type that can describe bad input is listed here.
     let bad_input = err.chain().any(|cause| {
@@ -65,6 +71,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<CaptureError>(cause, CaptureError::is_bad_input)
             || is_bad::<DatasetError>(cause, DatasetError::is_bad_input)
             || is_bad::<SynthError>(cause, SynthError::is_bad_input)
+            || is_bad::<VocabularyError>(cause, VocabularyError::is_bad_input)
     });
     if bad_input {
         2
