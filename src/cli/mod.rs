@@ -59,8 +59,8 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
-    use slamopt::problems::{bal::BalError, capture::CaptureError, posegraph::PoseGraphError};
     use slamopt::features::vocabulary::VocabularyError;
+    use slamopt::problems::{bal::BalError, capture::CaptureError, posegraph::PoseGraphError};
 
     // Each library error type that can describe bad input is listed here.
     let bad_input = err.chain().any(|cause| {
