@@ -346,6 +346,8 @@ fn randomised_operations_keep_all_invariants() {
         };
         let _ = root;
         let mut x = 1.0;
+        let mut erased_keyframes = 0;
+        let mut fusions = 0;
         for step in 0..120 {
             let kfs = map.keyframes_in_map();
             let points = map.map_points();
@@ -387,6 +389,7 @@ fn randomised_operations_keep_all_invariants() {
                 }
                 4 | 5 => {
                     let victim = kfs[rng.below(kfs.len())];
+                    let before = map.keyframe_count();
                     if rng.below(4) == 0 {
                         map.set_not_erase(victim).expect("in map");
                         map.set_bad_keyframe(victim).expect("in map");
@@ -394,11 +397,13 @@ fn randomised_operations_keep_all_invariants() {
                     } else {
                         map.set_bad_keyframe(victim).expect("in map");
                     }
+                    erased_keyframes += before - map.keyframe_count();
                 }
                 6 if points.len() >= 2 => {
                     let a = points[rng.below(points.len())];
                     let b = points[rng.below(points.len())];
                     map.replace_map_point(a, b).expect("in map");
+                    fusions += usize::from(a != b);
                 }
                 7 if !points.is_empty() => {
                     let p = points[rng.below(points.len())];
@@ -438,6 +443,11 @@ fn randomised_operations_keep_all_invariants() {
             map.keyframe_count() > 3,
             "seed {seed}: test exercised too little"
         );
+        assert!(
+            erased_keyframes > 3,
+            "seed {seed}: only {erased_keyframes} erased"
+        );
+        assert!(fusions > 3, "seed {seed}: only {fusions} fusions");
     }
 }
 
@@ -647,4 +657,49 @@ fn features_in_area_and_predict_scale() {
     assert_eq!(mp.predict_scale(5.0 / 1.3, pyramid), 2);
     assert_eq!(mp.predict_scale(1e-6, pyramid), 7);
     assert!((mp.normal - Vector3::new(0.0, 0.0, 1.0)).norm() < 1e-12);
+}
+
+#[test]
+fn reparenting_prefers_the_strongest_link_to_a_candidate() {
+    let mut rng = SplitMix(21);
+    let mut map = Map::new();
+    let k: Vec<KeyFrameId> = (0..4)
+        .map(|i| {
+            map.add_keyframe(keyframe_data(300, i as f64, BowVector::default(), &mut rng))
+                .expect("consistent")
+        })
+        .collect();
+    let mut next = [0usize; 4];
+    let mut link = |map: &mut Map, a: usize, b: usize, n: usize| {
+        for _ in 0..n {
+            let views = [(k[a], next[a]), (k[b], next[b])];
+            next[a] += 1;
+            next[b] += 1;
+            shared_point(map, &views);
+        }
+    };
+    link(&mut map, 0, 1, 20);
+    map.update_connections(k[1]).expect("in map");
+    link(&mut map, 1, 2, 40);
+    link(&mut map, 0, 2, 20);
+    map.update_connections(k[2]).expect("in map");
+    link(&mut map, 1, 3, 50);
+    link(&mut map, 2, 3, 30);
+    map.update_connections(k[3]).expect("in map");
+    assert_eq!(map.keyframe(k[2]).expect("kf2").parent(), Some(k[1]));
+    assert_eq!(map.keyframe(k[3]).expect("kf3").parent(), Some(k[1]));
+    assert!(map.set_bad_keyframe(k[1]).expect("in map"));
+    // kf2 joins the old parent kf0 (weight 20); kf3 then prefers candidate kf2 (30) over
+    // falling back to kf0.
+    assert_eq!(map.keyframe(k[2]).expect("kf2").parent(), Some(k[0]));
+    assert_eq!(map.keyframe(k[3]).expect("kf3").parent(), Some(k[2]));
+    let root_children: Vec<_> = map
+        .keyframe(k[0])
+        .expect("kf0")
+        .children()
+        .iter()
+        .copied()
+        .collect();
+    assert_eq!(root_children, vec![k[2]]);
+    check_invariants(&map);
 }
