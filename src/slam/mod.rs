@@ -2,15 +2,30 @@
 //! tree, keyframe database), tracking, local mapping, loop closing and relocalisation. Every
 //! optimization goes through [`crate::problems`].
 //!
-//! Implemented so far: the multi-view geometry that tracking, relocalisation and loop closing
-//! call, as pure functions over plain inputs — [`rng`] (seeded SplitMix64 for every RANSAC),
-//! [`triangulation`] (DLT triangulation, parallax and reprojection checks), [`two_view`]
-//! (ORB-SLAM2's monocular initializer: H/F RANSAC, model selection, motion recovery), [`pnp`]
-//! (EPnP + ORB-SLAM2's PnP RANSAC) and [`sim3_solver`] (Horn's similarity + ORB-SLAM2's Sim3
-//! RANSAC). The map, tracking, local mapping and loop closing come with their issues.
+//! Implemented so far:
+//! - the map — [`map`] (one arena-owning `Map` with typed ids), [`keyframe`], [`map_point`],
+//!   [`covisibility`] (weights, spanning tree, keyframe erasure), [`keyframe_database`] (loop and
+//!   relocalisation candidates) and [`map_ba`] (exports to and write-back from the BA tasks);
+//! - the multi-view geometry that tracking, relocalisation and loop closing call, as pure
+//!   functions over plain inputs — [`rng`] (seeded SplitMix64 for every RANSAC),
+//!   [`triangulation`] (DLT triangulation, parallax and reprojection checks), [`two_view`]
+//!   (ORB-SLAM2's monocular initializer: H/F RANSAC, model selection, motion recovery), [`pnp`]
+//!   (EPnP + ORB-SLAM2's PnP RANSAC) and [`sim3_solver`] (Horn's similarity + ORB-SLAM2's Sim3
+//!   RANSAC).
+//!
+//! Tracking, local mapping and loop closing come with their issues.
 
+pub mod covisibility;
+pub mod keyframe;
+pub mod keyframe_database;
+pub mod map;
+pub mod map_ba;
+pub mod map_point;
 pub mod pnp;
 pub mod rng;
 pub mod sim3_solver;
 pub mod triangulation;
 pub mod two_view;
+
+#[cfg(test)]
+mod map_tests;
