@@ -3,6 +3,7 @@
 //!
 //! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
 
+mod bench;
 mod dataset;
 mod eval;
 mod solve;
@@ -30,6 +31,9 @@ enum Command {
     /// Solve a problem file (`g2o` pose graphs) and report per-iteration progress.
     #[command(subcommand)]
     Solve(solve::SolveCommand),
+    /// Benchmarks: time ORB feature extraction per frame (`orb`).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -43,6 +47,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(cmd) => eval::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
+        Command::Bench(cmd) => bench::run(cmd),
     }
 }
 
@@ -60,6 +65,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<BalError>(cause, BalError::is_bad_input)
             || is_bad::<DatasetError>(cause, DatasetError::is_bad_input)
             || is_bad::<SynthError>(cause, SynthError::is_bad_input)
+            || cause.is::<slamopt::features::ImageError>()
     });
     if bad_input {
         2

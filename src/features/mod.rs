@@ -1,8 +1,18 @@
 //! The visual front end's features: image pyramid, FAST, ORB (orientation, steered BRIEF),
 //! quadtree distribution, descriptor matching and the bag-of-words vocabulary.
 //!
-//! Implemented so far: the shared types ([`KeyPoint`], [`Descriptor`], [`hamming_distance`]).
+//! Implemented so far: the shared types ([`KeyPoint`], [`Descriptor`], [`hamming_distance`]),
+//! ORB-SLAM2's extractor ([`OrbExtractor`]: [`pyramid`], [`fast`], [`quadtree`], [`orb`]) and
+//! its feature grid for window search ([`FeatureGrid`]).
 
+pub mod fast;
+pub mod grid;
 pub mod keypoint;
+pub mod orb;
+pub mod pyramid;
+pub mod quadtree;
 
+pub use grid::{FeatureGrid, GridBounds};
 pub use keypoint::{hamming_distance, Descriptor, KeyPoint};
+pub use orb::{OrbError, OrbExtractor, OrbParams};
+pub use pyramid::{ImageError, ImageView};

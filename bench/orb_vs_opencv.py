@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Side-by-side ORB timing: OpenCV's ORB (cv2.ORB_create(N, 1.2, 8), one thread) against
+`slamopt bench orb --json` on the same frames of a TUM sequence.
+
+Both sides decode the frames first and time only the extraction of each frame; the median
+over the frames is compared. The machine may be shared, so the two are run alternately for
+several rounds and each round's ratio is printed; the summary is the median over rounds.
+
+Usage: bench/orb_vs_opencv.py [DIR] [--frames 100] [--features 1000] [--rounds 3]
+       [--slamopt target/release/slamopt]
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+import cv2
+
+
+def tum_rgb_paths(folder, frames):
+    paths = []
+    with open(os.path.join(folder, "rgb.txt")) as listing:
+        for line in listing:
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            paths.append(os.path.join(folder, line.split()[1]))
+            if len(paths) == frames:
+                break
+    return paths
+
+
+def opencv_times(images, features):
+    cv2.setNumThreads(1)
+    orb = cv2.ORB_create(features, 1.2, 8)
+    times, keypoints = [], []
+    for image in images:
+        start = time.perf_counter()
+        kps, _ = orb.detectAndCompute(image, None)
+        times.append((time.perf_counter() - start) * 1e3)
+        keypoints.append(len(kps))
+    return statistics.median(times), statistics.mean(keypoints)
+
+
+def slamopt_run(binary, folder, frames, features):
+    out = subprocess.run(
+        [binary, "bench", "orb", folder, "--frames", str(frames),
+         "--features", str(features), "--json"],
+        check=True, capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def main():
+    here = os.path.dirname(os.path.abspath(__file__))
+    root = os.path.dirname(here)
+    data = os.environ.get("SLAMOPT_DATA", os.path.join(root, "..", "shared", "data"))
+    parser = argparse.ArgumentParser()
+    parser.add_argument("dir", nargs="?",
+                        default=os.path.join(data, "tum", "rgbd_dataset_freiburg1_rpy"))
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--features", type=int, default=1000)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--slamopt", default=os.path.join(root, "target", "release", "slamopt"))
+    args = parser.parse_args()
+
+    paths = tum_rgb_paths(args.dir, args.frames)
+    images = [cv2.cvtColor(cv2.imread(p, cv2.IMREAD_COLOR), cv2.COLOR_BGR2GRAY) for p in paths]
+    print(f"{len(images)} frames of {args.dir}, {args.features} features, "
+          f"OpenCV {cv2.__version__}, one thread")
+    ratios = []
+    for round_index in range(args.rounds):
+        cv_median, cv_keypoints = opencv_times(images, args.features)
+        ours = slamopt_run(args.slamopt, args.dir, args.frames, args.features)
+        ratio = ours["median_ms"] / cv_median
+        ratios.append(ratio)
+        print(f"round {round_index + 1}: OpenCV median {cv_median:.3f} ms "
+              f"({cv_keypoints:.0f} kp)  slamopt median {ours['median_ms']:.3f} ms "
+              f"({ours['keypoints_mean']:.0f} kp)  ratio {ratio:.3f}")
+    summary = statistics.median(ratios)
+    print(f"median ratio slamopt / OpenCV over {args.rounds} rounds: {summary:.3f} "
+          f"({'meets' if summary <= 1.0 else 'misses'} the <= 1.0 target)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

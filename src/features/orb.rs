@@ -1,0 +1,823 @@
+//! ORB-SLAM2's ORB extractor (`ORBextractor`): pyramid, FAST on ~30 px cells with the
+//! threshold fallback, quadtree distribution per level, orientation by intensity centroid and
+//! steered 256-bit BRIEF on the Gaussian-smoothed level.
+//!
+//! Per frame, for every level `l` of scale `s^l` (`s` = 1.2 by default):
+//! 1. the level is the previous one resized bilinearly ([`crate::features::pyramid`]);
+//! 2. FAST-9 at `ini_threshold` (20) runs over the level minus a 19 px margin
+//!    (ORB-SLAM2's `EDGE_THRESHOLD`), cut into cells of about 30 px; a cell without a corner
+//!    after non-maximum suppression is searched again at `min_threshold` (7);
+//! 3. the corners are distributed with ORB-SLAM2's quadtree to the level's share of the
+//!    features (a geometric series over levels proportional to their area,
+//!    `N (1 − 1/s) / (1 − (1/s)^L)` on level 0);
+//! 4. the orientation is the intensity centroid's angle over a disc of radius 15
+//!    (ORB-SLAM2's `umax` rows);
+//! 5. the level is smoothed with a 7×7 Gaussian of σ = 2 (separable, 8-bit fixed-point
+//!    weights per axis), and a 256-bit BRIEF descriptor is computed with the sampling
+//!    pattern rotated by the keypoint's angle (rotated offsets rounded half to even).
+//!
+//! Keypoints are returned level by level, at level-0 coordinates (`x · s^l`), with
+//! `size = 31 s^l`, `octave = l` and the FAST score as response, as ORB-SLAM2 stores them.
+//!
+//! The sampling pattern is slamopt's own: 256 pairs of integer points drawn from an isotropic
+//! Gaussian of σ = 31/5 = 6.2 px (Calonder et al.'s BRIEF "G II" sampling) by Box–Muller from
+//! a SplitMix64 generator seeded with [`BRIEF_PATTERN_SEED`]; each point is rounded to the
+//! nearest pixel and redrawn while it lies outside the radius-15 patch disc (so that every
+//! rotation of it stays inside the patch), and a pair is redrawn when its two points coincide.
+//! Bit `j` of byte `i` is `I(p) < I(q)` for pair `8i + j`.
+
+use thiserror::Error;
+
+use super::fast::{self, Corner, FastScratch, Region};
+use super::keypoint::{Descriptor, KeyPoint};
+use super::pyramid::{
+    level_size, resize_bilinear, ImageBuffer, ImageError, ImageView, ResizeScratch,
+};
+use super::quadtree::{self, Candidate, QuadtreeScratch};
+
+/// ORB-SLAM2's `EDGE_THRESHOLD`: keypoints are at least this far from a level's border.
+pub const EDGE_THRESHOLD: usize = 19;
+/// ORB-SLAM2's `PATCH_SIZE` (diameter of the orientation and descriptor patch at level 0).
+pub const PATCH_SIZE: usize = 31;
+/// ORB-SLAM2's `HALF_PATCH_SIZE`.
+pub const HALF_PATCH_SIZE: usize = 15;
+/// Side of the FAST cells in pixels (ORB-SLAM2's `W`).
+pub const CELL_SIZE: f32 = 30.0;
+/// Seed of slamopt's BRIEF sampling pattern.
+pub const BRIEF_PATTERN_SEED: u64 = 0x0005_1a30_0b71_ef00;
+/// Standard deviation of the pattern's Gaussian, pixels (PATCH_SIZE / 5).
+pub const BRIEF_PATTERN_SIGMA: f64 = PATCH_SIZE as f64 / 5.0;
+
+/// Errors of the extractor.
+#[derive(Debug, Error, PartialEq)]
+pub enum OrbError {
+    /// A parameter is out of its range.
+    #[error("ORB parameter `{field}`: {reason}")]
+    InvalidParameter {
+        /// The parameter's name (as in the settings file's `ORBextractor.*` keys).
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The input image is malformed.
+    #[error(transparent)]
+    Image(#[from] ImageError),
+}
+
+/// The extractor's parameters (ORB-SLAM2's `ORBextractor.*` settings).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OrbParams {
+    /// Total number of features over all levels (`nFeatures`, 1000).
+    pub features: usize,
+    /// Scale factor between levels (`scaleFactor`, 1.2).
+    pub scale_factor: f32,
+    /// Number of pyramid levels (`nLevels`, 8).
+    pub levels: usize,
+    /// FAST threshold tried first on every cell (`iniThFAST`, 20).
+    pub ini_threshold: u8,
+    /// FAST threshold of cells without a corner at the first (`minThFAST`, 7).
+    pub min_threshold: u8,
+}
+
+impl Default for OrbParams {
+    fn default() -> Self {
+        OrbParams {
+            features: 1000,
+            scale_factor: 1.2,
+            levels: 8,
+            ini_threshold: 20,
+            min_threshold: 7,
+        }
+    }
+}
+
+impl OrbParams {
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<(), OrbError> {
+        let invalid = |field, reason: &str| {
+            Err(OrbError::InvalidParameter {
+                field,
+                reason: reason.to_string(),
+            })
+        };
+        if self.features == 0 || self.features > 1_000_000 {
+            return invalid("nFeatures", "must be in 1..=1000000");
+        }
+        if !self.scale_factor.is_finite() || !(1.001..=4.0).contains(&self.scale_factor) {
+            return invalid("scaleFactor", "must be in (1, 4]");
+        }
+        if !(1..=32).contains(&self.levels) {
+            return invalid("nLevels", "must be in 1..=32");
+        }
+        if self.ini_threshold == 0 || self.ini_threshold == 255 {
+            return invalid("iniThFAST", "must be in 1..=254");
+        }
+        if self.min_threshold == 0 || self.min_threshold > self.ini_threshold {
+            return invalid("minThFAST", "must be in 1..=iniThFAST");
+        }
+        Ok(())
+    }
+}
+
+/// SplitMix64 (Steele, Lea and Flood), the generator of the BRIEF pattern.
+#[derive(Clone, Debug)]
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in (0, 1].
+    fn next_open_unit(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
+    }
+
+    /// One isotropic Gaussian point (Box–Muller) of standard deviation `sigma`.
+    fn next_gaussian_point(&mut self, sigma: f64) -> (f64, f64) {
+        let radius = sigma * (-2.0 * self.next_open_unit().ln()).sqrt();
+        let angle = std::f64::consts::TAU * self.next_open_unit();
+        (radius * angle.cos(), radius * angle.sin())
+    }
+}
+
+/// slamopt's BRIEF sampling pattern: 512 integer points `(x, y)`, pairs `(2k, 2k + 1)`, all
+/// within the radius-15 disc (see the module documentation).
+pub fn brief_pattern() -> Vec<[i8; 2]> {
+    let mut rng = SplitMix64(BRIEF_PATTERN_SEED);
+    let radius2 = (HALF_PATCH_SIZE * HALF_PATCH_SIZE) as i32;
+    let mut draw = || loop {
+        let (x, y) = rng.next_gaussian_point(BRIEF_PATTERN_SIGMA);
+        let (x, y) = (x.round() as i32, y.round() as i32);
+        if x * x + y * y <= radius2 {
+            // |x|, |y| ≤ 15 here.
+            return [x as i8, y as i8];
+        }
+    };
+    let mut points = Vec::with_capacity(512);
+    while points.len() < 512 {
+        let p = draw();
+        let q = draw();
+        if p != q {
+            points.push(p);
+            points.push(q);
+        }
+    }
+    points
+}
+
+/// ORB-SLAM2's `umax`: the half-width of each row `v = 0..=15` of the circular patch.
+pub fn patch_umax() -> [usize; HALF_PATCH_SIZE + 1] {
+    let half = HALF_PATCH_SIZE as f64;
+    let mut umax = [0usize; HALF_PATCH_SIZE + 1];
+    let vmax = (half * std::f64::consts::SQRT_2 / 2.0 + 1.0).floor() as usize;
+    let vmin = (half * std::f64::consts::SQRT_2 / 2.0).ceil() as usize;
+    let hp2 = half * half;
+    for (v, u) in umax.iter_mut().enumerate().take(vmax + 1) {
+        *u = (hp2 - (v * v) as f64).sqrt().round_ties_even() as usize;
+    }
+    // Make the disc symmetric under swapping rows and columns.
+    let mut v0 = 0;
+    for v in (vmin..=HALF_PATCH_SIZE).rev() {
+        while umax[v0] == umax[v0 + 1] {
+            v0 += 1;
+        }
+        umax[v] = v0;
+        v0 += 1;
+    }
+    umax
+}
+
+/// Features per level: ORB-SLAM2's geometric series proportional to the level areas.
+pub fn features_per_level(features: usize, scale_factor: f32, levels: usize) -> Vec<usize> {
+    let factor = 1.0 / scale_factor;
+    let mut desired = features as f32 * (1.0 - factor) / (1.0 - factor.powi(levels as i32));
+    let mut out = Vec::with_capacity(levels);
+    let mut sum = 0usize;
+    for _ in 0..levels.saturating_sub(1) {
+        let n = desired.round_ties_even().max(0.0) as usize;
+        out.push(n);
+        sum += n;
+        desired *= factor;
+    }
+    out.push(features.saturating_sub(sum));
+    out
+}
+
+/// The 7-tap Gaussian of σ = 2 in 8-bit fixed point (weights sum to 256), centre last:
+/// `[w3, w2, w1, w0]` for offsets ±3, ±2, ±1, 0.
+fn gaussian_weights() -> [u32; 4] {
+    let raw: Vec<f64> = (0..4).map(|k| (-(k * k) as f64 / 8.0).exp()).collect();
+    let total = raw[0] + 2.0 * (raw[1] + raw[2] + raw[3]);
+    let w: Vec<u32> = raw
+        .iter()
+        .map(|r| (r / total * 256.0).round() as u32)
+        .collect();
+    let centre = 256 - 2 * (w[1] + w[2] + w[3]);
+    [w[3], w[2], w[1], centre]
+}
+
+/// Smooths `source` into `blurred` with the separable 7×7 Gaussian of σ = 2. Pixels within 3
+/// of the border are copied unsmoothed (the extractor never reads them: its reads stay 4 px
+/// inside the level).
+fn gaussian_blur(
+    source: ImageView<'_>,
+    blurred: &mut ImageBuffer,
+    horizontal: &mut Vec<u16>,
+    weights: [u32; 4],
+) {
+    let (w, h) = (source.width(), source.height());
+    blurred.reshape(w, h);
+    blurred.pixels.copy_from_slice(source.pixels());
+    if w < 7 || h < 7 {
+        return;
+    }
+    let n = w - 6;
+    horizontal.resize(w * h, 0);
+    let [w3, w2, w1, w0] = weights.map(|x| x as u16);
+    for (src, dst) in source
+        .pixels()
+        .chunks_exact(w)
+        .zip(horizontal.chunks_exact_mut(w))
+    {
+        let (a, b, c, d, e, f, g) = (
+            &src[0..n],
+            &src[1..n + 1],
+            &src[2..n + 2],
+            &src[3..n + 3],
+            &src[4..n + 4],
+            &src[5..n + 5],
+            &src[6..n + 6],
+        );
+        let out = &mut dst[3..n + 3];
+        for i in 0..n {
+            // Σ weights = 256, so the sum is at most 255 · 256 < 2^16.
+            out[i] = w3 * (u16::from(a[i]) + u16::from(g[i]))
+                + w2 * (u16::from(b[i]) + u16::from(f[i]))
+                + w1 * (u16::from(c[i]) + u16::from(e[i]))
+                + w0 * u16::from(d[i]);
+        }
+    }
+    let [w3, w2, w1, w0] = weights;
+    for y in 3..h - 3 {
+        let row = |k: usize| &horizontal[(y + k - 3) * w + 3..][..n];
+        let (a, b, c, d, e, f, g) = (row(0), row(1), row(2), row(3), row(4), row(5), row(6));
+        let out = &mut blurred.pixels[y * w + 3..][..n];
+        for i in 0..n {
+            let sum = w3 * (u32::from(a[i]) + u32::from(g[i]))
+                + w2 * (u32::from(b[i]) + u32::from(f[i]))
+                + w1 * (u32::from(c[i]) + u32::from(e[i]))
+                + w0 * u32::from(d[i]);
+            out[i] = ((sum + (1 << 15)) >> 16) as u8;
+        }
+    }
+}
+
+/// Intensity-centroid orientation in degrees `[0, 360)` of the disc of radius 15 around
+/// `(x, y)`; the disc must lie inside the image.
+pub fn intensity_centroid_angle(
+    image: ImageView<'_>,
+    x: usize,
+    y: usize,
+    umax: &[usize; HALF_PATCH_SIZE + 1],
+) -> f32 {
+    let w = image.width();
+    let pixels = image.pixels();
+    let half = HALF_PATCH_SIZE;
+    let centre_row = &pixels[y * w + x - half..][..2 * half + 1];
+    let mut m10: i32 = 0;
+    let mut m01: i32 = 0;
+    for (u, &p) in (-(half as i32)..).zip(centre_row) {
+        m10 += u * i32::from(p);
+    }
+    for (v, &d) in umax.iter().enumerate().skip(1) {
+        let below = &pixels[(y + v) * w + x - d..][..2 * d + 1];
+        let above = &pixels[(y - v) * w + x - d..][..2 * d + 1];
+        let mut v_sum = 0i32;
+        for ((u, &p), &m) in (-(d as i32)..).zip(below).zip(above) {
+            let (p, m) = (i32::from(p), i32::from(m));
+            v_sum += p - m;
+            m10 += u * (p + m);
+        }
+        m01 += v as i32 * v_sum;
+    }
+    let angle = (m01 as f32).atan2(m10 as f32).to_degrees();
+    if angle < 0.0 {
+        angle + 360.0
+    } else if angle >= 360.0 {
+        angle - 360.0
+    } else {
+        angle
+    }
+}
+
+/// Rounds half to even (as `cvRound`) for |v| < 2^22 with plain SSE2 arithmetic (adding and
+/// subtracting 1.5 · 2^23 leaves the nearest integer), so the loop over the pattern
+/// vectorises without SSE4.1's `roundps`.
+#[inline]
+fn round_half_even(v: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0;
+    (v + MAGIC) - MAGIC
+}
+
+/// Steered BRIEF of the keypoint at `(x, y)` (level pixels) with orientation `angle_degrees`,
+/// on the smoothed level `image`; `pattern_x`/`pattern_y` are the 512 pattern coordinates.
+fn steered_brief(
+    image: ImageView<'_>,
+    x: usize,
+    y: usize,
+    angle_degrees: f32,
+    pattern_x: &[f32; 512],
+    pattern_y: &[f32; 512],
+    offsets: &mut [i32; 512],
+) -> Descriptor {
+    let angle = angle_degrees.to_radians();
+    let (b, a) = angle.sin_cos();
+    let stride = image.width() as i32;
+    for ((o, &px), &py) in offsets.iter_mut().zip(pattern_x).zip(pattern_y) {
+        let dx = round_half_even(px * a - py * b) as i32;
+        let dy = round_half_even(px * b + py * a) as i32;
+        *o = dy * stride + dx;
+    }
+    let pixels = image.pixels();
+    let centre = (y * image.width() + x) as i32;
+    let mut descriptor = [0u8; 32];
+    for (byte, pairs) in descriptor.iter_mut().zip(offsets.chunks_exact(16)) {
+        let mut value = 0u8;
+        for (bit, pair) in pairs.chunks_exact(2).enumerate() {
+            let t0 = pixels[(centre + pair[0]) as usize];
+            let t1 = pixels[(centre + pair[1]) as usize];
+            value |= u8::from(t0 < t1) << bit;
+        }
+        *byte = value;
+    }
+    descriptor
+}
+
+/// Wall-clock time of the extractor's stages over its last frame, milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Building the pyramid.
+    pub pyramid_ms: f64,
+    /// FAST scores, suppression and the threshold fallback.
+    pub fast_ms: f64,
+    /// Quadtree distribution.
+    pub distribute_ms: f64,
+    /// Orientation.
+    pub orientation_ms: f64,
+    /// Gaussian smoothing.
+    pub blur_ms: f64,
+    /// Descriptors.
+    pub descriptor_ms: f64,
+}
+
+/// ORB-SLAM2's ORB extractor. Owns its pyramid and scratch buffers, reused across frames.
+#[derive(Debug)]
+pub struct OrbExtractor {
+    params: OrbParams,
+    scale_factors: Vec<f32>,
+    inv_scale_factors: Vec<f32>,
+    level_sigma2: Vec<f32>,
+    inv_level_sigma2: Vec<f32>,
+    features_per_level: Vec<usize>,
+    umax: [usize; HALF_PATCH_SIZE + 1],
+    pattern_x: Box<[f32; 512]>,
+    pattern_y: Box<[f32; 512]>,
+    blur_weights: [u32; 4],
+    pyramid: Vec<ImageBuffer>,
+    blurred: ImageBuffer,
+    blur_horizontal: Vec<u16>,
+    scores: Vec<u8>,
+    resize_scratch: ResizeScratch,
+    fast_scratch: FastScratch,
+    quadtree_scratch: QuadtreeScratch,
+    corners: Vec<Corner>,
+    cell_corners: Vec<Corner>,
+    candidates: Vec<Candidate>,
+    kept: Vec<usize>,
+    offsets: Box<[i32; 512]>,
+    level_counts: Vec<usize>,
+    stage_times: StageTimes,
+    time_stages: bool,
+}
+
+impl OrbExtractor {
+    /// An extractor with `params` (validated).
+    pub fn new(params: OrbParams) -> Result<Self, OrbError> {
+        params.validate()?;
+        let mut scale_factors = Vec::with_capacity(params.levels);
+        let mut scale = 1.0f32;
+        for _ in 0..params.levels {
+            scale_factors.push(scale);
+            scale *= params.scale_factor;
+        }
+        let inv_scale_factors = scale_factors.iter().map(|s| 1.0 / s).collect();
+        let level_sigma2: Vec<f32> = scale_factors.iter().map(|s| s * s).collect();
+        let inv_level_sigma2 = level_sigma2.iter().map(|s| 1.0 / s).collect();
+        let pattern = brief_pattern();
+        let mut pattern_x = Box::new([0f32; 512]);
+        let mut pattern_y = Box::new([0f32; 512]);
+        for ((px, py), p) in pattern_x.iter_mut().zip(pattern_y.iter_mut()).zip(&pattern) {
+            *px = f32::from(p[0]);
+            *py = f32::from(p[1]);
+        }
+        Ok(OrbExtractor {
+            params,
+            scale_factors,
+            inv_scale_factors,
+            level_sigma2,
+            inv_level_sigma2,
+            features_per_level: features_per_level(
+                params.features,
+                params.scale_factor,
+                params.levels,
+            ),
+            umax: patch_umax(),
+            pattern_x,
+            pattern_y,
+            blur_weights: gaussian_weights(),
+            pyramid: vec![ImageBuffer::default(); params.levels],
+            blurred: ImageBuffer::default(),
+            blur_horizontal: Vec::new(),
+            scores: Vec::new(),
+            resize_scratch: ResizeScratch::default(),
+            fast_scratch: FastScratch::default(),
+            quadtree_scratch: QuadtreeScratch::default(),
+            corners: Vec::new(),
+            cell_corners: Vec::new(),
+            candidates: Vec::new(),
+            kept: Vec::new(),
+            offsets: Box::new([0i32; 512]),
+            level_counts: vec![0; params.levels],
+            stage_times: StageTimes::default(),
+            time_stages: false,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &OrbParams {
+        &self.params
+    }
+
+    /// Number of pyramid levels.
+    pub fn levels(&self) -> usize {
+        self.params.levels
+    }
+
+    /// Scale of each level relative to level 0 (`s^l`; ORB-SLAM2's `mvScaleFactor`).
+    pub fn scale_factors(&self) -> &[f32] {
+        &self.scale_factors
+    }
+
+    /// `1 / s^l` per level (`mvInvScaleFactor`).
+    pub fn inv_scale_factors(&self) -> &[f32] {
+        &self.inv_scale_factors
+    }
+
+    /// `s^{2l}` per level (`mvLevelSigma2`).
+    pub fn level_sigma2(&self) -> &[f32] {
+        &self.level_sigma2
+    }
+
+    /// `1 / s^{2l}` per level (`mvInvLevelSigma2`, the information weight of an observation).
+    pub fn inv_sigma2(&self) -> &[f32] {
+        &self.inv_level_sigma2
+    }
+
+    /// The number of features each level is distributed to.
+    pub fn features_per_level(&self) -> &[usize] {
+        &self.features_per_level
+    }
+
+    /// Keypoints per level of the last frame.
+    pub fn level_counts(&self) -> &[usize] {
+        &self.level_counts
+    }
+
+    /// The pyramid of the last frame (level images, unsmoothed).
+    pub fn pyramid(&self) -> &[ImageBuffer] {
+        &self.pyramid
+    }
+
+    /// Measure per-stage times (a little overhead per frame); see [`Self::stage_times`].
+    pub fn set_stage_timing(&mut self, enabled: bool) {
+        self.time_stages = enabled;
+    }
+
+    /// Stage times of the last frame when stage timing is on (zeros otherwise).
+    pub fn stage_times(&self) -> StageTimes {
+        self.stage_times
+    }
+
+    /// Extracts keypoints and descriptors from an 8-bit grey image.
+    pub fn extract(
+        &mut self,
+        image: ImageView<'_>,
+    ) -> Result<(Vec<KeyPoint>, Vec<Descriptor>), OrbError> {
+        let mut keypoints = Vec::with_capacity(self.params.features + 8);
+        let mut descriptors = Vec::with_capacity(self.params.features + 8);
+        self.extract_into(image, &mut keypoints, &mut descriptors)?;
+        Ok((keypoints, descriptors))
+    }
+
+    /// [`Self::extract`] into caller-owned vectors (cleared first).
+    pub fn extract_into(
+        &mut self,
+        image: ImageView<'_>,
+        keypoints: &mut Vec<KeyPoint>,
+        descriptors: &mut Vec<Descriptor>,
+    ) -> Result<(), OrbError> {
+        keypoints.clear();
+        descriptors.clear();
+        self.stage_times = StageTimes::default();
+        let mut clock = StageClock::new(self.time_stages);
+        self.build_pyramid(image);
+        self.stage_times.pyramid_ms += clock.lap();
+        for level in 0..self.params.levels {
+            let first = keypoints.len();
+            self.detect_level(level, keypoints, &mut clock);
+            self.level_counts[level] = keypoints.len() - first;
+            if keypoints.len() == first {
+                continue;
+            }
+            let level_image = self.pyramid[level].view();
+            gaussian_blur(
+                level_image,
+                &mut self.blurred,
+                &mut self.blur_horizontal,
+                self.blur_weights,
+            );
+            self.stage_times.blur_ms += clock.lap();
+            let scale = self.scale_factors[level];
+            for keypoint in &mut keypoints[first..] {
+                let descriptor = steered_brief(
+                    self.blurred.view(),
+                    keypoint.x as usize,
+                    keypoint.y as usize,
+                    keypoint.angle,
+                    &self.pattern_x,
+                    &self.pattern_y,
+                    &mut self.offsets,
+                );
+                descriptors.push(descriptor);
+                if level != 0 {
+                    keypoint.x *= scale;
+                    keypoint.y *= scale;
+                }
+            }
+            self.stage_times.descriptor_ms += clock.lap();
+        }
+        Ok(())
+    }
+
+    fn build_pyramid(&mut self, image: ImageView<'_>) {
+        let (w, h) = (image.width(), image.height());
+        let level0 = &mut self.pyramid[0];
+        level0.reshape(w, h);
+        level0.pixels.copy_from_slice(image.pixels());
+        for level in 1..self.params.levels {
+            let (lw, lh) = level_size(w, h, self.inv_scale_factors[level]);
+            let (done, rest) = self.pyramid.split_at_mut(level);
+            let destination = &mut rest[0];
+            destination.reshape(lw, lh);
+            resize_bilinear(
+                done[level - 1].view(),
+                destination,
+                &mut self.resize_scratch,
+            );
+        }
+    }
+
+    /// FAST on cells, quadtree distribution and orientation of one level; appends the
+    /// keypoints (level coordinates, final size and octave) to `keypoints`.
+    fn detect_level(
+        &mut self,
+        level: usize,
+        keypoints: &mut Vec<KeyPoint>,
+        clock: &mut StageClock,
+    ) {
+        let image = self.pyramid[level].view();
+        let (w, h) = (image.width(), image.height());
+        // ORB-SLAM2's borders: cells span [16, size − 16), FAST sees 3 px less on each side.
+        let min_border = EDGE_THRESHOLD - 3;
+        if w <= 2 * EDGE_THRESHOLD + 1 || h <= 2 * EDGE_THRESHOLD + 1 {
+            return;
+        }
+        let (max_border_x, max_border_y) = (w - min_border, h - min_border);
+        let (area_w, area_h) = (max_border_x - min_border, max_border_y - min_border);
+        let columns = ((area_w as f32 / CELL_SIZE) as usize).max(1);
+        let rows = ((area_h as f32 / CELL_SIZE) as usize).max(1);
+        let cell_w = (area_w as f32 / columns as f32).ceil() as usize;
+        let cell_h = (area_h as f32 / rows as f32).ceil() as usize;
+
+        self.scores.resize(w * h, 0);
+        let whole = Region {
+            x0: EDGE_THRESHOLD,
+            x1: w - EDGE_THRESHOLD,
+            y0: EDGE_THRESHOLD,
+            y1: h - EDGE_THRESHOLD,
+        };
+        fast::score_region(
+            image.pixels(),
+            w,
+            h,
+            whole,
+            self.params.ini_threshold,
+            &mut self.scores,
+            &mut self.fast_scratch,
+        );
+        self.corners.clear();
+        for i in 0..rows {
+            let ini_y = min_border + i * cell_h;
+            if ini_y + 3 >= max_border_y {
+                continue;
+            }
+            let max_y = (ini_y + cell_h + 6).min(max_border_y);
+            for j in 0..columns {
+                let ini_x = min_border + j * cell_w;
+                if ini_x + 6 >= max_border_x {
+                    continue;
+                }
+                let max_x = (ini_x + cell_w + 6).min(max_border_x);
+                let cell = Region {
+                    x0: ini_x + 3,
+                    x1: max_x - 3,
+                    y0: ini_y + 3,
+                    y1: max_y - 3,
+                };
+                if cell.is_empty() {
+                    continue;
+                }
+                self.cell_corners.clear();
+                fast::suppress_in_region(&self.scores, w, cell, &mut self.cell_corners);
+                if self.cell_corners.is_empty() {
+                    fast::score_region(
+                        image.pixels(),
+                        w,
+                        h,
+                        cell,
+                        self.params.min_threshold,
+                        &mut self.scores,
+                        &mut self.fast_scratch,
+                    );
+                    fast::suppress_in_region(&self.scores, w, cell, &mut self.cell_corners);
+                }
+                self.corners.extend_from_slice(&self.cell_corners);
+            }
+        }
+        self.stage_times.fast_ms += clock.lap();
+
+        self.candidates.clear();
+        self.candidates
+            .extend(self.corners.iter().map(|c| Candidate {
+                x: (c.x as usize - min_border) as f32,
+                y: (c.y as usize - min_border) as f32,
+                response: f32::from(c.score),
+            }));
+        quadtree::distribute(
+            &self.candidates,
+            area_w as f32,
+            area_h as f32,
+            self.features_per_level[level],
+            &mut self.quadtree_scratch,
+            &mut self.kept,
+        );
+        self.stage_times.distribute_ms += clock.lap();
+
+        let size = PATCH_SIZE as f32 * self.scale_factors[level];
+        for &k in &self.kept {
+            let corner = self.corners[k];
+            let (x, y) = (corner.x as usize, corner.y as usize);
+            keypoints.push(KeyPoint {
+                x: x as f32,
+                y: y as f32,
+                size,
+                angle: intensity_centroid_angle(image, x, y, &self.umax),
+                response: f32::from(corner.score),
+                octave: level as u8,
+            });
+        }
+        self.stage_times.orientation_ms += clock.lap();
+    }
+}
+
+/// Laps of wall-clock time, or nothing when disabled.
+struct StageClock {
+    last: Option<std::time::Instant>,
+}
+
+impl StageClock {
+    fn new(enabled: bool) -> Self {
+        StageClock {
+            last: enabled.then(std::time::Instant::now),
+        }
+    }
+
+    /// Milliseconds since the previous lap (0 when disabled).
+    fn lap(&mut self) -> f64 {
+        match self.last.as_mut() {
+            Some(last) => {
+                let now = std::time::Instant::now();
+                let ms = (now - *last).as_secs_f64() * 1e3;
+                *last = now;
+                ms
+            }
+            None => 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_half_even_matches_the_standard_library() {
+        for i in -4000..4000 {
+            let v = i as f32 * 0.0625 + 0.001 * (i % 7) as f32;
+            assert_eq!(round_half_even(v), v.round_ties_even(), "{v}");
+        }
+        assert_eq!(round_half_even(2.5), 2.0);
+        assert_eq!(round_half_even(-3.5), -4.0);
+    }
+
+    #[test]
+    fn umax_is_orb_slam2s() {
+        assert_eq!(
+            patch_umax(),
+            [15, 15, 15, 15, 14, 14, 14, 13, 13, 12, 11, 10, 9, 8, 6, 3]
+        );
+    }
+
+    #[test]
+    fn features_per_level_is_the_geometric_series() {
+        let n = features_per_level(1000, 1.2, 8);
+        assert_eq!(n.iter().sum::<usize>(), 1000);
+        assert_eq!(n[0], 217);
+        assert!(n.windows(2).all(|w| w[0] >= w[1]));
+    }
+
+    #[test]
+    fn pattern_is_fixed_inside_the_patch_and_gaussian() {
+        let pattern = brief_pattern();
+        assert_eq!(pattern.len(), 512);
+        assert_eq!(pattern, brief_pattern());
+        assert!(pattern
+            .iter()
+            .all(|p| i32::from(p[0]).pow(2) + i32::from(p[1]).pow(2) <= 225));
+        assert!(pattern.chunks_exact(2).all(|pair| pair[0] != pair[1]));
+        let n = pattern.len() as f64;
+        let var_x = pattern.iter().map(|p| f64::from(p[0]).powi(2)).sum::<f64>() / n;
+        let var_y = pattern.iter().map(|p| f64::from(p[1]).powi(2)).sum::<f64>() / n;
+        // σ = 6.2 clipped at radius 15: a little below 6.2² = 38.4.
+        for var in [var_x, var_y] {
+            assert!((28.0..40.0).contains(&var), "variance {var}");
+        }
+    }
+
+    #[test]
+    fn gaussian_weights_sum_to_256_and_decrease() {
+        let [w3, w2, w1, w0] = gaussian_weights();
+        assert_eq!(2 * (w3 + w2 + w1) + w0, 256);
+        assert!(w3 < w2 && w2 < w1 && w1 < w0);
+    }
+
+    #[test]
+    fn invalid_parameters_are_named() {
+        let bad = OrbParams {
+            scale_factor: 1.0,
+            ..OrbParams::default()
+        };
+        assert!(matches!(
+            OrbExtractor::new(bad),
+            Err(OrbError::InvalidParameter {
+                field: "scaleFactor",
+                ..
+            })
+        ));
+        let bad = OrbParams {
+            min_threshold: 30,
+            ..OrbParams::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(OrbError::InvalidParameter {
+                field: "minThFAST",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn a_tiny_image_gives_no_keypoints() {
+        let mut extractor = OrbExtractor::new(OrbParams::default()).expect("valid");
+        let pixels = vec![0u8; 30 * 30];
+        let view = ImageView::new(30, 30, &pixels).expect("sized");
+        let (k, d) = extractor.extract(view).expect("extracts");
+        assert!(k.is_empty() && d.is_empty());
+    }
+}
