@@ -109,7 +109,7 @@ fn arc_score(differences: &[i16; 16]) -> u8 {
 
 /// Full FAST test and score of the pixel at `center` (an index into `pixels`); 0 when it is
 /// not a corner at `threshold`.
-#[inline]
+#[inline(always)]
 fn full_test(pixels: &[u8], center: usize, offsets: &[isize; 16], threshold: i16) -> u8 {
     let c = i16::from(pixels[center]);
     let mut differences = [0i16; 16];

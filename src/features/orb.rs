@@ -13,7 +13,7 @@
 //! 4. the orientation is the intensity centroid's angle over a disc of radius 15
 //!    (ORB-SLAM2's `umax` rows);
 //! 5. the level is smoothed with a 7×7 Gaussian of σ = 2 (separable, 8-bit fixed-point
-//!    weights per axis), and a 256-bit BRIEF descriptor is computed with the sampling
+//!    weights per axis, each pass rounded to 8 bits), and a 256-bit BRIEF descriptor is computed with the sampling
 //!    pattern rotated by the keypoint's angle (rotated offsets rounded half to even).
 //!
 //! Keypoints are returned level by level, at level-0 coordinates (`x · s^l`), with
@@ -221,13 +221,31 @@ fn gaussian_weights() -> [u32; 4] {
     [w[3], w[2], w[1], centre]
 }
 
-/// Smooths `source` into `blurred` with the separable 7×7 Gaussian of σ = 2. Pixels within 3
-/// of the border are copied unsmoothed (the extractor never reads them: its reads stay 4 px
-/// inside the level).
+/// One 7-tap pass of the symmetric Gaussian over `n` outputs: `taps[k][i]` is the input at
+/// offset `k − 3` of output `i`; rounds to 8 bits (weights sum to 256, so every sum fits u16).
+#[inline]
+fn gaussian_taps(taps: [&[u8]; 7], out: &mut [u8], weights: [u16; 4]) {
+    let n = out.len();
+    let [a, b, c, d, e, f, g] = taps.map(|t| &t[..n]);
+    let [w3, w2, w1, w0] = weights;
+    for i in 0..n {
+        let sum = w3 * (u16::from(a[i]) + u16::from(g[i]))
+            + w2 * (u16::from(b[i]) + u16::from(f[i]))
+            + w1 * (u16::from(c[i]) + u16::from(e[i]))
+            + w0 * u16::from(d[i]);
+        // sum ≤ 255 · 256 − 128 never overflows: 255 · 256 = 65280 and the rounding adds 128.
+        out[i] = (sum.saturating_add(128) >> 8) as u8;
+    }
+}
+
+/// Smooths `source` into `blurred` with the separable 7×7 Gaussian of σ = 2 (8-bit weights,
+/// the horizontal pass rounded to 8 bits before the vertical one). Pixels within 3 of the
+/// border are copied unsmoothed (the extractor never reads them: its reads stay 4 px inside
+/// the level).
 fn gaussian_blur(
     source: ImageView<'_>,
     blurred: &mut ImageBuffer,
-    horizontal: &mut Vec<u16>,
+    horizontal: &mut Vec<u8>,
     weights: [u32; 4],
 ) {
     let (w, h) = (source.width(), source.height());
@@ -236,44 +254,21 @@ fn gaussian_blur(
     if w < 7 || h < 7 {
         return;
     }
+    let weights = weights.map(|x| x as u16);
     let n = w - 6;
     horizontal.resize(w * h, 0);
-    let [w3, w2, w1, w0] = weights.map(|x| x as u16);
+    horizontal.copy_from_slice(source.pixels());
     for (src, dst) in source
         .pixels()
         .chunks_exact(w)
         .zip(horizontal.chunks_exact_mut(w))
     {
-        let (a, b, c, d, e, f, g) = (
-            &src[0..n],
-            &src[1..n + 1],
-            &src[2..n + 2],
-            &src[3..n + 3],
-            &src[4..n + 4],
-            &src[5..n + 5],
-            &src[6..n + 6],
-        );
-        let out = &mut dst[3..n + 3];
-        for i in 0..n {
-            // Σ weights = 256, so the sum is at most 255 · 256 < 2^16.
-            out[i] = w3 * (u16::from(a[i]) + u16::from(g[i]))
-                + w2 * (u16::from(b[i]) + u16::from(f[i]))
-                + w1 * (u16::from(c[i]) + u16::from(e[i]))
-                + w0 * u16::from(d[i]);
-        }
+        let taps: [&[u8]; 7] = std::array::from_fn(|k| &src[k..k + n]);
+        gaussian_taps(taps, &mut dst[3..n + 3], weights);
     }
-    let [w3, w2, w1, w0] = weights;
     for y in 3..h - 3 {
-        let row = |k: usize| &horizontal[(y + k - 3) * w + 3..][..n];
-        let (a, b, c, d, e, f, g) = (row(0), row(1), row(2), row(3), row(4), row(5), row(6));
-        let out = &mut blurred.pixels[y * w + 3..][..n];
-        for i in 0..n {
-            let sum = w3 * (u32::from(a[i]) + u32::from(g[i]))
-                + w2 * (u32::from(b[i]) + u32::from(f[i]))
-                + w1 * (u32::from(c[i]) + u32::from(e[i]))
-                + w0 * u32::from(d[i]);
-            out[i] = ((sum + (1 << 15)) >> 16) as u8;
-        }
+        let taps: [&[u8]; 7] = std::array::from_fn(|k| &horizontal[(y + k - 3) * w..][..w]);
+        gaussian_taps(taps, &mut blurred.pixels[y * w..][..w], weights);
     }
 }
 
@@ -315,13 +310,22 @@ pub fn intensity_centroid_angle(
     }
 }
 
-/// Rounds half to even (as `cvRound`) for |v| < 2^22 with plain SSE2 arithmetic (adding and
-/// subtracting 1.5 · 2^23 leaves the nearest integer), so the loop over the pattern
-/// vectorises without SSE4.1's `roundps`.
+/// 1.5 · 2^23: adding it to an f32 of magnitude below 2^22 rounds to an integer (half to
+/// even, as `cvRound`) that sits in the low mantissa bits.
+const ROUNDING_MAGIC: f32 = 12_582_912.0;
+
+/// Rounds half to even for |v| < 2^22 with plain SSE2 arithmetic, so loops over the pattern
+/// vectorise without SSE4.1's `roundps`.
 #[inline]
 fn round_half_even(v: f32) -> f32 {
-    const MAGIC: f32 = 12_582_912.0;
-    (v + MAGIC) - MAGIC
+    (v + ROUNDING_MAGIC) - ROUNDING_MAGIC
+}
+
+/// `v` (an integer-valued f32 of magnitude below 2^22) as i32, by integer arithmetic on its
+/// bits (no saturating float conversion).
+#[inline]
+fn integer_of(v: f32) -> i32 {
+    (v + ROUNDING_MAGIC).to_bits() as i32 - ROUNDING_MAGIC.to_bits() as i32
 }
 
 /// Steered BRIEF of the keypoint at `(x, y)` (level pixels) with orientation `angle_degrees`,
@@ -337,11 +341,12 @@ fn steered_brief(
 ) -> Descriptor {
     let angle = angle_degrees.to_radians();
     let (b, a) = angle.sin_cos();
-    let stride = image.width() as i32;
+    // Level widths are far below 2^16, so dy · stride + dx is exact in f32.
+    let stride = image.width() as f32;
     for ((o, &px), &py) in offsets.iter_mut().zip(pattern_x).zip(pattern_y) {
-        let dx = round_half_even(px * a - py * b) as i32;
-        let dy = round_half_even(px * b + py * a) as i32;
-        *o = dy * stride + dx;
+        let dx = round_half_even(px * a - py * b);
+        let dy = round_half_even(px * b + py * a);
+        *o = integer_of(dy * stride + dx);
     }
     let pixels = image.pixels();
     let centre = (y * image.width() + x) as i32;
@@ -390,7 +395,7 @@ pub struct OrbExtractor {
     blur_weights: [u32; 4],
     pyramid: Vec<ImageBuffer>,
     blurred: ImageBuffer,
-    blur_horizontal: Vec<u16>,
+    blur_horizontal: Vec<u8>,
     scores: Vec<u8>,
     resize_scratch: ResizeScratch,
     fast_scratch: FastScratch,
@@ -742,6 +747,9 @@ mod tests {
             assert_eq!(round_half_even(v), v.round_ties_even(), "{v}");
         }
         assert_eq!(round_half_even(2.5), 2.0);
+        for i in -70_000..70_000 {
+            assert_eq!(integer_of(i as f32), i);
+        }
         assert_eq!(round_half_even(-3.5), -4.0);
     }
 
