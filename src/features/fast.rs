@@ -107,30 +107,51 @@ fn arc_score(differences: &[i16; 16]) -> u8 {
     (best - 1).clamp(1, 255) as u8
 }
 
-/// Full FAST test and score of the pixel at `center` (an index into `pixels`); 0 when it is
-/// not a corner at `threshold`.
+/// Packs 16 bytes of 0/1 into a 16-bit mask (bit k = byte k) with one multiplication per
+/// half (the product gathers each byte's low bit into the top byte).
 #[inline(always)]
-fn full_test(pixels: &[u8], center: usize, offsets: &[isize; 16], threshold: i16) -> u8 {
-    let c = i16::from(pixels[center]);
-    let mut differences = [0i16; 16];
-    let mut brighter = 0u32;
-    let mut darker = 0u32;
-    for (k, (d, &offset)) in differences.iter_mut().zip(offsets).enumerate() {
-        let p = i16::from(pixels[center.wrapping_add_signed(offset)]);
-        *d = p - c;
-        brighter |= u32::from(*d > threshold) << k;
-        darker |= u32::from(*d < -threshold) << k;
-    }
-    if has_arc_of_nine(brighter) {
-        arc_score(&differences)
-    } else if has_arc_of_nine(darker) {
-        for d in differences.iter_mut() {
-            *d = -*d;
+fn byte_mask(bits: [u8; 16]) -> u32 {
+    const GATHER: u64 = 0x0102_0408_1020_4080;
+    let mut low = [0u8; 8];
+    let mut high = [0u8; 8];
+    low.copy_from_slice(&bits[..8]);
+    high.copy_from_slice(&bits[8..]);
+    let pack = |half: [u8; 8]| (u64::from_le_bytes(half).wrapping_mul(GATHER) >> 56) as u32;
+    pack(low) | (pack(high) << 8)
+}
+
+/// Screening flag bit: four consecutive even circle pixels are brighter.
+const MAYBE_BRIGHTER: u8 = 1;
+/// Screening flag bit: four consecutive even circle pixels are darker.
+const MAYBE_DARKER: u8 = 2;
+
+/// Full FAST test and score of the pixel at `center` (an index into `pixels`) for the
+/// directions its screening `flag` allows; 0 when it is not a corner at `threshold`.
+#[inline(always)]
+fn full_test(pixels: &[u8], center: usize, offsets: &[isize; 16], threshold: u8, flag: u8) -> u8 {
+    let c = pixels[center];
+    let circle: [u8; 16] = std::array::from_fn(|k| pixels[center.wrapping_add_signed(offsets[k])]);
+    let mut sign = 0i16;
+    if flag & MAYBE_BRIGHTER != 0 {
+        let hi = c.saturating_add(threshold);
+        let brighter = byte_mask(circle.map(|p| u8::from(p > hi)));
+        if has_arc_of_nine(brighter) {
+            sign = 1;
         }
-        arc_score(&differences)
-    } else {
-        0
     }
+    if sign == 0 && flag & MAYBE_DARKER != 0 {
+        let lo = c.saturating_sub(threshold);
+        let darker = byte_mask(circle.map(|p| u8::from(p < lo)));
+        if has_arc_of_nine(darker) {
+            sign = -1;
+        }
+    }
+    if sign == 0 {
+        return 0;
+    }
+    let c = i16::from(c);
+    let differences: [i16; 16] = circle.map(|p| sign * (i16::from(p) - c));
+    arc_score(&differences)
 }
 
 /// Reusable scratch of the detector (one screening flag per column).
@@ -178,14 +199,16 @@ pub fn score_region(
             let even = [e0[i], e2[i], e4[i], e6[i], e8[i], e10[i], e12[i], e14[i]];
             let bright = even.map(|p| u8::from(p > hi));
             let dark = even.map(|p| u8::from(p < lo));
-            let mut any = 0u8;
-            for b in [bright, dark] {
+            let mut flag = 0u8;
+            for (b, bit) in [(bright, MAYBE_BRIGHTER), (dark, MAYBE_DARKER)] {
                 let pairs: [u8; 8] = std::array::from_fn(|j| b[j] & b[(j + 1) & 7]);
+                let mut any = 0u8;
                 for j in 0..8 {
                     any |= pairs[j] & pairs[(j + 2) & 7];
                 }
+                flag |= any * bit;
             }
-            flags[i] = any;
+            flags[i] = flag;
         }
         let score_row = &mut scores[start..][..n];
         score_row.fill(0);
@@ -195,30 +218,45 @@ pub fn score_region(
             let mut word = u64::from_le_bytes(chunk.try_into().unwrap_or([0; 8]));
             while word != 0 {
                 let i = (word.trailing_zeros() / 8) as usize;
+                let flag = (word >> (8 * i)) as u8;
                 word &= !(0xffu64 << (8 * i));
                 let x = offset + i;
-                score_row[x] = full_test(pixels, start + x, &offsets, i16::from(threshold));
+                score_row[x] = full_test(pixels, start + x, &offsets, threshold, flag);
             }
             offset += 8;
         }
         for (i, &flag) in chunks.remainder().iter().enumerate() {
             if flag != 0 {
                 let x = offset + i;
-                score_row[x] = full_test(pixels, start + x, &offsets, i16::from(threshold));
+                score_row[x] = full_test(pixels, start + x, &offsets, threshold, flag);
             }
         }
     }
 }
 
-/// Appends to `out`, in row-major order, the corners of `region` that survive 3×3 non-maximum
-/// suppression on `scores` (neighbours outside `region` count as 0).
-pub fn suppress_in_region(scores: &[u8], width: usize, region: Region, out: &mut Vec<Corner>) {
+/// Appends to `out`, in row-major order, the corners at threshold `threshold` of `region`
+/// that survive 3×3 non-maximum suppression on `scores`: only scores ≥ `threshold` count
+/// (a corner at threshold t is exactly a pixel of score ≥ t, so one score map computed at the
+/// lowest threshold serves every higher one), and neighbours outside `region` count as 0.
+pub fn suppress_in_region(
+    scores: &[u8],
+    width: usize,
+    region: Region,
+    threshold: u8,
+    out: &mut Vec<Corner>,
+) {
     if region.is_empty() {
         return;
     }
+    let threshold = threshold.max(1);
     let at = |x: usize, y: usize| -> u8 {
         if x >= region.x0 && x < region.x1 && y >= region.y0 && y < region.y1 {
-            scores[y * width + x]
+            let score = scores[y * width + x];
+            if score >= threshold {
+                score
+            } else {
+                0
+            }
         } else {
             0
         }
@@ -251,7 +289,7 @@ pub fn suppress_in_region(scores: &[u8], width: usize, region: Region, out: &mut
             let word = u64::from_le_bytes(chunk.try_into().unwrap_or([0; 8]));
             if word != 0 {
                 for (i, &score) in chunk.iter().enumerate() {
-                    if score != 0 {
+                    if score >= threshold {
                         check(offset + i, score, out);
                     }
                 }
@@ -259,7 +297,7 @@ pub fn suppress_in_region(scores: &[u8], width: usize, region: Region, out: &mut
             offset += 8;
         }
         for (i, &score) in chunks.remainder().iter().enumerate() {
-            if score != 0 {
+            if score >= threshold {
                 check(offset + i, score, out);
             }
         }
@@ -287,7 +325,7 @@ pub fn detect(pixels: &[u8], width: usize, height: usize, threshold: u8) -> Vec<
         &mut FastScratch::default(),
     );
     let mut corners = Vec::new();
-    suppress_in_region(&scores, width, region, &mut corners);
+    suppress_in_region(&scores, width, region, threshold, &mut corners);
     corners
 }
 
@@ -420,6 +458,47 @@ mod tests {
             }
         }
         assert!(corners > 10);
+    }
+
+    #[test]
+    fn a_low_threshold_score_map_serves_higher_thresholds() {
+        let (w, h) = (64, 48);
+        let image = random_image(w, h, 17, true);
+        let region = Region {
+            x0: 3,
+            x1: w - 3,
+            y0: 3,
+            y1: h - 3,
+        };
+        let mut low = vec![0u8; w * h];
+        score_region(
+            &image,
+            w,
+            h,
+            region,
+            7,
+            &mut low,
+            &mut FastScratch::default(),
+        );
+        for threshold in [7u8, 20, 40] {
+            let mut corners = Vec::new();
+            suppress_in_region(&low, w, region, threshold, &mut corners);
+            assert_eq!(
+                corners,
+                detect(&image, w, h, threshold),
+                "threshold {threshold}"
+            );
+        }
+    }
+
+    #[test]
+    fn byte_mask_packs_low_bits() {
+        let mut bits = [0u8; 16];
+        for (k, b) in bits.iter_mut().enumerate() {
+            *b = u8::from(k % 3 == 0);
+        }
+        assert_eq!(byte_mask(bits), 0b1001_0010_0100_1001);
+        assert_eq!(byte_mask([1; 16]), 0xffff);
     }
 
     #[test]

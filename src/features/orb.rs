@@ -401,7 +401,6 @@ pub struct OrbExtractor {
     fast_scratch: FastScratch,
     quadtree_scratch: QuadtreeScratch,
     corners: Vec<Corner>,
-    cell_corners: Vec<Corner>,
     candidates: Vec<Candidate>,
     kept: Vec<usize>,
     offsets: Box<[i32; 512]>,
@@ -453,7 +452,6 @@ impl OrbExtractor {
             fast_scratch: FastScratch::default(),
             quadtree_scratch: QuadtreeScratch::default(),
             corners: Vec::new(),
-            cell_corners: Vec::new(),
             candidates: Vec::new(),
             kept: Vec::new(),
             offsets: Box::new([0i32; 512]),
@@ -619,6 +617,8 @@ impl OrbExtractor {
         let cell_w = (area_w as f32 / columns as f32).ceil() as usize;
         let cell_h = (area_h as f32 / rows as f32).ceil() as usize;
 
+        // One score map at the lower threshold serves both: a corner at the initial
+        // threshold is a pixel whose score reaches it.
         self.scores.resize(w * h, 0);
         let whole = Region {
             x0: EDGE_THRESHOLD,
@@ -631,7 +631,7 @@ impl OrbExtractor {
             w,
             h,
             whole,
-            self.params.ini_threshold,
+            self.params.min_threshold,
             &mut self.scores,
             &mut self.fast_scratch,
         );
@@ -654,24 +654,23 @@ impl OrbExtractor {
                     y0: ini_y + 3,
                     y1: max_y - 3,
                 };
-                if cell.is_empty() {
-                    continue;
-                }
-                self.cell_corners.clear();
-                fast::suppress_in_region(&self.scores, w, cell, &mut self.cell_corners);
-                if self.cell_corners.is_empty() {
-                    fast::score_region(
-                        image.pixels(),
+                let before = self.corners.len();
+                fast::suppress_in_region(
+                    &self.scores,
+                    w,
+                    cell,
+                    self.params.ini_threshold,
+                    &mut self.corners,
+                );
+                if self.corners.len() == before {
+                    fast::suppress_in_region(
+                        &self.scores,
                         w,
-                        h,
                         cell,
                         self.params.min_threshold,
-                        &mut self.scores,
-                        &mut self.fast_scratch,
+                        &mut self.corners,
                     );
-                    fast::suppress_in_region(&self.scores, w, cell, &mut self.cell_corners);
                 }
-                self.corners.extend_from_slice(&self.cell_corners);
             }
         }
         self.stage_times.fast_ms += clock.lap();
