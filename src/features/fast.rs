@@ -197,16 +197,18 @@ pub fn score_region(
             let hi = c.saturating_add(threshold);
             let lo = c.saturating_sub(threshold);
             let even = [e0[i], e2[i], e4[i], e6[i], e8[i], e10[i], e12[i], e14[i]];
-            let bright = even.map(|p| u8::from(p > hi));
-            let dark = even.map(|p| u8::from(p < lo));
+            // Saturated differences are non-zero exactly where a pixel is brighter than
+            // c + t (darker than c − t); a run of four is non-zero when its minimum is.
+            let bright = even.map(|p| p.saturating_sub(hi));
+            let dark = even.map(|p| lo.saturating_sub(p));
             let mut flag = 0u8;
-            for (b, bit) in [(bright, MAYBE_BRIGHTER), (dark, MAYBE_DARKER)] {
-                let pairs: [u8; 8] = std::array::from_fn(|j| b[j] & b[(j + 1) & 7]);
-                let mut any = 0u8;
+            for (d, bit) in [(bright, MAYBE_BRIGHTER), (dark, MAYBE_DARKER)] {
+                let pairs: [u8; 8] = std::array::from_fn(|j| d[j].min(d[(j + 1) & 7]));
+                let mut best = 0u8;
                 for j in 0..8 {
-                    any |= pairs[j] & pairs[(j + 2) & 7];
+                    best = best.max(pairs[j].min(pairs[(j + 2) & 7]));
                 }
-                flag |= any * bit;
+                flag |= u8::from(best != 0) * bit;
             }
             flags[i] = flag;
         }
