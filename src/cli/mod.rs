@@ -3,6 +3,7 @@
 //!
 //! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
 
+mod bench;
 mod compare;
 mod config;
 mod dataset;
@@ -60,6 +61,9 @@ enum Command {
     /// Bag-of-words vocabulary: `train` on dataset images, `info` about a file.
     #[command(subcommand)]
     Vocab(vocab::VocabCommand),
+    /// Benchmarks: time ORB feature extraction per frame (`orb`).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Marks an error as caused by bad input (a malformed file, a bad field): exit status 2.
@@ -84,6 +88,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Compare(args) => compare::run(args),
         Command::Config(cmd) => config::run(cmd),
         Command::Vocab(cmd) => vocab::run(cmd),
+        Command::Bench(cmd) => bench::run(cmd),
     }
 }
 
@@ -108,6 +113,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<StoreError>(cause, StoreError::is_bad_input)
             || is_bad::<ConfigFileError>(cause, ConfigFileError::is_bad_input)
             || is_bad::<VocabularyError>(cause, VocabularyError::is_bad_input)
+            || cause.is::<slamopt::features::ImageError>()
     });
     if bad_input {
         2
