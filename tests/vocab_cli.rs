@@ -146,16 +146,8 @@ fn train_reports_the_missing_extractor_and_bad_folders() {
         "--max-images",
         "2",
     ]);
-    // Until the ORB extractor is wired in, training fails (status 1) with a clear message;
-    // afterwards it succeeds and writes the file.
     let stderr = String::from_utf8_lossy(&out.stderr);
-    if out.status.success() {
-        assert!(Vocabulary::load(std::path::Path::new(&out_file)).is_ok());
-    } else {
-        assert_eq!(out.status.code(), Some(1), "{stderr}");
-        assert!(
-            stderr.contains("ORB extractor not available yet"),
-            "{stderr}"
-        );
-    }
+    assert!(out.status.success(), "{stderr}");
+    let vocabulary = Vocabulary::load(std::path::Path::new(&out_file)).expect("written");
+    assert_eq!(vocabulary.info().images, 2);
 }

@@ -13,7 +13,7 @@ use anyhow::Context as _;
 use clap::{Args, Subcommand};
 use slamopt::dataset::{self, FrameEntry, FrameOptions, FrameReader, GreyImage};
 use slamopt::features::vocabulary::{TrainOptions, TrainingInfo, Vocabulary};
-use slamopt::features::Descriptor;
+use slamopt::features::{Descriptor, ImageView, OrbExtractor, OrbParams};
 
 use super::BadInput;
 
@@ -91,17 +91,16 @@ pub fn run(cmd: VocabCommand) -> anyhow::Result<()> {
 /// Name recorded in the vocabulary file for the extractor below.
 const EXTRACTOR_NAME: &str = "slamopt ORB";
 
-/// Extracts up to `features` ORB descriptors from a grey image. This is the one place the
-/// vocabulary CLI calls the ORB extractor; until `features::orb` lands it reports that it is
-/// missing. Integration (with `use slamopt::features::{ImageView, OrbExtractor, OrbParams};`):
-/// ```text
-/// let params = OrbParams { features, ..OrbParams::default() };
-/// let view = ImageView::new(image.width as usize, image.height as usize, &image.pixels)?;
-/// Ok(OrbExtractor::new(params)?.extract(view)?.1)
-/// ```
+/// Extracts up to `features` ORB descriptors from a grey image with slamopt's ORB-SLAM2-style
+/// extractor (default pyramid: 8 levels, scale 1.2, FAST thresholds 20 / 7). This is the one
+/// place the vocabulary CLI calls the extractor.
 fn extract_descriptors(image: &GreyImage, features: usize) -> anyhow::Result<Vec<Descriptor>> {
-    let _ = (image.width, features);
-    anyhow::bail!("ORB extractor not available yet (features::orb has not landed in this build)")
+    let params = OrbParams {
+        features,
+        ..OrbParams::default()
+    };
+    let view = ImageView::new(image.width as usize, image.height as usize, &image.pixels)?;
+    Ok(OrbExtractor::new(params)?.extract(view)?.1)
 }
 // ──────────────────────────────────────────────────────────────────────────────
 
@@ -350,15 +349,20 @@ mod tests {
     }
 
     #[test]
-    fn the_hook_reports_the_missing_extractor() {
+    fn the_orb_hook_gives_orb_descriptors() {
         let Some(dir) = tum_dir() else { return };
-        let out = std::env::temp_dir().join("slamopt-vocab-never-written.voc");
-        let err = train(&args(dir, out.clone(), 2, 2), &extract_descriptors).expect_err("no ORB");
+        let out =
+            std::env::temp_dir().join(format!("slamopt-vocab-orb-{}.voc", std::process::id()));
+        let vocabulary =
+            train(&args(dir, out.clone(), 2, 2), &extract_descriptors).expect("trains");
+        assert_eq!(vocabulary.info().images, 2);
+        // 1000 features per image by default, ±the quadtree's rounding.
         assert!(
-            format!("{err:#}").contains("ORB extractor not available yet"),
-            "{err:#}"
+            vocabulary.info().descriptors >= 1900,
+            "{:?}",
+            vocabulary.info()
         );
-        assert!(!out.exists());
+        let _ = std::fs::remove_file(&out);
     }
 
     #[test]
