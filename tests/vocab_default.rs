@@ -14,9 +14,9 @@ const DEFAULT_VOCABULARY: &str = "datasets/vocabulary/synthetic-orb-k10-l5.voc";
 
 fn bow_of(vocabulary: &Vocabulary, extractor: &mut OrbExtractor, png: &Path) -> BowVector {
     let grey = image::open(png).expect("png decodes").to_luma8();
-    let view =
-        ImageView::new(grey.width() as usize, grey.height() as usize, grey.as_raw()).unwrap();
-    let (_, descriptors) = extractor.extract(view).unwrap();
+    let view = ImageView::new(grey.width() as usize, grey.height() as usize, grey.as_raw())
+        .expect("image view");
+    let (_, descriptors) = extractor.extract(view).expect("orb extraction");
     vocabulary.transform(&descriptors, ORB_SLAM2_LEVELS_UP).0
 }
 

@@ -628,12 +628,12 @@ pub trait Task {
     ) -> Result<(Self::Output, TaskReport), TaskError>;
 }
 
-/// CPU time consumed so far by the calling thread (`/proc/thread-self/schedstat`, nanosecond
-/// resolution); `None` where that is unavailable (non-Linux).
+/// CPU time consumed so far by the calling thread (`CLOCK_THREAD_CPUTIME_ID`, nanosecond
+/// resolution); `None` where the platform has no per-thread CPU clock.
 pub fn thread_cpu_time() -> Option<Duration> {
-    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    let nanos: u64 = text.split_whitespace().next()?.parse().ok()?;
-    Some(Duration::from_nanos(nanos))
+    cpu_time::ThreadTime::try_now()
+        .ok()
+        .map(|t| t.as_duration())
 }
 
 /// Wall and thread-CPU stopwatch of one task call.
@@ -865,11 +865,11 @@ mod tests {
     #[test]
     fn thread_cpu_time_advances_with_work() {
         let Some(before) = thread_cpu_time() else {
-            eprintln!("skipping: /proc/thread-self/schedstat unavailable");
+            eprintln!("skipping: no per-thread CPU clock on this platform");
             return;
         };
-        // Busy work until the clock moves (it is updated at scheduler ticks), for at most 10 s
-        // of wall time so a starved machine cannot hang the test.
+        // Busy work until the clock moves, for at most 10 s of wall time so a starved machine
+        // cannot hang the test.
         let wall = Instant::now();
         let mut x = 0u64;
         let mut after = before;
