@@ -123,12 +123,7 @@ impl Manifold for Sim3Manifold {
     }
 
     fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
-        let mut step = Vector7::from_column_slice(&delta[..7]);
-        if self.fix_scale {
-            step[6] = 0.0;
-        }
-        let updated = Sim3::exp(&step) * Sim3::from_storage(x);
-        out[..8].copy_from_slice(&updated.to_storage());
+        sim3_left_plus(Sim3::exp, self.fix_scale, x, delta, out);
     }
 
     fn name(&self) -> &'static str {
@@ -138,6 +133,22 @@ impl Manifold for Sim3Manifold {
             "Sim3"
         }
     }
+}
+
+/// `out = exp(δ)·x` on Sim(3) storage with the given exponential; σ zeroed when `fix_scale`.
+fn sim3_left_plus(
+    exp: fn(&Vector7<f64>) -> Sim3,
+    fix_scale: bool,
+    x: &[f64],
+    delta: &[f64],
+    out: &mut [f64],
+) {
+    let mut step = Vector7::from_column_slice(&delta[..7]);
+    if fix_scale {
+        step[6] = 0.0;
+    }
+    let updated = exp(&step) * Sim3::from_storage(x);
+    out[..8].copy_from_slice(&updated.to_storage());
 }
 
 /// Sim(3) like [`Sim3Manifold`] but updated with g2o's own exponential as bundled with
@@ -159,12 +170,7 @@ impl Manifold for Sim3G2oManifold {
     }
 
     fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
-        let mut step = Vector7::from_column_slice(&delta[..7]);
-        if self.fix_scale {
-            step[6] = 0.0;
-        }
-        let updated = Sim3::exp_g2o(&step) * Sim3::from_storage(x);
-        out[..8].copy_from_slice(&updated.to_storage());
+        sim3_left_plus(Sim3::exp_g2o, self.fix_scale, x, delta, out);
     }
 
     fn name(&self) -> &'static str {
