@@ -20,6 +20,7 @@
 //! | [`eval`] | trajectory formats, association, Umeyama alignment, APE/RPE exactly as evo 1.38.1 |
 //! | [`experiment`] | experiment config, runner, metrics, sweeps, statistics |
 //! | [`store`] | the SQLite experiment history (the only module that uses rusqlite) |
+//! | [`rng`] | the seeded SplitMix64 generator every layer uses (RANSAC, k-means, bootstrap) |
 //! | [`tui`] | the ratatui terminal interface (the only module that uses ratatui) |
 //!
 //! The binary (`src/main.rs` and `src/cli/`) only parses arguments and calls into these modules.
@@ -30,6 +31,7 @@ pub mod experiment;
 pub mod features;
 pub mod geometry;
 pub mod problems;
+pub mod rng;
 pub mod slam;
 pub mod solver;
 pub mod store;

@@ -12,18 +12,15 @@ use slamopt::problems::pose_graph_tasks::{
 use slamopt::problems::posegraph::parse_g2o;
 use slamopt::problems::sim3::{Intrinsics, Sim3Input, Sim3Maps, Sim3Match, Sim3Task};
 use slamopt::problems::{Task, TaskControl, TaskOutcome, TaskSolverConfig};
+use slamopt::rng::SeededRng;
 use slamopt::solver::{Method, Schedule};
 
-/// A small deterministic generator (SplitMix64) so the tests need no extra crate.
-struct Rng(u64);
+/// The crate's seeded generator with the draws these scenes use.
+struct Rng(SeededRng);
 
 impl Rng {
     fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform in [lo, hi).
@@ -54,7 +51,7 @@ struct LoopScene {
 /// Scale drift e^0.48 ≈ 1.62 in total.
 /// Initial poses chain the noisy odometry from the fixed keyframe 0.
 fn loop_scene(n: usize, mono: bool, seed: u64) -> LoopScene {
-    let mut rng = Rng(seed);
+    let mut rng = Rng(SeededRng::new(seed));
     let truth: Vec<Sim3> = (0..n)
         .map(|k| {
             let angle = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
@@ -544,7 +541,7 @@ fn inv_sigma2() -> Vec<f64> {
 }
 
 fn sim3_scene(matches: usize, outliers: usize, scale: f64, seed: u64) -> Sim3Scene {
-    let mut rng = Rng(seed);
+    let mut rng = Rng(SeededRng::new(seed));
     let truth = Sim3::new(
         SO3::exp(&Vector3::new(0.05, -0.2, 0.03)),
         Vector3::new(0.3, -0.05, 0.2),

@@ -5,8 +5,8 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use slamopt::geometry::{PinholeCamera, Sim3, SE3, SO3};
+use slamopt::rng::SeededRng;
 use slamopt::slam::pnp::{epnp, solve_pnp_ransac, PnpCorrespondence, PnpRansac, PnpRansacParams};
-use slamopt::slam::rng::SeededRng;
 use slamopt::slam::sim3_solver::{horn_similarity, solve_sim3_ransac, Sim3Match, Sim3RansacParams};
 use slamopt::slam::two_view::{
     initialize, TwoViewError, TwoViewModel, TwoViewOptions, TwoViewReconstruction,

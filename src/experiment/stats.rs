@@ -14,6 +14,7 @@
 //!   uses the normal approximation there.)
 //! - when every difference is zero the samples are identical: `p = 1` (scipy returns NaN).
 
+use crate::rng::SeededRng;
 use serde::Serialize;
 
 /// The significance level of verdicts.
@@ -77,33 +78,6 @@ impl MeanStd {
     }
 }
 
-/// SplitMix64: a small, seeded, reproducible generator (Steele, Lea & Flood 2014).
-#[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    /// A generator started at `seed`.
-    pub fn new(seed: u64) -> Self {
-        SplitMix64 { state: seed }
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// A uniform index in `0..n` (`n > 0`; Lemire's multiply-shift, bias < n/2⁶⁴).
-    pub fn index(&mut self, n: usize) -> usize {
-        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
-    }
-}
-
 /// A confidence interval.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ConfidenceInterval {
@@ -145,7 +119,7 @@ fn check(sample: &[f64], name: &'static str) -> Result<(), StatsError> {
 }
 
 /// Percentile-bootstrap confidence interval of `mean(b) − mean(a)`: each sample is resampled
-/// with replacement, independently, `resamples` times with [`SplitMix64`] seeded by `seed`
+/// with replacement, independently, `resamples` times with [`SeededRng`] seeded by `seed`
 /// (deterministic), and the `(1 ± level)/2` quantiles of the resampled differences are taken.
 pub fn bootstrap_difference_ci(
     a: &[f64],
@@ -156,8 +130,8 @@ pub fn bootstrap_difference_ci(
 ) -> Result<ConfidenceInterval, StatsError> {
     check(a, "A")?;
     check(b, "B")?;
-    let mut rng = SplitMix64::new(seed);
-    let resample_mean = |sample: &[f64], rng: &mut SplitMix64| {
+    let mut rng = SeededRng::new(seed);
+    let resample_mean = |sample: &[f64], rng: &mut SeededRng| {
         (0..sample.len())
             .map(|_| sample[rng.index(sample.len())])
             .sum::<f64>()

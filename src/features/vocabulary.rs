@@ -56,6 +56,7 @@
 //! the nodes without children in id order. A load error names the file, the byte offset and the
 //! field.
 
+use crate::rng::SeededRng;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -992,7 +993,7 @@ fn kmeans(
             .map(|&i| (data[i as usize], vec![i]))
             .collect();
     }
-    let mut rng = SplitMix64::new(seed);
+    let mut rng = SeededRng::new(seed);
     let mut centres = kmeans_plus_plus(data, indices, k, &mut rng);
     let mut assignment = assign(data, indices, &centres);
     for _ in 1..max_iterations {
@@ -1023,9 +1024,9 @@ fn kmeans_plus_plus(
     data: &[Descriptor],
     indices: &[u32],
     k: usize,
-    rng: &mut SplitMix64,
+    rng: &mut SeededRng,
 ) -> Vec<Descriptor> {
-    let first = indices[rng.below(indices.len() as u64) as usize];
+    let first = indices[rng.index(indices.len())];
     let mut centres = vec![data[first as usize]];
     let mut nearest: Vec<u32> = indices
         .iter()
@@ -1036,7 +1037,7 @@ fn kmeans_plus_plus(
         if total == 0 {
             break;
         }
-        let cut = rng.below(total) + 1;
+        let cut = rng.index(total as usize) as u64 + 1;
         let mut running = 0u64;
         let mut chosen = indices.len() - 1;
         for (position, &distance) in nearest.iter().enumerate() {
@@ -1137,7 +1138,7 @@ pub fn majority<'a>(descriptors: impl IntoIterator<Item = &'a Descriptor>) -> Op
 
 /// The seed of child `child` of a node seeded with `seed`.
 fn split_seed(seed: u64, child: u64) -> u64 {
-    SplitMix64::new(seed ^ (child + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)).next_u64()
+    SeededRng::new(seed ^ (child + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)).next_u64()
 }
 
 /// FNV-1a, 64 bits.
@@ -1148,31 +1149,6 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
         hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
     }
     hash
-}
-
-/// SplitMix64, a small deterministic RNG.
-#[derive(Debug, Clone)]
-struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    fn new(seed: u64) -> SplitMix64 {
-        SplitMix64 { state: seed }
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `0..n` (n > 0), by multiply-high.
-    fn below(&mut self, n: u64) -> u64 {
-        ((u128::from(self.next_u64()) * u128::from(n)) >> 64) as u64
-    }
 }
 
 /// Sequential little-endian reader with offsets for errors.
@@ -1229,7 +1205,7 @@ mod tests {
         images: usize,
         seed: u64,
     ) -> (Vec<Vec<Descriptor>>, Vec<Vec<usize>>) {
-        let mut rng = SplitMix64::new(seed);
+        let mut rng = SeededRng::new(seed);
         let centres: Vec<Descriptor> = (0..clusters).map(|_| random_descriptor(&mut rng)).collect();
         let mut out = vec![Vec::new(); images];
         let mut labels = vec![Vec::new(); images];
@@ -1238,7 +1214,7 @@ mod tests {
             for _ in 0..per_cluster {
                 let mut d = *centre;
                 for _ in 0..noise {
-                    let bit = rng.below(256) as usize;
+                    let bit = rng.index(256);
                     d[bit / 8] ^= 1 << (bit % 8);
                 }
                 out[n % images].push(d);
@@ -1249,7 +1225,7 @@ mod tests {
         (out, labels)
     }
 
-    fn random_descriptor(rng: &mut SplitMix64) -> Descriptor {
+    fn random_descriptor(rng: &mut SeededRng) -> Descriptor {
         let mut d = [0u8; 32];
         for chunk in d.chunks_exact_mut(8) {
             chunk.copy_from_slice(&rng.next_u64().to_le_bytes());
@@ -1289,7 +1265,7 @@ mod tests {
 
     #[test]
     fn majority_matches_a_naive_bit_count_beyond_the_lane_flush() {
-        let mut rng = SplitMix64::new(5);
+        let mut rng = SeededRng::new(5);
         for n in [1usize, 2, 254, 255, 256, 511, 1000] {
             let descriptors: Vec<Descriptor> =
                 (0..n).map(|_| random_descriptor(&mut rng)).collect();

@@ -7,6 +7,7 @@
 //!
 //! Deterministic: the same [`SynthBaSpec`] (seed included) gives the same scene bit for bit.
 
+use crate::rng::SeededRng;
 use nalgebra::{Vector3, Vector6};
 
 use super::ba_types::{
@@ -96,36 +97,6 @@ pub fn orb_inv_sigma2() -> Vec<f64> {
     (0..8).map(|l| 1.0 / 1.2f64.powi(2 * l)).collect()
 }
 
-/// SplitMix64 with uniform and Gaussian draws (own code; no `rand`).
-#[derive(Clone, Debug)]
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-
-    /// Standard normal (Box–Muller).
-    fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform();
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
-
 fn project(camera: &BaCamera, pose: &SE3, point: &Vector3<f64>) -> Option<(f64, f64, f64)> {
     let p = pose.transform_point(point);
     if p.z < 0.5 {
@@ -140,7 +111,7 @@ fn project(camera: &BaCamera, pose: &SE3, point: &Vector3<f64>) -> Option<(f64, 
 impl SynthBa {
     /// Generates the scene of `spec`.
     pub fn generate(spec: &SynthBaSpec) -> Self {
-        let mut rng = Rng(spec.seed ^ 0x5EED_BA5E_0000_0000);
+        let mut rng = SeededRng::new(spec.seed ^ 0x5EED_BA5E_0000_0000);
         let camera = synthetic_camera();
         let inv_sigma2 = orb_inv_sigma2();
         let poses: Vec<SE3> = (0..spec.keyframes)
@@ -163,9 +134,9 @@ impl SynthBa {
         let octave_weights = [0.4, 0.3, 0.2, 0.1];
         while points.len() < spec.points {
             let point = Vector3::new(
-                rng.range(-1.5, path_length + 1.5),
-                rng.range(-2.0, 2.0),
-                rng.range(4.0, 9.0),
+                rng.uniform_range(-1.5, path_length + 1.5),
+                rng.uniform_range(-2.0, 2.0),
+                rng.uniform_range(4.0, 9.0),
             );
             let visible: Vec<(usize, (f64, f64, f64))> = poses
                 .iter()
@@ -197,13 +168,13 @@ impl SynthBa {
                 }
                 let sigma = spec.pixel_noise * 1.2f64.powi(octave as i32);
                 let stereo = rng.uniform() < spec.stereo_fraction;
-                let mut u_obs = u + sigma * rng.normal();
-                let mut v_obs = v + sigma * rng.normal();
-                let mut u_right = stereo.then(|| u - camera.bf / z + sigma * rng.normal());
+                let mut u_obs = u + sigma * rng.gaussian();
+                let mut v_obs = v + sigma * rng.gaussian();
+                let mut u_right = stereo.then(|| u - camera.bf / z + sigma * rng.gaussian());
                 let outlier = rng.uniform() < spec.outlier_fraction;
                 if outlier {
                     let mut offset = || {
-                        let magnitude = rng.range(15.0, 40.0);
+                        let magnitude = rng.uniform_range(15.0, 40.0);
                         if rng.uniform() < 0.5 {
                             -magnitude
                         } else {
@@ -240,18 +211,18 @@ impl SynthBa {
         let mut start = truth.clone();
         for (k, pose) in start.keyframes.iter_mut().enumerate().skip(fixed_count) {
             let delta = Vector6::new(
-                spec.rotation_perturbation * rng.normal(),
-                spec.rotation_perturbation * rng.normal(),
-                spec.rotation_perturbation * rng.normal(),
-                spec.translation_perturbation * rng.normal(),
-                spec.translation_perturbation * rng.normal(),
-                spec.translation_perturbation * rng.normal(),
+                spec.rotation_perturbation * rng.gaussian(),
+                spec.rotation_perturbation * rng.gaussian(),
+                spec.rotation_perturbation * rng.gaussian(),
+                spec.translation_perturbation * rng.gaussian(),
+                spec.translation_perturbation * rng.gaussian(),
+                spec.translation_perturbation * rng.gaussian(),
             );
             *pose = (SE3::exp(&delta) * poses[k]).to_storage();
         }
         for point in &mut start.points {
             for c in point.iter_mut() {
-                *c += spec.point_perturbation * rng.normal();
+                *c += spec.point_perturbation * rng.gaussian();
             }
         }
         SynthBa {

@@ -9,23 +9,14 @@ use crate::features::vocabulary::{BowVector, FeatureVector};
 use crate::features::KeyPoint;
 use crate::geometry::{SE3, SO3};
 use crate::problems::ba_types::{GlobalBaOutput, LocalBaOutput};
+use crate::rng::SeededRng;
 use crate::slam::keyframe::{KeyFrameCamera, KeyFrameData, KeyFrameId, ScalePyramid};
 use crate::slam::map::Map;
 use crate::slam::map_point::MapPointId;
 
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
+/// A draw in `0..n` by plain modulo (the sequence these randomised tests were tuned with).
+fn draw_below(rng: &mut SeededRng, n: usize) -> usize {
+    (rng.next_u64() % n as u64) as usize
 }
 
 fn camera() -> KeyFrameCamera {
@@ -51,7 +42,7 @@ fn bow_of(words: impl IntoIterator<Item = u32>) -> BowVector {
     bow
 }
 
-fn keyframe_data(n: usize, x: f64, words: BowVector, rng: &mut SplitMix) -> KeyFrameData {
+fn keyframe_data(n: usize, x: f64, words: BowVector, rng: &mut SeededRng) -> KeyFrameData {
     let keypoints = (0..n)
         .map(|i| KeyPoint {
             x: (i % 32) as f32 * 20.0 + 3.0,
@@ -65,7 +56,7 @@ fn keyframe_data(n: usize, x: f64, words: BowVector, rng: &mut SplitMix) -> KeyF
     let descriptors = (0..n)
         .map(|_| {
             let mut d = [0u8; 32];
-            d.iter_mut().for_each(|b| *b = rng.next() as u8);
+            d.iter_mut().for_each(|b| *b = rng.next_u64() as u8);
             d
         })
         .collect();
@@ -177,7 +168,7 @@ fn check_invariants(map: &Map) {
 /// kf0–kf1 share 20 points, kf1–kf2 10, kf0–kf2 5 (points also seen by a third view so they
 /// survive: every point is stereo in its first view).
 fn triangle_map() -> Map {
-    let mut rng = SplitMix(1);
+    let mut rng = SeededRng::new(1);
     let mut map = Map::new();
     let kfs: Vec<KeyFrameId> = (0..3)
         .map(|i| {
@@ -235,7 +226,7 @@ fn covisibility_weights_and_threshold_rule() {
 fn ordered_covisibles_sorted_by_weight() {
     let mut map = triangle_map();
     // Add 30 more kf0–kf2 points: kf2 now has kf0 (35) ≥ 15 and kf1 (10) < 15.
-    let mut rng = SplitMix(2);
+    let mut rng = SeededRng::new(2);
     let _ = &mut rng;
     for i in 0..30 {
         shared_point(
@@ -292,7 +283,7 @@ fn protected_keyframe_is_erased_when_released() {
 
 #[test]
 fn fusion_moves_observations_and_counters() {
-    let mut rng = SplitMix(3);
+    let mut rng = SeededRng::new(3);
     let mut map = Map::new();
     let k: Vec<KeyFrameId> = (0..3)
         .map(|i| {
@@ -332,7 +323,7 @@ fn fusion_moves_observations_and_counters() {
 #[test]
 fn randomised_operations_keep_all_invariants() {
     for seed in 0..6u64 {
-        let mut rng = SplitMix(seed * 7919 + 11);
+        let mut rng = SeededRng::new(seed * 7919 + 11);
         let mut map = Map::new();
         let n = 150;
         let root = map
@@ -351,15 +342,15 @@ fn randomised_operations_keep_all_invariants() {
         for step in 0..120 {
             let kfs = map.keyframes_in_map();
             let points = map.map_points();
-            match rng.below(10) {
+            match draw_below(&mut rng, 10) {
                 0..=3 => {
-                    let words = (0..5).map(|_| rng.below(40) as u32);
+                    let words = (0..5).map(|_| draw_below(&mut rng, 40) as u32);
                     let bow = bow_of(words);
                     let new = map
                         .add_keyframe(keyframe_data(n, x, bow, &mut rng))
                         .expect("consistent");
                     x += 1.0;
-                    let anchor = kfs[rng.below(kfs.len())];
+                    let anchor = kfs[draw_below(&mut rng, kfs.len())];
                     let anchor_points: Vec<MapPointId> = map
                         .keyframe(anchor)
                         .expect("in map")
@@ -383,14 +374,14 @@ fn randomised_operations_keep_all_invariants() {
                     }
                     map.update_connections(new).expect("in map");
                     map.update_connections(anchor).expect("in map");
-                    if rng.below(2) == 0 {
+                    if draw_below(&mut rng, 2) == 0 {
                         map.add_to_database(new).expect("in map");
                     }
                 }
                 4 | 5 => {
-                    let victim = kfs[rng.below(kfs.len())];
+                    let victim = kfs[draw_below(&mut rng, kfs.len())];
                     let before = map.keyframe_count();
-                    if rng.below(4) == 0 {
+                    if draw_below(&mut rng, 4) == 0 {
                         map.set_not_erase(victim).expect("in map");
                         map.set_bad_keyframe(victim).expect("in map");
                         map.set_erase(victim).expect("in map");
@@ -400,13 +391,13 @@ fn randomised_operations_keep_all_invariants() {
                     erased_keyframes += before - map.keyframe_count();
                 }
                 6 if points.len() >= 2 => {
-                    let a = points[rng.below(points.len())];
-                    let b = points[rng.below(points.len())];
+                    let a = points[draw_below(&mut rng, points.len())];
+                    let b = points[draw_below(&mut rng, points.len())];
                     map.replace_map_point(a, b).expect("in map");
                     fusions += usize::from(a != b);
                 }
                 7 if !points.is_empty() => {
-                    let p = points[rng.below(points.len())];
+                    let p = points[draw_below(&mut rng, points.len())];
                     let obs: Vec<KeyFrameId> = map
                         .map_point(p)
                         .expect("in map")
@@ -414,16 +405,16 @@ fn randomised_operations_keep_all_invariants() {
                         .keys()
                         .copied()
                         .collect();
-                    map.erase_observation(p, obs[rng.below(obs.len())])
+                    map.erase_observation(p, obs[draw_below(&mut rng, obs.len())])
                         .expect("in map");
                 }
                 8 if !points.is_empty() => {
-                    map.erase_map_point(points[rng.below(points.len())])
+                    map.erase_map_point(points[draw_below(&mut rng, points.len())])
                         .expect("in map");
                 }
                 _ if kfs.len() >= 2 => {
-                    let a = kfs[rng.below(kfs.len())];
-                    let b = kfs[rng.below(kfs.len())];
+                    let a = kfs[draw_below(&mut rng, kfs.len())];
+                    let b = kfs[draw_below(&mut rng, kfs.len())];
                     if a != b {
                         map.add_loop_edge(a, b).expect("in map");
                     }
@@ -453,7 +444,7 @@ fn randomised_operations_keep_all_invariants() {
 
 #[test]
 fn database_finds_the_planted_loop_keyframe() {
-    let mut rng = SplitMix(5);
+    let mut rng = SeededRng::new(5);
     let mut map = Map::new();
     // Distractors with their own words, the loop keyframe sharing most words with the query.
     for i in 0..8u32 {
@@ -507,7 +498,7 @@ fn database_finds_the_planted_loop_keyframe() {
 fn local_ba_input_sets_and_round_trip() {
     let mut map = triangle_map();
     // kf3 shares 16 points with kf2 only; kf1 observes 5 of them too.
-    let mut rng = SplitMix(9);
+    let mut rng = SeededRng::new(9);
     let k3 = map
         .add_keyframe(keyframe_data(200, 3.0, BowVector::default(), &mut rng))
         .expect("consistent");
@@ -618,7 +609,7 @@ fn local_ba_puts_the_root_first_and_global_ba_fixes_it() {
 
 #[test]
 fn features_in_area_and_predict_scale() {
-    let mut rng = SplitMix(4);
+    let mut rng = SeededRng::new(4);
     let mut map = Map::new();
     let k = map
         .add_keyframe(keyframe_data(64, 0.0, BowVector::default(), &mut rng))
@@ -661,7 +652,7 @@ fn features_in_area_and_predict_scale() {
 
 #[test]
 fn reparenting_prefers_the_strongest_link_to_a_candidate() {
-    let mut rng = SplitMix(21);
+    let mut rng = SeededRng::new(21);
     let mut map = Map::new();
     let k: Vec<KeyFrameId> = (0..4)
         .map(|i| {

@@ -7,7 +7,7 @@
 //!   [`covisibility`] (weights, spanning tree, keyframe erasure), [`keyframe_database`] (loop and
 //!   relocalisation candidates) and [`map_ba`] (exports to and write-back from the BA tasks);
 //! - the multi-view geometry that tracking, relocalisation and loop closing call, as pure
-//!   functions over plain inputs — [`rng`] (seeded SplitMix64 for every RANSAC),
+//!   functions over plain inputs, every RANSAC seeded with [`crate::rng::SeededRng`] —
 //!   [`triangulation`] (DLT triangulation, parallax and reprojection checks), [`two_view`]
 //!   (ORB-SLAM2's monocular initializer: H/F RANSAC, model selection, motion recovery), [`pnp`]
 //!   (EPnP + ORB-SLAM2's PnP RANSAC) and [`sim3_solver`] (Horn's similarity + ORB-SLAM2's Sim3
@@ -22,7 +22,6 @@ pub mod map;
 pub mod map_ba;
 pub mod map_point;
 pub mod pnp;
-pub mod rng;
 pub mod sim3_solver;
 pub mod triangulation;
 pub mod two_view;

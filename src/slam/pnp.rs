@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SymmetricEigen, Vector2, Vect
 use thiserror::Error;
 
 use crate::geometry::{PinholeCamera, SE3, SO3};
-use crate::slam::rng::SeededRng;
+use crate::rng::SeededRng;
 use crate::slam::triangulation::is_positive;
 
 /// Plain Gauss-Newton steps on the betas (ORB-SLAM2's `gauss_newton`: 5).

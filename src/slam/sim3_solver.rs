@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, Matrix4, Quaternion, SymmetricEigen, UnitQuaternion, Vec
 use thiserror::Error;
 
 use crate::geometry::{PinholeCamera, Sim3, SO3};
-use crate::slam::rng::SeededRng;
+use crate::rng::SeededRng;
 use crate::slam::triangulation::is_positive;
 
 /// χ² (2 dof, 99 %) threshold of the reprojection check, scaled by each point's σ².

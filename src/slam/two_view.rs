@@ -15,7 +15,7 @@ use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
 use thiserror::Error;
 
 use crate::geometry::PinholeCamera;
-use crate::slam::rng::SeededRng;
+use crate::rng::SeededRng;
 use crate::slam::triangulation::{
     is_positive, null_vector, parallax_cosine, projection_matrix, triangulate,
 };

@@ -1,5 +1,6 @@
-//! A small deterministic random number generator (SplitMix64) for every RANSAC in the SLAM
-//! system, so that a seed fixes the result. ORB-SLAM2 draws its minimal sets with
+//! The crate's one random number generator: a small deterministic SplitMix64 (Steele, Lea and
+//! Flood 2014) for every RANSAC, k-means seeding, bootstrap and synthetic test scene, so that a
+//! seed fixes the result. It depends on nothing else in the crate, so every layer may use it. ORB-SLAM2 draws its minimal sets with
 //! `DUtils::Random::RandomInt` over `rand()`; [`SeededRng::draw_set`] reproduces its drawing
 //! scheme (pick a random index among the available ones, replace it by the last one, shrink).
 
@@ -45,6 +46,13 @@ impl SeededRng {
                 return (value % bound) as usize;
             }
         }
+    }
+
+    /// A uniform index in `0..n` by Lemire's multiply-shift (one draw, bias below n/2⁶⁴); `0`
+    /// when `n == 0`. Faster than [`SeededRng::below`] and what the vocabulary's k-means++
+    /// seeding and the bootstrap use.
+    pub fn index(&mut self, n: usize) -> usize {
+        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
     }
 
     /// A uniform integer in `min..=max` (ORB-SLAM2's `RandomInt(min, max)`); `min` if `max < min`.
