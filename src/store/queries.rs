@@ -357,13 +357,26 @@ impl Store {
         statement: &str,
         values: impl rusqlite::Params,
     ) -> Result<(), StoreError> {
+        self.update_one("run", id, statement, values)
+    }
+
+    /// Runs an UPDATE that must change exactly the row of `what` number `id`; `NotFound` when
+    /// it changed none.
+    fn update_one(
+        &mut self,
+        what: &'static str,
+        id: i64,
+        statement: &str,
+        values: impl rusqlite::Params,
+    ) -> Result<(), StoreError> {
+        let context = format!("updating a {what}");
         let changed = self
             .conn
             .execute(statement, values)
-            .map_err(sql(&self.path, "updating a run"))?;
+            .map_err(sql(&self.path, &context))?;
         if changed == 0 {
             return Err(StoreError::NotFound {
-                what: "run",
+                what,
                 id: id.to_string(),
             });
         }
@@ -1064,17 +1077,7 @@ impl Store {
         statement: &str,
         values: impl rusqlite::Params,
     ) -> Result<(), StoreError> {
-        let changed = self
-            .conn
-            .execute(statement, values)
-            .map_err(sql(&self.path, "updating a sweep member"))?;
-        if changed == 0 {
-            return Err(StoreError::NotFound {
-                what: "sweep member",
-                id: member_id.to_string(),
-            });
-        }
-        Ok(())
+        self.update_one("sweep member", member_id, statement, values)
     }
 
     // ----- tags and notes ----------------------------------------------------------------
