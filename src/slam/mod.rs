@@ -16,6 +16,7 @@
 //! Tracking, local mapping and loop closing come with their issues.
 
 pub mod covisibility;
+pub mod frame;
 pub mod keyframe;
 pub mod keyframe_database;
 pub mod map;
