@@ -502,11 +502,11 @@ impl Frame {
             let scaled_vl = (v_l * inv_scale).round() as i32;
             let scaled_ur0 = (u_r0 * inv_scale).round() as i32;
             let rows_ok = scaled_vl - w >= 0
-                && scaled_vl + w + 1 <= image_l.height as i32
-                && scaled_vl + w + 1 <= image_r.height as i32;
-            let left_ok = scaled_ul - w >= 0 && scaled_ul + w + 1 <= image_l.width as i32;
+                && scaled_vl + w < image_l.height as i32
+                && scaled_vl + w < image_r.height as i32;
+            let left_ok = scaled_ul - w >= 0 && scaled_ul + w < image_l.width as i32;
             let right_ok =
-                scaled_ur0 - slide - w >= 0 && scaled_ur0 + slide + w + 1 <= image_r.width as i32;
+                scaled_ur0 - slide - w >= 0 && scaled_ur0 + slide + w < image_r.width as i32;
             if !(rows_ok && left_ok && right_ok) {
                 continue;
             }
