@@ -878,6 +878,19 @@ mod tests {
     }
 
     #[test]
+    fn camera_from_the_tum1_preset() {
+        let settings = Settings::preset("TUM1").expect("embedded preset");
+        let camera = FrameCamera::from_settings(&settings);
+        assert_eq!(camera.pinhole, settings.calibration.pinhole());
+        assert!(!camera.distortion.is_zero());
+        assert_eq!(camera.bf, 40.0);
+        assert_relative_eq!(
+            camera.th_depth_metres(),
+            40.0 * 40.0 / settings.calibration.fx
+        );
+    }
+
+    #[test]
     fn predicted_level_is_clamped_and_grows_as_points_get_closer() {
         let extractor = OrbExtractor::new(OrbParams::default()).expect("default params");
         let scale = ScalePyramid::of_extractor(&extractor);

@@ -3,6 +3,9 @@
 //! optimization goes through [`crate::problems`].
 //!
 //! Implemented so far:
+//! - [`frame`]: ORB-SLAM2's `Frame` (monocular, RGB-D and stereo constructors with
+//!   `ComputeStereoMatches`, undistortion, image bounds and feature grid, `UnprojectStereo`,
+//!   `isInFrustum`, `ComputeBoW`);
 //! - the map — [`map`] (one arena-owning `Map` with typed ids), [`keyframe`], [`map_point`],
 //!   [`covisibility`] (weights, spanning tree, keyframe erasure), [`keyframe_database`] (loop and
 //!   relocalisation candidates) and [`map_ba`] (exports to and write-back from the BA tasks);
