@@ -19,7 +19,8 @@ const FRAMES: usize = 3;
 fn sequence() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("slamopt-frame-desk-{}", std::process::id()));
+        // Under cargo's per-target temp folder, replaced on every run (no litter in /tmp).
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("frame-desk");
         let _ = std::fs::remove_dir_all(&dir);
         let options = SynthOptions {
             scene: SceneKind::Desk,
