@@ -8,10 +8,11 @@
 //! its 8 neighbours; as with OpenCV run on a sub-image, neighbours outside the detection
 //! region count as 0.
 //!
-//! Speed: each row is first screened with a branch-free test that the compiler vectorises
-//! (four consecutive even circle pixels, e.g. 2/4/6/8, must all be brighter, or all darker —
-//! every 9-arc contains such a run); only the survivors get the full 16-pixel test. Scores go into a
-//! byte map (0 = no corner) that the suppression step then reads.
+//! Speed: each row is tested branch-free over whole slices (the compiler vectorises it): per
+//! pixel, 16-bit masks of the circle pixels brighter than `c + t` and darker than `c − t`
+//! are accumulated offset by offset, and the 9-arc test on a mask is a few rotations and
+//! ANDs. Only the corners found get the scalar score. Scores go into a byte map
+//! (0 = no corner) that the suppression step then reads.
 
 /// The circle offsets `(dx, dy)` in OpenCV's order (pixel 0 is 3 rows below the centre).
 pub const CIRCLE: [(isize, isize); 16] = [
@@ -73,96 +74,142 @@ pub struct Corner {
     pub score: u8,
 }
 
-/// Whether a 16-bit circular mask has 9 contiguous set bits.
-#[inline]
-fn has_arc_of_nine(mask: u32) -> bool {
-    let m = mask | (mask << 16);
-    let two = m & (m >> 1);
-    let four = two & (two >> 2);
-    let eight = four & (four >> 4);
-    (eight & (m >> 8) & 0xffff) != 0
+/// Whether a 16-bit circular mask has 9 contiguous set bits, with rotations only (the same
+/// operations on every lane of a row, so the compiler vectorises a loop of them).
+#[inline(always)]
+fn has_arc_of_nine_u16(mask: u16) -> bool {
+    let two = mask & mask.rotate_right(1);
+    let four = two & two.rotate_right(2);
+    let eight = four & four.rotate_right(4);
+    (eight & mask.rotate_right(8)) != 0
 }
 
-/// The best 9-arc's smallest difference, minus 1 (differences signed so that the arc's
-/// direction is positive).
-#[inline]
-fn arc_score(differences: &[i16; 16]) -> u8 {
-    let mut extended = [0i16; 24];
-    for (k, e) in extended.iter_mut().enumerate() {
-        *e = differences[k & 15];
+/// Arc flag bit: 9 contiguous circle pixels are brighter than the centre plus the threshold.
+const ARC_BRIGHTER: u8 = 1;
+/// Arc flag bit: 9 contiguous circle pixels are darker than the centre minus the threshold.
+const ARC_DARKER: u8 = 2;
+
+/// Corners scored together, one per lane of 16-bit values (one SSE2 register).
+const SCORE_LANES: usize = 8;
+
+/// Lane-wise minimum.
+#[inline(always)]
+fn lane_min(a: [i16; SCORE_LANES], b: [i16; SCORE_LANES]) -> [i16; SCORE_LANES] {
+    std::array::from_fn(|l| a[l].min(b[l]))
+}
+
+/// Scores of 8 corners at the pixel indices `centres`, each known to be a corner in the
+/// direction of its sign (+1 brighter arc, −1 darker arc): the best 9-arc's smallest signed
+/// difference, minus 1 (clamped to 1..=255). The arc minima are computed for the 8 corners
+/// at once, lane by lane.
+#[inline(always)]
+fn corner_scores(
+    pixels: &[u8],
+    centres: &[usize; SCORE_LANES],
+    signs: &[i16; SCORE_LANES],
+    offsets: &[isize; 16],
+) -> [u8; SCORE_LANES] {
+    let mut differences = [[0i16; SCORE_LANES]; 16];
+    for (lane, (&centre, &sign)) in centres.iter().zip(signs).enumerate() {
+        let c = i16::from(pixels[centre]);
+        for (difference, &offset) in differences.iter_mut().zip(offsets) {
+            difference[lane] = sign * (i16::from(pixels[centre.wrapping_add_signed(offset)]) - c);
+        }
     }
-    let mut two = [0i16; 23];
-    for (k, t) in two.iter_mut().enumerate() {
-        *t = extended[k].min(extended[k + 1]);
-    }
-    let mut four = [0i16; 21];
-    for (k, f) in four.iter_mut().enumerate() {
-        *f = two[k].min(two[k + 2]);
-    }
-    let mut best = i16::MIN;
+    // Minima over circular runs of 2, 4, 8 and 9 circle pixels starting at k.
+    let two: [[i16; SCORE_LANES]; 16] =
+        std::array::from_fn(|k| lane_min(differences[k], differences[(k + 1) & 15]));
+    let four: [[i16; SCORE_LANES]; 16] =
+        std::array::from_fn(|k| lane_min(two[k], two[(k + 2) & 15]));
+    let mut best = [i16::MIN; SCORE_LANES];
     for k in 0..16 {
-        let nine = four[k].min(four[k + 4]).min(extended[k + 8]);
-        best = best.max(nine);
+        let nine = lane_min(
+            lane_min(four[k], four[(k + 4) & 15]),
+            differences[(k + 8) & 15],
+        );
+        best = std::array::from_fn(|l| best[l].max(nine[l]));
     }
-    (best - 1).clamp(1, 255) as u8
+    best.map(|b| (b - 1).clamp(1, 255) as u8)
 }
 
-/// Packs 16 bytes of 0/1 into a 16-bit mask (bit k = byte k) with one multiplication per
-/// half (the product gathers each byte's low bit into the top byte).
+/// Lanes of one block of the row-wise test (one SSE2 register of bytes).
+const LANES: usize = 16;
+
+/// The `len` (≤ 16) bytes of `pixels` from `at`, zero-padded to a block.
 #[inline(always)]
-fn byte_mask(bits: [u8; 16]) -> u32 {
-    const GATHER: u64 = 0x0102_0408_1020_4080;
-    let mut low = [0u8; 8];
-    let mut high = [0u8; 8];
-    low.copy_from_slice(&bits[..8]);
-    high.copy_from_slice(&bits[8..]);
-    let pack = |half: [u8; 8]| (u64::from_le_bytes(half).wrapping_mul(GATHER) >> 56) as u32;
-    pack(low) | (pack(high) << 8)
+fn load_block(pixels: &[u8], at: usize, len: usize) -> [u8; LANES] {
+    let mut block = [0u8; LANES];
+    block[..len].copy_from_slice(&pixels[at..at + len]);
+    block
 }
 
-/// Screening flag bit: four consecutive even circle pixels are brighter.
-const MAYBE_BRIGHTER: u8 = 1;
-/// Screening flag bit: four consecutive even circle pixels are darker.
-const MAYBE_DARKER: u8 = 2;
-
-/// Full FAST test and score of the pixel at `center` (an index into `pixels`) for the
-/// directions its screening `flag` allows; 0 when it is not a corner at `threshold`.
+/// Arc flags of the `len` (≤ 16) consecutive pixels from index `start`: for each of the 16
+/// circle offsets the shifted block is compared with the centres' bounds into per-lane masks
+/// of brighter and darker circle pixels (low and high byte of the 16-bit circle mask), then
+/// the 9-arc test runs on the masks. Branch-free, on fixed-size arrays the compiler keeps in
+/// vector registers.
 #[inline(always)]
-fn full_test(pixels: &[u8], center: usize, offsets: &[isize; 16], threshold: u8, flag: u8) -> u8 {
-    let c = pixels[center];
-    let circle: [u8; 16] = std::array::from_fn(|k| pixels[center.wrapping_add_signed(offsets[k])]);
-    let mut sign = 0i16;
-    if flag & MAYBE_BRIGHTER != 0 {
-        let hi = c.saturating_add(threshold);
-        let brighter = byte_mask(circle.map(|p| u8::from(p > hi)));
-        if has_arc_of_nine(brighter) {
-            sign = 1;
-        }
+fn block_flags(
+    pixels: &[u8],
+    start: usize,
+    len: usize,
+    offsets: &[isize; 16],
+    threshold: u8,
+) -> [u8; LANES] {
+    let centre = load_block(pixels, start, len);
+    let upper = centre.map(|c| c.saturating_add(threshold));
+    let lower = centre.map(|c| c.saturating_sub(threshold));
+    // One call per circle pixel with its bit as a constant, so that the accumulators stay
+    // in registers (masks of circle pixels 0–7 and 8–15).
+    let (mut brighter_low, mut darker_low) = ([0u8; LANES], [0u8; LANES]);
+    let (mut brighter_high, mut darker_high) = ([0u8; LANES], [0u8; LANES]);
+    macro_rules! accumulate {
+        ($brighter:ident, $darker:ident, $($k:literal),*) => {$(
+            let circle = load_block(pixels, start.wrapping_add_signed(offsets[$k]), len);
+            for i in 0..LANES {
+                // Non-zero saturated differences: brighter than c + t, darker than c − t.
+                $brighter[i] |= if circle[i].saturating_sub(upper[i]) != 0 {
+                    1 << ($k & 7)
+                } else {
+                    0
+                };
+                $darker[i] |= if lower[i].saturating_sub(circle[i]) != 0 {
+                    1 << ($k & 7)
+                } else {
+                    0
+                };
+            }
+        )*};
     }
-    if sign == 0 && flag & MAYBE_DARKER != 0 {
-        let lo = c.saturating_sub(threshold);
-        let darker = byte_mask(circle.map(|p| u8::from(p < lo)));
-        if has_arc_of_nine(darker) {
-            sign = -1;
-        }
+    accumulate!(brighter_low, darker_low, 0, 1, 2, 3, 4, 5, 6, 7);
+    accumulate!(brighter_high, darker_high, 8, 9, 10, 11, 12, 13, 14, 15);
+    let brighter = [brighter_low, brighter_high];
+    let darker = [darker_low, darker_high];
+    let mut flags = [0u8; LANES];
+    for i in 0..LANES {
+        let b = u16::from(brighter[0][i]) | (u16::from(brighter[1][i]) << 8);
+        let d = u16::from(darker[0][i]) | (u16::from(darker[1][i]) << 8);
+        flags[i] = (u8::from(has_arc_of_nine_u16(b)) * ARC_BRIGHTER)
+            | (u8::from(has_arc_of_nine_u16(d)) * ARC_DARKER);
     }
-    if sign == 0 {
-        return 0;
-    }
-    let c = i16::from(c);
-    let differences: [i16; 16] = circle.map(|p| sign * (i16::from(p) - c));
-    arc_score(&differences)
+    flags
 }
 
-/// Reusable scratch of the detector (one screening flag per column).
+/// Reusable scratch of the detector: the arc flags of one row and the corners found in it.
 #[derive(Clone, Debug, Default)]
 pub struct FastScratch {
     flags: Vec<u8>,
+    found: Vec<(usize, u8)>,
 }
 
 /// Computes the FAST score at `threshold` (≥ 1) of every position of `region` into `scores`
 /// (the image's size, row-major; 0 = not a corner). Positions outside the region are not
 /// touched. The region is clipped to the positions whose circle lies inside the image.
+///
+/// Each row is tested branch-free, 16 pixels at a time: for each of the 16 circle offsets
+/// the shifted pixels are compared with the centres' bounds, accumulating per-pixel masks of
+/// brighter and darker circle pixels; the 9-arc test on a mask is a few rotations and ANDs.
+/// Only the corners found get the (scalar) score.
 pub fn score_region(
     pixels: &[u8],
     width: usize,
@@ -178,42 +225,31 @@ pub fn score_region(
     }
     let threshold = threshold.max(1);
     let n = region.x1 - region.x0;
-    scratch.flags.resize(n, 0);
+    scratch.flags.resize(n.next_multiple_of(LANES), 0);
     let stride = width as isize;
     let offsets = CIRCLE.map(|(dx, dy)| dx + dy * stride);
     for y in region.y0..region.y1 {
         let start = y * width + region.x0;
-        let at = |dx: isize, dy: isize| -> &[u8] {
-            let first = start.wrapping_add_signed(dx + dy * stride);
-            &pixels[first..first + n]
-        };
-        // The even circle pixels 0, 2, …, 14 (every 9-arc holds 4 consecutive ones).
-        let (e0, e2, e4, e6) = (at(0, 3), at(2, 2), at(3, 0), at(2, -2));
-        let (e8, e10, e12, e14) = (at(0, -3), at(-2, -2), at(-3, 0), at(-2, 2));
-        let mid = at(0, 0);
-        let flags = &mut scratch.flags[..n];
-        for i in 0..n {
-            let c = mid[i];
-            let hi = c.saturating_add(threshold);
-            let lo = c.saturating_sub(threshold);
-            let even = [e0[i], e2[i], e4[i], e6[i], e8[i], e10[i], e12[i], e14[i]];
-            // Saturated differences are non-zero exactly where a pixel is brighter than
-            // c + t (darker than c − t); a run of four is non-zero when its minimum is.
-            let bright = even.map(|p| p.saturating_sub(hi));
-            let dark = even.map(|p| lo.saturating_sub(p));
-            let mut flag = 0u8;
-            for (d, bit) in [(bright, MAYBE_BRIGHTER), (dark, MAYBE_DARKER)] {
-                let pairs: [u8; 8] = std::array::from_fn(|j| d[j].min(d[(j + 1) & 7]));
-                let mut best = 0u8;
-                for j in 0..8 {
-                    best = best.max(pairs[j].min(pairs[(j + 2) & 7]));
-                }
-                flag |= u8::from(best != 0) * bit;
-            }
-            flags[i] = flag;
+        let full = n / LANES * LANES;
+        let (full_flags, rest_flags) = scratch.flags.split_at_mut(full);
+        for (b, block) in full_flags.chunks_exact_mut(LANES).enumerate() {
+            block.copy_from_slice(&block_flags(
+                pixels,
+                start + b * LANES,
+                LANES,
+                &offsets,
+                threshold,
+            ));
         }
-        let score_row = &mut scores[start..][..n];
-        score_row.fill(0);
+        if n > full {
+            let rest = n - full;
+            rest_flags[..rest].copy_from_slice(
+                &block_flags(pixels, start + full, rest, &offsets, threshold)[..rest],
+            );
+        }
+        let flags = &scratch.flags[..n];
+        let found = &mut scratch.found;
+        found.clear();
         let mut offset = 0;
         let mut chunks = flags.chunks_exact(8);
         for chunk in &mut chunks {
@@ -222,15 +258,31 @@ pub fn score_region(
                 let i = (word.trailing_zeros() / 8) as usize;
                 let flag = (word >> (8 * i)) as u8;
                 word &= !(0xffu64 << (8 * i));
-                let x = offset + i;
-                score_row[x] = full_test(pixels, start + x, &offsets, threshold, flag);
+                found.push((offset + i, flag));
             }
             offset += 8;
         }
         for (i, &flag) in chunks.remainder().iter().enumerate() {
             if flag != 0 {
-                let x = offset + i;
-                score_row[x] = full_test(pixels, start + x, &offsets, threshold, flag);
+                found.push((offset + i, flag));
+            }
+        }
+        let score_row = &mut scores[start..][..n];
+        score_row.fill(0);
+        for batch in found.chunks(SCORE_LANES) {
+            // Unused lanes repeat the first corner; their scores are dropped.
+            let centres: [usize; SCORE_LANES] =
+                std::array::from_fn(|l| start + batch.get(l).unwrap_or(&batch[0]).0);
+            let signs: [i16; SCORE_LANES] = std::array::from_fn(|l| {
+                if batch.get(l).unwrap_or(&batch[0]).1 & ARC_BRIGHTER != 0 {
+                    1
+                } else {
+                    -1
+                }
+            });
+            let batch_scores = corner_scores(pixels, &centres, &signs, &offsets);
+            for (&(x, _), &score) in batch.iter().zip(&batch_scores) {
+                score_row[x] = score;
             }
         }
     }
@@ -251,56 +303,44 @@ pub fn suppress_in_region(
         return;
     }
     let threshold = threshold.max(1);
-    let at = |x: usize, y: usize| -> u8 {
-        if x >= region.x0 && x < region.x1 && y >= region.y0 && y < region.y1 {
-            let score = scores[y * width + x];
-            if score >= threshold {
-                score
-            } else {
-                0
-            }
-        } else {
-            0
-        }
-    };
+    let n = region.x1 - region.x0;
+    let row_of = |y: usize| &scores[y * width + region.x0..][..n];
     for y in region.y0..region.y1 {
-        let row_start = y * width + region.x0;
-        let row = &scores[row_start..y * width + region.x1];
-        let check = |i: usize, score: u8, out: &mut Vec<Corner>| {
-            let x = region.x0 + i;
-            let mut is_max = true;
-            'neighbours: for ny in y - 1..=y + 1 {
-                for nx in x - 1..=x + 1 {
-                    if (nx, ny) != (x, y) && at(nx, ny) >= score {
-                        is_max = false;
-                        break 'neighbours;
-                    }
-                }
-            }
-            if is_max {
+        let row = row_of(y);
+        let above = (y > region.y0).then(|| row_of(y - 1));
+        let below = (y + 1 < region.y1).then(|| row_of(y + 1));
+        // A neighbour at least as high as a score ≥ the threshold is itself ≥ the threshold,
+        // so only the region's bounds decide which neighbours count.
+        let mut check = |i: usize, score: u8| {
+            let (from, to) = (i.saturating_sub(1), (i + 2).min(n));
+            let beaten = |neighbours: Option<&[u8]>| {
+                neighbours.is_some_and(|r| r[from..to].iter().any(|&v| v >= score))
+            };
+            let left = i > 0 && row[i - 1] >= score;
+            let right = i + 1 < n && row[i + 1] >= score;
+            if !(left || right || beaten(above) || beaten(below)) {
                 out.push(Corner {
-                    x: x as u32,
+                    x: (region.x0 + i) as u32,
                     y: y as u32,
                     score,
                 });
             }
         };
-        let mut chunks = row.chunks_exact(8);
+        let mut chunks = row.chunks_exact(LANES);
         let mut offset = 0;
         for chunk in &mut chunks {
-            let word = u64::from_le_bytes(chunk.try_into().unwrap_or([0; 8]));
-            if word != 0 {
+            if chunk.iter().fold(0, |m, &s| m.max(s)) >= threshold {
                 for (i, &score) in chunk.iter().enumerate() {
                     if score >= threshold {
-                        check(offset + i, score, out);
+                        check(offset + i, score);
                     }
                 }
             }
-            offset += 8;
+            offset += LANES;
         }
         for (i, &score) in chunks.remainder().iter().enumerate() {
             if score >= threshold {
-                check(offset + i, score, out);
+                check(offset + i, score);
             }
         }
     }
@@ -494,13 +534,11 @@ mod tests {
     }
 
     #[test]
-    fn byte_mask_packs_low_bits() {
-        let mut bits = [0u8; 16];
-        for (k, b) in bits.iter_mut().enumerate() {
-            *b = u8::from(k % 3 == 0);
+    fn arc_test_matches_a_brute_force_search_on_every_mask() {
+        for mask in 0..=u16::MAX {
+            let brute = (0..16).any(|start| (0..9).all(|k| mask >> ((start + k) % 16) & 1 == 1));
+            assert_eq!(has_arc_of_nine_u16(mask), brute, "mask {mask:#018b}");
         }
-        assert_eq!(byte_mask(bits), 0b1001_0010_0100_1001);
-        assert_eq!(byte_mask([1; 16]), 0xffff);
     }
 
     #[test]
