@@ -132,73 +132,21 @@ fn corner_scores(
     best.map(|b| (b - 1).clamp(1, 255) as u8)
 }
 
-/// Lanes of one block of the row-wise test (one SSE2 register of bytes).
+/// Bytes tested at once when the suppression skips runs without a high enough score.
 const LANES: usize = 16;
 
-/// The `len` (≤ 16) bytes of `pixels` from `at`, zero-padded to a block.
-#[inline(always)]
-fn load_block(pixels: &[u8], at: usize, len: usize) -> [u8; LANES] {
-    let mut block = [0u8; LANES];
-    block[..len].copy_from_slice(&pixels[at..at + len]);
-    block
-}
-
-/// Arc flags of the `len` (≤ 16) consecutive pixels from index `start`: for each of the 16
-/// circle offsets the shifted block is compared with the centres' bounds into per-lane masks
-/// of brighter and darker circle pixels (low and high byte of the 16-bit circle mask), then
-/// the 9-arc test runs on the masks. Branch-free, on fixed-size arrays the compiler keeps in
-/// vector registers.
-#[inline(always)]
-fn block_flags(
-    pixels: &[u8],
-    start: usize,
-    len: usize,
-    offsets: &[isize; 16],
-    threshold: u8,
-) -> [u8; LANES] {
-    let centre = load_block(pixels, start, len);
-    let upper = centre.map(|c| c.saturating_add(threshold));
-    let lower = centre.map(|c| c.saturating_sub(threshold));
-    // One call per circle pixel with its bit as a constant, so that the accumulators stay
-    // in registers (masks of circle pixels 0–7 and 8–15).
-    let (mut brighter_low, mut darker_low) = ([0u8; LANES], [0u8; LANES]);
-    let (mut brighter_high, mut darker_high) = ([0u8; LANES], [0u8; LANES]);
-    macro_rules! accumulate {
-        ($brighter:ident, $darker:ident, $($k:literal),*) => {$(
-            let circle = load_block(pixels, start.wrapping_add_signed(offsets[$k]), len);
-            for i in 0..LANES {
-                // Non-zero saturated differences: brighter than c + t, darker than c − t.
-                $brighter[i] |= if circle[i].saturating_sub(upper[i]) != 0 {
-                    1 << ($k & 7)
-                } else {
-                    0
-                };
-                $darker[i] |= if lower[i].saturating_sub(circle[i]) != 0 {
-                    1 << ($k & 7)
-                } else {
-                    0
-                };
-            }
-        )*};
-    }
-    accumulate!(brighter_low, darker_low, 0, 1, 2, 3, 4, 5, 6, 7);
-    accumulate!(brighter_high, darker_high, 8, 9, 10, 11, 12, 13, 14, 15);
-    let brighter = [brighter_low, brighter_high];
-    let darker = [darker_low, darker_high];
-    let mut flags = [0u8; LANES];
-    for i in 0..LANES {
-        let b = u16::from(brighter[0][i]) | (u16::from(brighter[1][i]) << 8);
-        let d = u16::from(darker[0][i]) | (u16::from(darker[1][i]) << 8);
-        flags[i] = (u8::from(has_arc_of_nine_u16(b)) * ARC_BRIGHTER)
-            | (u8::from(has_arc_of_nine_u16(d)) * ARC_DARKER);
-    }
-    flags
-}
-
-/// Reusable scratch of the detector: the arc flags of one row and the corners found in it.
+/// Reusable scratch of the detector, per column of one row: the centres' bounds `c ± t`, the
+/// masks of brighter and darker circle pixels (0–7 and 8–15), the arc flags, and the corners
+/// found in the row.
 #[derive(Clone, Debug, Default)]
 pub struct FastScratch {
     flags: Vec<u8>,
+    upper: Vec<u8>,
+    lower: Vec<u8>,
+    brighter_low: Vec<u8>,
+    brighter_high: Vec<u8>,
+    darker_low: Vec<u8>,
+    darker_high: Vec<u8>,
     found: Vec<(usize, u8)>,
 }
 
@@ -206,9 +154,10 @@ pub struct FastScratch {
 /// (the image's size, row-major; 0 = not a corner). Positions outside the region are not
 /// touched. The region is clipped to the positions whose circle lies inside the image.
 ///
-/// Each row is tested branch-free, 16 pixels at a time: for each of the 16 circle offsets
-/// the shifted pixels are compared with the centres' bounds, accumulating per-pixel masks of
-/// brighter and darker circle pixels; the 9-arc test on a mask is a few rotations and ANDs.
+/// Each row is tested branch-free over whole slices (loops the compiler vectorises, 16 bytes
+/// per SSE2 instruction): for each of the 16 circle offsets the shifted row is compared with
+/// the centres' bounds, accumulating per-pixel byte masks of brighter and darker circle
+/// pixels; the 9-arc test on a 16-bit mask is a few rotations and ANDs.
 /// Only the corners found get the (scalar) score.
 pub fn score_region(
     pixels: &[u8],
@@ -225,27 +174,67 @@ pub fn score_region(
     }
     let threshold = threshold.max(1);
     let n = region.x1 - region.x0;
-    scratch.flags.resize(n.next_multiple_of(LANES), 0);
+    for buffer in [
+        &mut scratch.flags,
+        &mut scratch.upper,
+        &mut scratch.lower,
+        &mut scratch.brighter_low,
+        &mut scratch.brighter_high,
+        &mut scratch.darker_low,
+        &mut scratch.darker_high,
+    ] {
+        buffer.resize(n, 0);
+    }
     let stride = width as isize;
     let offsets = CIRCLE.map(|(dx, dy)| dx + dy * stride);
     for y in region.y0..region.y1 {
         let start = y * width + region.x0;
-        let full = n / LANES * LANES;
-        let (full_flags, rest_flags) = scratch.flags.split_at_mut(full);
-        for (b, block) in full_flags.chunks_exact_mut(LANES).enumerate() {
-            block.copy_from_slice(&block_flags(
-                pixels,
-                start + b * LANES,
-                LANES,
-                &offsets,
-                threshold,
-            ));
+        let centre = &pixels[start..start + n];
+        for ((u, l), &c) in scratch
+            .upper
+            .iter_mut()
+            .zip(scratch.lower.iter_mut())
+            .zip(centre)
+        {
+            *u = c.saturating_add(threshold);
+            *l = c.saturating_sub(threshold);
         }
-        if n > full {
-            let rest = n - full;
-            rest_flags[..rest].copy_from_slice(
-                &block_flags(pixels, start + full, rest, &offsets, threshold)[..rest],
-            );
+        for (k, &offset) in offsets.iter().enumerate() {
+            let first = start.wrapping_add_signed(offset);
+            let shifted = &pixels[first..first + n];
+            let bit = 1u8 << (k & 7);
+            let (brighter, darker) = if k < 8 {
+                (&mut scratch.brighter_low, &mut scratch.darker_low)
+            } else {
+                (&mut scratch.brighter_high, &mut scratch.darker_high)
+            };
+            if k & 7 == 0 {
+                brighter.fill(0);
+                darker.fill(0);
+            }
+            for ((((b, d), &p), &u), &l) in brighter
+                .iter_mut()
+                .zip(darker.iter_mut())
+                .zip(shifted)
+                .zip(scratch.upper.iter())
+                .zip(scratch.lower.iter())
+            {
+                *b |= if p > u { bit } else { 0 };
+                *d |= if p < l { bit } else { 0 };
+            }
+        }
+        for ((((f, &bl), &bh), &dl), &dh) in scratch
+            .flags
+            .iter_mut()
+            .zip(scratch.brighter_low.iter())
+            .zip(scratch.brighter_high.iter())
+            .zip(scratch.darker_low.iter())
+            .zip(scratch.darker_high.iter())
+        {
+            let b = u16::from(bl) | (u16::from(bh) << 8);
+            let d = u16::from(dl) | (u16::from(dh) << 8);
+            *f = (u8::from(has_arc_of_nine_u16(b)) * ARC_BRIGHTER)
+                | (u8::from(has_arc_of_nine_u16(d)) * ARC_DARKER);
         }
         let flags = &scratch.flags[..n];
         let found = &mut scratch.found;
