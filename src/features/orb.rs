@@ -21,11 +21,12 @@
 //!
 //! The sampling pattern is slamopt's own: 256 pairs of integer points drawn from an isotropic
 //! Gaussian of σ = 31/5 = 6.2 px (Calonder et al.'s BRIEF "G II" sampling) by Box–Muller from
-//! a SplitMix64 generator seeded with [`BRIEF_PATTERN_SEED`]; each point is rounded to the
+//! the crate's SplitMix64 ([`crate::rng::SeededRng`]) seeded with [`BRIEF_PATTERN_SEED`]; each point is rounded to the
 //! nearest pixel and redrawn while it lies outside the radius-15 patch disc (so that every
 //! rotation of it stays inside the patch), and a pair is redrawn when its two points coincide.
 //! Bit `j` of byte `i` is `I(p) < I(q)` for pair `8i + j`.
 
+use crate::rng::SeededRng;
 use thiserror::Error;
 
 use super::fast::{self, Corner, FastScratch, Region};
@@ -119,39 +120,21 @@ impl OrbParams {
     }
 }
 
-/// SplitMix64 (Steele, Lea and Flood), the generator of the BRIEF pattern.
-#[derive(Clone, Debug)]
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in (0, 1].
-    fn next_open_unit(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-
-    /// One isotropic Gaussian point (Box–Muller) of standard deviation `sigma`.
-    fn next_gaussian_point(&mut self, sigma: f64) -> (f64, f64) {
-        let radius = sigma * (-2.0 * self.next_open_unit().ln()).sqrt();
-        let angle = std::f64::consts::TAU * self.next_open_unit();
-        (radius * angle.cos(), radius * angle.sin())
-    }
+/// One isotropic Gaussian point (Box–Muller on two draws in (0, 1]) of standard deviation
+/// `sigma`.
+fn gaussian_point(rng: &mut SeededRng, sigma: f64) -> (f64, f64) {
+    let radius = sigma * (-2.0 * rng.uniform_open_closed().ln()).sqrt();
+    let angle = std::f64::consts::TAU * rng.uniform_open_closed();
+    (radius * angle.cos(), radius * angle.sin())
 }
 
 /// slamopt's BRIEF sampling pattern: 512 integer points `(x, y)`, pairs `(2k, 2k + 1)`, all
 /// within the radius-15 disc (see the module documentation).
 pub fn brief_pattern() -> Vec<[i8; 2]> {
-    let mut rng = SplitMix64(BRIEF_PATTERN_SEED);
+    let mut rng = SeededRng::new(BRIEF_PATTERN_SEED);
     let radius2 = (HALF_PATCH_SIZE * HALF_PATCH_SIZE) as i32;
     let mut draw = || loop {
-        let (x, y) = rng.next_gaussian_point(BRIEF_PATTERN_SIGMA);
+        let (x, y) = gaussian_point(&mut rng, BRIEF_PATTERN_SIGMA);
         let (x, y) = (x.round() as i32, y.round() as i32);
         if x * x + y * y <= radius2 {
             // |x|, |y| ≤ 15 here.
