@@ -21,8 +21,8 @@
 //!
 //! The sampling pattern is slamopt's own: 256 pairs of integer points drawn from an isotropic
 //! Gaussian of σ = 31/5 = 6.2 px (Calonder et al.'s BRIEF "G II" sampling) by Box–Muller from
-//! the crate's SplitMix64 ([`crate::rng::SeededRng`]) seeded with [`BRIEF_PATTERN_SEED`]; each point is rounded to the
-//! nearest pixel and redrawn while it lies outside the radius-15 patch disc (so that every
+//! the crate's SplitMix64 ([`crate::rng::SeededRng`]) seeded with [`BRIEF_PATTERN_SEED`]; each
+//! point is rounded to the nearest pixel and redrawn while it lies outside the radius-15 patch disc (so that every
 //! rotation of it stays inside the patch), and a pair is redrawn when its two points coincide.
 //! Bit `j` of byte `i` is `I(p) < I(q)` for pair `8i + j`.
 
