@@ -912,3 +912,93 @@ fn replay_exports_graph_captures_to_g2o_and_runs_all_methods() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--export-g2o needs"));
 }
+
+/// One `TaskConfigs` with six different method/schedule pairs: each of the six tasks, handed
+/// its own entry, reports the method and schedule of that entry and no other.
+#[test]
+fn all_six_tasks_read_their_own_entry_of_one_task_configs() {
+    use slamopt::problems::ba_synth::{SynthBa, SynthBaSpec};
+    use slamopt::problems::ba_types::{GlobalBaInput, LocalBaInput};
+    use slamopt::problems::global_ba::GlobalBaTask;
+    use slamopt::problems::local_ba::LocalBaTask;
+    use slamopt::problems::pose::PoseTask;
+    use slamopt::problems::{TaskConfigs, TaskKind, TaskReport};
+
+    let configs: TaskConfigs = serde_json::from_str(
+        r#"{"pose": {"method": "gn", "schedule": "g2o"},
+            "local_ba": {"method": "lm", "schedule": "ceres"},
+            "global_ba": {"method": "dl", "schedule": "g2o"},
+            "sim3": {"method": "dl", "schedule": "ceres"},
+            "essential_graph": {"method": "sdl", "schedule": "ceres"},
+            "rotation_graph": {"method": "gn", "schedule": "ceres"}}"#,
+    )
+    .unwrap();
+    configs.validate().unwrap();
+    let synth = SynthBa::generate(&SynthBaSpec {
+        keyframes: 6,
+        fixed_keyframes: 1,
+        points: 150,
+        seed: 5,
+        ..SynthBaSpec::default()
+    });
+    let control = TaskControl::default();
+    let graph = loop_scene(10, true, 2).input;
+    let sim3 = sim3_scene(20, 0, 1.1, 2).input;
+    let (pose_input, _) = synth.pose_input(2, &nalgebra::Vector6::zeros());
+    let local = LocalBaInput {
+        scene: synth.start.clone(),
+        fix_first_keyframe: true,
+    };
+    let global = GlobalBaInput {
+        scene: synth.start.clone(),
+        robust: true,
+        iterations: 10,
+    };
+    let reports: Vec<TaskReport> = vec![
+        PoseTask::solve(&pose_input, configs.get(TaskKind::Pose), &control)
+            .unwrap()
+            .1,
+        LocalBaTask::solve(&local, configs.get(TaskKind::LocalBa), &control)
+            .unwrap()
+            .1,
+        GlobalBaTask::solve(&global, configs.get(TaskKind::GlobalBa), &control)
+            .unwrap()
+            .1,
+        Sim3Task::solve(&sim3, configs.get(TaskKind::Sim3), &control)
+            .unwrap()
+            .1,
+        EssentialGraphTask::solve(&graph, configs.get(TaskKind::EssentialGraph), &control)
+            .unwrap()
+            .1,
+        RotationGraphTask::solve(&graph, configs.get(TaskKind::RotationGraph), &control)
+            .unwrap()
+            .1,
+    ];
+    let expected = [
+        (TaskKind::Pose, Method::GaussNewton, Schedule::G2o),
+        (
+            TaskKind::LocalBa,
+            Method::LevenbergMarquardt,
+            Schedule::Ceres,
+        ),
+        (TaskKind::GlobalBa, Method::Dogleg, Schedule::G2o),
+        (TaskKind::Sim3, Method::Dogleg, Schedule::Ceres),
+        (
+            TaskKind::EssentialGraph,
+            Method::SubspaceDogleg,
+            Schedule::Ceres,
+        ),
+        (
+            TaskKind::RotationGraph,
+            Method::GaussNewton,
+            Schedule::Ceres,
+        ),
+    ];
+    for (report, (task, method, schedule)) in reports.iter().zip(expected) {
+        assert_eq!(
+            (report.task, report.method, report.schedule),
+            (task, method, schedule)
+        );
+        assert!(report.iterations > 0, "{task}: no iteration ran");
+    }
+}
