@@ -13,7 +13,8 @@
 //!   functions over plain inputs, every RANSAC seeded with [`crate::rng::SeededRng`] —
 //!   [`triangulation`] (DLT triangulation, parallax and reprojection checks), [`two_view`]
 //!   (ORB-SLAM2's monocular initializer: H/F RANSAC, model selection, motion recovery), [`pnp`]
-//!   (EPnP + ORB-SLAM2's PnP RANSAC) and [`sim3_solver`] (Horn's similarity + ORB-SLAM2's Sim3
+//!   (EPnP + ORB-SLAM2's PnP RANSAC), [`ransac`] (their incremental calling pattern) and
+//!   [`sim3_solver`] (Horn's similarity + ORB-SLAM2's Sim3
 //!   RANSAC).
 //!
 //! Tracking, local mapping and loop closing come with their issues.
@@ -26,6 +27,7 @@ pub mod map;
 pub mod map_ba;
 pub mod map_point;
 pub mod pnp;
+pub mod ransac;
 pub mod sim3_solver;
 pub mod triangulation;
 pub mod two_view;

@@ -9,6 +9,7 @@ use thiserror::Error;
 
 use crate::geometry::{PinholeCamera, SE3, SO3};
 use crate::rng::SeededRng;
+use crate::slam::ransac::iterate_until_found;
 use crate::slam::triangulation::is_positive;
 
 /// Plain Gauss-Newton steps on the betas (ORB-SLAM2's `gauss_newton`: 5).
@@ -694,20 +695,16 @@ pub fn solve_pnp_ransac(
 ) -> Result<Option<PnpSolution>, PnpError> {
     let mut ransac = PnpRansac::new(camera, correspondences, params)?;
     let per_call = iterations_per_call.max(1);
-    loop {
+    Ok(iterate_until_found(|| {
         let result = ransac.iterate(per_call, rng);
-        if let Some(pose) = result.pose {
-            return Ok(Some(PnpSolution {
-                pose,
-                inliers: result.inliers,
-                inlier_count: result.inlier_count,
-                iterations: ransac.iterations_done(),
-            }));
-        }
-        if result.no_more {
-            return Ok(None);
-        }
-    }
+        let solution = result.pose.map(|pose| PnpSolution {
+            pose,
+            inliers: result.inliers,
+            inlier_count: result.inlier_count,
+            iterations: ransac.iterations_done(),
+        });
+        (solution, result.no_more)
+    }))
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@ use thiserror::Error;
 
 use crate::geometry::{PinholeCamera, Sim3, SO3};
 use crate::rng::SeededRng;
+use crate::slam::ransac::iterate_until_found;
 use crate::slam::triangulation::is_positive;
 
 /// χ² (2 dof, 99 %) threshold of the reprojection check, scaled by each point's σ².
@@ -402,20 +403,16 @@ pub fn solve_sim3_ransac(
 ) -> Result<Option<Sim3Solution>, Sim3SolverError> {
     let mut ransac = Sim3Ransac::new(camera1, camera2, matches, fixed_scale, params)?;
     let per_call = iterations_per_call.max(1);
-    loop {
+    Ok(iterate_until_found(|| {
         let result = ransac.iterate(per_call, rng);
-        if let Some(sim3) = result.sim3 {
-            return Ok(Some(Sim3Solution {
-                sim3,
-                inliers: result.inliers,
-                inlier_count: result.inlier_count,
-                iterations: ransac.iterations_done(),
-            }));
-        }
-        if result.no_more {
-            return Ok(None);
-        }
-    }
+        let solution = result.sim3.map(|sim3| Sim3Solution {
+            sim3,
+            inliers: result.inliers,
+            inlier_count: result.inlier_count,
+            iterations: ransac.iterations_done(),
+        });
+        (solution, result.no_more)
+    }))
 }
 
 #[cfg(test)]
