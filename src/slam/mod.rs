@@ -26,6 +26,7 @@ pub mod keyframe_database;
 pub mod map;
 pub mod map_ba;
 pub mod map_point;
+pub mod optimizer;
 pub mod pnp;
 pub mod ransac;
 pub mod sim3_solver;
