@@ -389,3 +389,13 @@ fn build_grid(keypoints: &[KeyPoint], camera: &KeyFrameCamera) -> Vec<Vec<usize>
     }
     grid
 }
+
+/// A keyframe tracking has just created, handed to local mapping.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NewKeyFrame {
+    /// The keyframe.
+    pub id: KeyFrameId,
+    /// Map points tracking created with this keyframe (stereo/RGB-D close points), which local
+    /// mapping adds to its recently-added list for culling.
+    pub points_created_by_tracking: Vec<crate::slam::map_point::MapPointId>,
+}

@@ -28,8 +28,10 @@ pub mod map_ba;
 pub mod map_point;
 pub mod optimizer;
 pub mod pnp;
+pub mod projection_search;
 pub mod ransac;
 pub mod sim3_solver;
+pub mod tracking;
 pub mod triangulation;
 pub mod two_view;
 
