@@ -95,6 +95,14 @@ pub enum DatasetError {
     /// The ground-truth file could not be read.
     #[error("ground truth: {0}")]
     GroundTruth(#[from] crate::eval::EvalError),
+    /// Stereo rectification failed (degenerate calibration, image of the wrong size).
+    #[error("{path}: stereo rectification: {message}")]
+    Rectification {
+        /// The calibration file or image at fault.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// The background decoding thread stopped unexpectedly (a bug, not bad input).
     #[error("frame decoding thread stopped unexpectedly")]
     DecoderStopped,

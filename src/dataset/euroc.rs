@@ -3,18 +3,27 @@
 //! rate). Left and right frames are paired by identical nanosecond stamps (the cameras are
 //! hardware-synchronised); right rows without a left partner are ignored and noted.
 //!
-//! Limitation: the images are not rectified. The stereo `bf` derived here is the distance
-//! between the two `T_BS` translations times cam0's raw fx, an approximation of ORB-SLAM2's
-//! rectified value (47.906 in its stereo `EuRoC.yaml`).
+//! Stereo: [`implied_rectification`] runs Bouguet's rectification ([`stereo_rectify`],
+//! `CALIB_ZERO_DISPARITY`, alpha [`STEREO_RECTIFY_ALPHA`]) on the two sensor.yaml files (the
+//! right-from-left transform is `T_BS(cam1)⁻¹ · T_BS(cam0)`), giving the rectified pinhole and
+//! `bf = −P2[0,3]` used for stereo runs, whose images the frame reader rectifies. The rotations
+//! equal those of ORB-SLAM2's stereo `EuRoC.yaml` to 1e-12; its `P` (fx 435.205, cx 367.452,
+//! cy 252.201, bf 47.906) came from an older OpenCV and differs from OpenCV 4/5's alpha-0 result
+//! (fx 436.244, cx 364.441, cy 256.952, bf 48.021) by 0.24 % in focal length. Monocular runs use
+//! the raw cam0 image and distortion (as ORB-SLAM2's `mono_euroc`); the raw calibration's `bf`
+//! is the `T_BS` baseline times the raw fx, an approximation kept for reference.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use nalgebra::Matrix4;
 
+use crate::geometry::{PinholeCamera, RadTan};
+
 use crate::eval::TrajectoryFormat;
 
 use super::error::DatasetError;
+use super::rectify::{stereo_rectify, RawCamera, RawStereoPair, RectifyError, StereoRectification};
 use super::sequence::{
     read_text, require_image, CalibrationSource, FrameEntry, GroundTruth, GroundTruthFrame,
     LayoutScan, Sensor,
@@ -385,6 +394,71 @@ pub(crate) fn implied_calibration(
         depth_map_factor: None,
         orb: OrbExtractorSettings::default(),
         skipped: Vec::new(),
+        rectification: None,
     };
     Ok((settings, CalibrationSource::EurocSensorYaml(path)))
+}
+
+/// The `alpha` of `cv::stereoRectify` slamopt uses for EuRoC: 0 (only valid pixels; the
+/// closest to ORB-SLAM2's published `EuRoC.yaml`, see the module docs).
+pub const STEREO_RECTIFY_ALPHA: f64 = 0.0;
+
+/// The raw stereo pair described by two sensor.yaml files (right from left =
+/// `T_BS(right)⁻¹ · T_BS(left)`).
+pub fn raw_stereo_pair(
+    left: &CameraSensor,
+    right: &CameraSensor,
+) -> Result<RawStereoPair, RectifyError> {
+    if left.resolution != right.resolution {
+        return Err(RectifyError::BadValue {
+            what: "resolution",
+            message: format!(
+                "cam0 is {}x{}, cam1 {}x{} (one image size is supported)",
+                left.resolution[0], left.resolution[1], right.resolution[0], right.resolution[1]
+            ),
+        });
+    }
+    let sensor_from_body = right
+        .body_from_sensor
+        .try_inverse()
+        .ok_or(RectifyError::Singular { what: "cam1 T_BS" })?;
+    let right_from_left = sensor_from_body * left.body_from_sensor;
+    let camera = |sensor: &CameraSensor| {
+        let [fx, fy, cx, cy] = sensor.intrinsics;
+        let [k1, k2, p1, p2] = sensor.distortion;
+        RawCamera {
+            pinhole: PinholeCamera::new(fx, fy, cx, cy),
+            distortion: RadTan::new(k1, k2, p1, p2, 0.0),
+        }
+    };
+    Ok(RawStereoPair {
+        left: camera(left),
+        right: camera(right),
+        width: left.resolution[0],
+        height: left.resolution[1],
+        right_from_left_rotation: right_from_left.fixed_view::<3, 3>(0, 0).into_owned(),
+        right_from_left_translation: right_from_left.fixed_view::<3, 1>(0, 3).into_owned(),
+    })
+}
+
+/// The stereo rectification implied by `mav0/cam0|cam1/sensor.yaml`, with the cam1 file it
+/// needed; `None` without a cam1 sensor.yaml. A degenerate pair (zero baseline, bad resolution)
+/// is an error naming cam1's sensor.yaml.
+pub fn implied_rectification(
+    dir: &Path,
+) -> Result<Option<(StereoRectification, PathBuf)>, DatasetError> {
+    let left_path = camera_dir(dir, "cam0").join("sensor.yaml");
+    let right_path = camera_dir(dir, "cam1").join("sensor.yaml");
+    if !left_path.is_file() || !right_path.is_file() {
+        return Ok(None);
+    }
+    let left = read_camera_sensor(&left_path)?;
+    let right = read_camera_sensor(&right_path)?;
+    let rectification = raw_stereo_pair(&left, &right)
+        .and_then(|pair| stereo_rectify(&pair, STEREO_RECTIFY_ALPHA))
+        .map_err(|err| DatasetError::Rectification {
+            path: right_path.clone(),
+            message: err.to_string(),
+        })?;
+    Ok(Some((rectification, right_path)))
 }

@@ -8,12 +8,18 @@
 //! because `Camera.RGB: 1`, converts them with RGB2GRAY, i.e. with the red and blue weights
 //! swapped; slamopt does not reproduce that quirk.) 16-bit depth becomes metres by dividing
 //! by the depth factor; 0 (no measurement) stays 0.
+//!
+//! A reader built with a [`StereoRectifier`] ([`FrameReader::with_rectifier`], what
+//! [`super::Sequence::frame_reader`] does for EuRoC stereo) rectifies the left and right grey
+//! images on the decoding thread, as ORB-SLAM2's `stereo_euroc` does with `cv::remap`.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 
 use super::error::DatasetError;
+use super::rectify::{RectificationMap, StereoRectifier};
 use super::sequence::FrameEntry;
 
 /// An 8-bit grey image, row-major.
@@ -242,6 +248,34 @@ pub fn decode_frame(entry: &FrameEntry, options: &FrameOptions) -> Result<Frame,
     })
 }
 
+/// Remaps a decoded image, naming the image file when its size does not fit the maps.
+fn rectified(
+    map: &RectificationMap,
+    image: &GreyImage,
+    path: &Path,
+) -> Result<GreyImage, DatasetError> {
+    map.remap(image)
+        .map_err(|err| DatasetError::Rectification {
+            path: path.to_path_buf(),
+            message: err.to_string(),
+        })
+}
+
+/// [`decode_frame`], then the grey left and right images rectified with `rectifier` (the
+/// colour image, when requested, stays raw).
+pub fn decode_rectified_frame(
+    entry: &FrameEntry,
+    options: &FrameOptions,
+    rectifier: &StereoRectifier,
+) -> Result<Frame, DatasetError> {
+    let mut frame = decode_frame(entry, options)?;
+    frame.grey = rectified(&rectifier.left, &frame.grey, &entry.image)?;
+    if let (Some(right), Some(path)) = (&frame.right, &entry.right) {
+        frame.right = Some(rectified(&rectifier.right, right, path)?);
+    }
+    Ok(frame)
+}
+
 /// Iterator over decoded frames; a background thread decodes up to `prefetch` frames ahead.
 /// Dropping the reader stops the thread after its current frame.
 #[derive(Debug)]
@@ -255,12 +289,25 @@ pub struct FrameReader {
 impl FrameReader {
     /// Starts decoding `frames` (e.g. [`super::Sequence::frames_for`]) in order.
     pub fn new(frames: Vec<FrameEntry>, options: FrameOptions) -> FrameReader {
+        FrameReader::with_rectifier(frames, options, None)
+    }
+
+    /// [`FrameReader::new`], rectifying the grey images with `rectifier` when given
+    /// ([`decode_rectified_frame`]).
+    pub fn with_rectifier(
+        frames: Vec<FrameEntry>,
+        options: FrameOptions,
+        rectifier: Option<Arc<StereoRectifier>>,
+    ) -> FrameReader {
         let remaining = frames.len();
         let first_image = frames.first().map(|frame| frame.image.clone());
         let (sender, receiver) = sync_channel(options.prefetch.max(1));
         let worker = std::thread::spawn(move || {
             for entry in &frames {
-                let result = decode_frame(entry, &options);
+                let result = match &rectifier {
+                    Some(rectifier) => decode_rectified_frame(entry, &options, rectifier),
+                    None => decode_frame(entry, &options),
+                };
                 let failed = result.is_err();
                 if sender.send(result).is_err() || failed {
                     return;

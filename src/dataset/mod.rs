@@ -6,8 +6,12 @@
 //! background thread ahead of the consumer; [`summarize`] computes what `slamopt dataset info`
 //! prints.
 //!
-//! Limitation: EuRoC images are not rectified; the stereo baseline `bf` derived from
-//! `sensor.yaml` is only valid for rectified input (KITTI is rectified already).
+//! Stereo rectification ([`rectify`]): EuRoC stereo pairs are rectified as ORB-SLAM2's
+//! `stereo_euroc` does (`cv::stereoRectify` from the two sensor.yaml files, or the `LEFT/RIGHT`
+//! matrices of a settings file; `cv::initUndistortRectifyMap` + `cv::remap` INTER_LINEAR);
+//! [`Sequence::settings_for`] and [`Sequence::frame_reader`] hand a stereo run the rectified
+//! calibration and images. KITTI is rectified already; monocular EuRoC uses the raw images with
+//! their distortion.
 
 pub mod associate;
 pub mod error;
@@ -16,6 +20,7 @@ pub mod frames;
 pub mod info;
 pub mod kitti;
 pub mod sequence;
+pub mod rectify;
 pub mod settings;
 pub mod synth;
 pub mod tum;
@@ -24,8 +29,9 @@ pub use associate::associate_stamps;
 pub use error::DatasetError;
 pub use frames::{DepthImage, Frame, FrameOptions, FrameReader, GreyImage, RgbImage};
 pub use info::{summarize, GroundTruthCoverage, SequenceSummary};
+pub use rectify::{Interpolation, StereoRectification, StereoRectifier};
 pub use sequence::{
     open_sequence, open_sequence_as, CalibrationSource, DatasetKind, FrameEntry, GroundTruth,
-    GroundTruthFrame, Sensor, Sequence,
+    GroundTruthFrame, Sensor, Sequence, SequenceRectification,
 };
 pub use settings::{Calibration, OrbExtractorSettings, Settings, PRESET_NAMES};

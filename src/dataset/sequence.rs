@@ -4,15 +4,24 @@
 //! `--settings FILE`, then `settings.yaml` in the folder, then what the dataset implies
 //! (TUM: `freiburg1|2|3` in the folder name selects the TUM1/2/3 preset; EuRoC:
 //! `mav0/cam*/sensor.yaml`; KITTI: `calib.txt`).
+//!
+//! Stereo rectification ([`SequenceRectification`]): the `LEFT/RIGHT` matrices of the settings
+//! file when it has them, else for EuRoC the Bouguet rectification of the two sensor.yaml
+//! files. [`Sequence::settings_for`] gives the calibration a sensor runs with (stereo: the
+//! rectified pinhole, no distortion, `bf = −P2[0,3]`) and [`Sequence::frame_reader`] the frames
+//! (stereo: rectified images).
 
 use std::fmt;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use nalgebra::Matrix4;
 
 use crate::eval::TrajectoryFormat;
 
 use super::error::DatasetError;
+use super::frames::{FrameOptions, FrameReader};
+use super::rectify::{Interpolation, StereoRectification};
 use super::settings::Settings;
 use super::{euroc, kitti, tum};
 
@@ -160,6 +169,37 @@ pub(crate) struct LayoutScan {
     pub(crate) notes: Vec<String>,
 }
 
+/// The stereo rectification of a sequence and where it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceRectification {
+    /// `R1 R2 P1 P2` and the raw intrinsics of both cameras.
+    pub rectification: StereoRectification,
+    /// The file it was read from (settings) or computed from (EuRoC: cam1's sensor.yaml).
+    pub source: PathBuf,
+    /// True when computed by [`super::rectify::stereo_rectify`], false when read from the
+    /// settings' `LEFT/RIGHT` matrices.
+    pub computed: bool,
+}
+
+impl fmt::Display for SequenceRectification {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.computed {
+            write!(
+                f,
+                "stereo rectified (Bouguet, cv::stereoRectify alpha {}) from {} and cam0",
+                super::euroc::STEREO_RECTIFY_ALPHA,
+                self.source.display()
+            )
+        } else {
+            write!(
+                f,
+                "stereo rectified with LEFT/RIGHT.K|D|R|P of {}",
+                self.source.display()
+            )
+        }
+    }
+}
+
 /// A dataset sequence ready to be iterated.
 #[derive(Debug, Clone)]
 pub struct Sequence {
@@ -180,6 +220,8 @@ pub struct Sequence {
     pub body_from_camera: Option<Matrix4<f64>>,
     /// Ground truth, when the folder has one.
     pub ground_truth: Option<GroundTruth>,
+    /// Stereo rectification, when the calibration has one (see the module docs).
+    pub rectification: Option<SequenceRectification>,
     /// Remarks found while reading (ignored rows, skipped settings blocks...).
     pub notes: Vec<String>,
 }
@@ -201,6 +243,53 @@ impl Sequence {
             })
             .cloned()
             .collect()
+    }
+
+    /// The settings a run with `sensor` uses: for stereo with a rectification, the rectified
+    /// pinhole of `P1` (no distortion), `bf = −P2[0,3]`, the rectified image size, and `ThDepth`
+    /// 35 (ORB-SLAM2's stereo EuRoC value) when the settings have none; otherwise
+    /// [`Sequence::settings`] unchanged.
+    pub fn settings_for(&self, sensor: Sensor) -> Settings {
+        let mut settings = self.settings.clone();
+        if let (Sensor::Stereo, Some(rectified)) = (sensor, &self.rectification) {
+            let rectification = &rectified.rectification;
+            let pinhole = rectification.rectified_pinhole();
+            let c = &mut settings.calibration;
+            (c.fx, c.fy, c.cx, c.cy) = (pinhole.fx, pinhole.fy, pinhole.cx, pinhole.cy);
+            (c.k1, c.k2, c.p1, c.p2, c.k3) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            c.bf = Some(rectification.bf());
+            c.width = Some(rectification.width);
+            c.height = Some(rectification.height);
+            settings.th_depth = settings.th_depth.or(Some(35.0));
+        }
+        settings
+    }
+
+    /// A frame reader over [`Sequence::frames_for`]`(sensor)`; for stereo with a
+    /// rectification it computes the maps once and rectifies every left and right image
+    /// (OpenCV's fixed-point `INTER_LINEAR`).
+    pub fn frame_reader(
+        &self,
+        sensor: Sensor,
+        options: FrameOptions,
+    ) -> Result<FrameReader, DatasetError> {
+        let rectifier = match (sensor, &self.rectification) {
+            (Sensor::Stereo, Some(rectified)) => Some(Arc::new(
+                rectified
+                    .rectification
+                    .maps(Interpolation::default())
+                    .map_err(|err| DatasetError::Rectification {
+                        path: rectified.source.clone(),
+                        message: err.to_string(),
+                    })?,
+            )),
+            _ => None,
+        };
+        Ok(FrameReader::with_rectifier(
+            self.frames_for(sensor),
+            options,
+            rectifier,
+        ))
     }
 
     /// Raw depth units per metre: `DepthMapFactor` of the settings, else TUM's 5000.
@@ -265,7 +354,40 @@ pub fn open_sequence_as(
             DatasetKind::Kitti => kitti::implied_calibration(dir)?,
         }
     };
+    let rectification = match (&settings.rectification, kind) {
+        (Some(rectification), _) => Some(SequenceRectification {
+            rectification: rectification.clone(),
+            source: match &calibration_source {
+                CalibrationSource::SettingsOption(path)
+                | CalibrationSource::DatasetSettings(path) => path.clone(),
+                _ => dir.to_path_buf(),
+            },
+            computed: false,
+        }),
+        (None, DatasetKind::Euroc) if scan.sensors.contains(&Sensor::Stereo) => {
+            euroc::implied_rectification(dir)?.map(|(rectification, source)| {
+                SequenceRectification {
+                    rectification,
+                    source,
+                    computed: true,
+                }
+            })
+        }
+        _ => None,
+    };
     let mut notes = scan.notes;
+    if let Some(rectified) = &rectification {
+        let size = (
+            settings.calibration.width.unwrap_or(rectified.rectification.width),
+            settings.calibration.height.unwrap_or(rectified.rectification.height),
+        );
+        if size != (rectified.rectification.width, rectified.rectification.height) {
+            notes.push(format!(
+                "the rectification is for {}x{} images, the calibration says {}x{}",
+                rectified.rectification.width, rectified.rectification.height, size.0, size.1
+            ));
+        }
+    }
     if layout.is_none() && kind == DatasetKind::TumRgbd && dir.join("mav0").is_dir() {
         notes.push(
             "the folder also has an EuRoC-like mav0/ (open it with layout euroc)".to_string(),
@@ -285,6 +407,7 @@ pub fn open_sequence_as(
         calibration_source,
         body_from_camera,
         ground_truth: scan.ground_truth,
+        rectification,
         notes,
     })
 }

@@ -5,8 +5,11 @@
 //! Parsing rules: `%` directives and `---` are ignored; `#` starts a comment outside double
 //! quotes; a top-level line is `key: value`. Nested blocks (a key with an empty value, or a
 //! tagged value such as `!!opencv-matrix` in ORB-SLAM2's stereo `EuRoC.yaml`, followed by
-//! indented lines) are skipped and listed in [`Settings::skipped`]: slamopt does not use
-//! OpenCV rectification matrices. A repeated key keeps its last value (ORB-SLAM2's
+//! indented lines) are skipped and listed in [`Settings::skipped`], except ORB-SLAM2's stereo
+//! rectification: when all of `LEFT.K|D|R|P` and `RIGHT.K|D|R|P` (`!!opencv-matrix` blocks) and
+//! `LEFT.width|height` are present they are read into [`Settings::rectification`] (shapes
+//! checked: K, R 3×3, D 4 or 5 values, P 3×4), as `stereo_euroc` reads them for
+//! `cv::initUndistortRectifyMap`. A repeated key keeps its last value (ORB-SLAM2's
 //! `TUM2.yaml` repeats `Camera.width`). Missing `ORBextractor.*` fields take ORB-SLAM2's
 //! usual values (1000, 1.2, 8, 20, 7); a missing `Camera.fx|fy|cx|cy` or any unparsable or
 //! out-of-range value is an error naming the file and the field.
@@ -14,9 +17,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use nalgebra::{Matrix3, Matrix3x4};
+
 use crate::geometry::{PinholeCamera, RadTan, StereoCamera};
 
 use super::error::DatasetError;
+use super::rectify::{RectifiedCamera, StereoRectification};
 
 /// Intrinsics, distortion and image geometry of the (left) camera.
 #[derive(Debug, Clone, PartialEq)]
@@ -118,6 +124,19 @@ pub struct Settings {
     pub orb: OrbExtractorSettings,
     /// Keys present in the file but not interpreted (nested blocks such as `!!opencv-matrix`).
     pub skipped: Vec<String>,
+    /// ORB-SLAM2's stereo rectification (`LEFT.*`, `RIGHT.*`), when the file has all of it.
+    pub rectification: Option<StereoRectification>,
+}
+
+/// The `!!opencv-matrix` keys of ORB-SLAM2's stereo rectification.
+const RECTIFICATION_MATRICES: [&str; 8] = [
+    "LEFT.K", "LEFT.D", "LEFT.R", "LEFT.P", "RIGHT.K", "RIGHT.D", "RIGHT.R", "RIGHT.P",
+];
+
+/// A nested `!!opencv-matrix` block: its indented body lines joined, and its first line.
+struct MatrixBlock {
+    body: String,
+    line: usize,
 }
 
 /// Names of the embedded presets (`datasets/NAME.yaml`).
@@ -210,6 +229,132 @@ fn strip_comment(line: &str) -> &str {
     line
 }
 
+/// Parses the body of an `!!opencv-matrix` block (`rows: R cols: C dt: d data: [...]`) into
+/// its row-major values, checking `rows × cols` against `expected` shapes.
+fn read_matrix(
+    path: &Path,
+    key: &str,
+    block: &MatrixBlock,
+    expected: &[(usize, usize)],
+) -> Result<Vec<f64>, DatasetError> {
+    let bad = |message: String| DatasetError::BadField {
+        path: path.to_path_buf(),
+        field: key.to_string(),
+        message: format!("line {}: {message}", block.line),
+    };
+    let body = block.body.as_str();
+    let count_of = |name: &str| -> Result<usize, DatasetError> {
+        let at = body
+            .find(&format!("{name}:"))
+            .ok_or_else(|| bad(format!("`{name}` missing")))?;
+        let rest = body[at + name.len() + 1..].trim_start();
+        let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+        digits
+            .parse::<usize>()
+            .map_err(|_| bad(format!("`{name}` is not a count")))
+    };
+    let rows = count_of("rows")?;
+    let cols = count_of("cols")?;
+    let data_at = body
+        .find("data:")
+        .ok_or_else(|| bad("`data` missing".to_string()))?;
+    let data = &body[data_at + "data:".len()..];
+    let (Some(open), Some(close)) = (data.find('['), data.find(']')) else {
+        return Err(bad("`data` must be a `[...]` list".to_string()));
+    };
+    if close < open {
+        return Err(bad("`data` must be a `[...]` list".to_string()));
+    }
+    let values: Result<Vec<f64>, String> = data[open + 1..close]
+        .split(',')
+        .map(str::trim)
+        .filter(|item| !item.is_empty())
+        .map(|item| {
+            item.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| item.to_string())
+        })
+        .collect();
+    let values = values.map_err(|item| bad(format!("`{item}` is not a finite number")))?;
+    if values.len() != rows * cols {
+        return Err(bad(format!(
+            "{rows}x{cols} matrix with {} values",
+            values.len()
+        )));
+    }
+    if !expected
+        .iter()
+        .any(|&(r, c)| (r, c) == (rows, cols) || (c, r) == (rows, cols))
+    {
+        let shapes: Vec<String> = expected.iter().map(|(r, c)| format!("{r}x{c}")).collect();
+        return Err(bad(format!(
+            "expected a {} matrix, found {rows}x{cols}",
+            shapes.join(" or ")
+        )));
+    }
+    Ok(values)
+}
+
+/// Reads `LEFT|RIGHT.K|D|R|P` and `LEFT|RIGHT.width|height` (all present, checked by the caller).
+fn read_rectification(
+    raw: &RawEntries,
+    blocks: &BTreeMap<String, MatrixBlock>,
+) -> Result<StereoRectification, DatasetError> {
+    let path = raw.path.as_path();
+    let matrix = |key: &str, expected: &[(usize, usize)]| -> Result<Vec<f64>, DatasetError> {
+        let block = blocks.get(key).ok_or_else(|| raw.bad(key, "missing".to_string()))?;
+        read_matrix(path, key, block, expected)
+    };
+    let camera = |side: &str| -> Result<RectifiedCamera, DatasetError> {
+        let k = matrix(&format!("{side}.K"), &[(3, 3)])?;
+        let d = matrix(&format!("{side}.D"), &[(1, 4), (1, 5)])?;
+        let r = matrix(&format!("{side}.R"), &[(3, 3)])?;
+        let p = matrix(&format!("{side}.P"), &[(3, 4)])?;
+        let k3 = d.get(4).copied().unwrap_or(0.0);
+        Ok(RectifiedCamera {
+            camera_matrix: Matrix3::from_row_slice(&k),
+            distortion: RadTan::new(d[0], d[1], d[2], d[3], k3),
+            rotation: Matrix3::from_row_slice(&r),
+            projection: Matrix3x4::from_row_slice(&p),
+        })
+    };
+    let size = |field: &str| -> Result<u32, DatasetError> {
+        raw.integer(field, 1)?
+            .ok_or_else(|| raw.bad(field, "missing (needed with the LEFT/RIGHT matrices)".to_string()))
+    };
+    let (width, height) = (size("LEFT.width")?, size("LEFT.height")?);
+    for (field, value) in [("RIGHT.width", width), ("RIGHT.height", height)] {
+        if let Some(right) = raw.integer(field, 1)? {
+            if right != value {
+                return Err(raw.bad(
+                    field,
+                    format!("{right} differs from the LEFT value {value} (one image size is supported)"),
+                ));
+            }
+        }
+    }
+    let rectification = StereoRectification {
+        left: camera("LEFT")?,
+        right: camera("RIGHT")?,
+        width,
+        height,
+    };
+    rectification
+        .validate()
+        .map_err(|err| raw.bad("LEFT/RIGHT", err.to_string()))?;
+    Ok(rectification)
+}
+
+/// Writes one `!!opencv-matrix` block.
+fn write_matrix(out: &mut String, key: &str, rows: usize, cols: usize, values: &[f64]) {
+    let data: Vec<String> = values.iter().map(|v| format!("{v:?}")).collect();
+    out.push_str(&format!(
+        "{key}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [{}]\n",
+        data.join(", ")
+    ));
+}
+
 impl Settings {
     /// Reads a settings file.
     pub fn read(path: &Path) -> Result<Settings, DatasetError> {
@@ -236,6 +381,8 @@ impl Settings {
             values: BTreeMap::new(),
         };
         let mut skipped = Vec::new();
+        let mut blocks: BTreeMap<String, MatrixBlock> = BTreeMap::new();
+        let mut open_block: Option<String> = None;
         for (index, full_line) in text.lines().enumerate() {
             let line_number = index + 1;
             let line = strip_comment(full_line).trim_end();
@@ -252,8 +399,13 @@ impl Settings {
                         message: "indented line outside a block".to_string(),
                     });
                 }
+                if let Some(block) = open_block.as_ref().and_then(|key| blocks.get_mut(key)) {
+                    block.body.push(' ');
+                    block.body.push_str(trimmed);
+                }
                 continue;
             }
+            open_block = None;
             let Some((key, value)) = line.split_once(':') else {
                 return Err(DatasetError::Malformed {
                     path: path.to_path_buf(),
@@ -272,6 +424,16 @@ impl Settings {
             }
             if value.is_empty() || value.starts_with("!!") {
                 skipped.push(key.to_string());
+                if value.starts_with("!!opencv-matrix") {
+                    blocks.insert(
+                        key.to_string(),
+                        MatrixBlock {
+                            body: String::new(),
+                            line: line_number,
+                        },
+                    );
+                    open_block = Some(key.to_string());
+                }
                 continue;
             }
             let value = value.trim_matches('"').to_string();
@@ -336,12 +498,22 @@ impl Settings {
                 ),
             ));
         }
+        let rectification = if RECTIFICATION_MATRICES
+            .iter()
+            .all(|key| blocks.contains_key(*key))
+        {
+            skipped.retain(|key| !RECTIFICATION_MATRICES.contains(&key.as_str()));
+            Some(read_rectification(&raw, &blocks)?)
+        } else {
+            None
+        };
         Ok(Settings {
             calibration,
             th_depth: raw.positive("ThDepth")?,
             depth_map_factor: raw.positive("DepthMapFactor")?,
             orb,
             skipped,
+            rectification,
         })
     }
 
@@ -386,6 +558,47 @@ impl Settings {
         integer("ORBextractor.nLevels", self.orb.n_levels);
         integer("ORBextractor.iniThFAST", self.orb.ini_th_fast);
         integer("ORBextractor.minThFAST", self.orb.min_th_fast);
+        if let Some(rectification) = &self.rectification {
+            for (side, camera) in [("LEFT", &rectification.left), ("RIGHT", &rectification.right)] {
+                out.push_str(&format!("{side}.width: {}\n", rectification.width));
+                out.push_str(&format!("{side}.height: {}\n", rectification.height));
+                let row_major = |values: &[f64], rows: usize, cols: usize| -> Vec<f64> {
+                    // nalgebra stores column-major.
+                    (0..rows)
+                        .flat_map(|r| (0..cols).map(move |c| values[c * rows + r]))
+                        .collect()
+                };
+                let d = camera.distortion;
+                write_matrix(
+                    &mut out,
+                    &format!("{side}.K"),
+                    3,
+                    3,
+                    &row_major(camera.camera_matrix.as_slice(), 3, 3),
+                );
+                write_matrix(
+                    &mut out,
+                    &format!("{side}.D"),
+                    1,
+                    5,
+                    &[d.k1, d.k2, d.p1, d.p2, d.k3],
+                );
+                write_matrix(
+                    &mut out,
+                    &format!("{side}.R"),
+                    3,
+                    3,
+                    &row_major(camera.rotation.as_slice(), 3, 3),
+                );
+                write_matrix(
+                    &mut out,
+                    &format!("{side}.P"),
+                    3,
+                    4,
+                    &row_major(camera.projection.as_slice(), 3, 4),
+                );
+            }
+        }
         out
     }
 
