@@ -30,8 +30,10 @@ pub mod map_point;
 pub mod mapping_search;
 pub mod optimizer;
 pub mod pnp;
+pub mod projection_search;
 pub mod ransac;
 pub mod sim3_solver;
+pub mod tracking;
 pub mod triangulation;
 pub mod two_view;
 
