@@ -33,6 +33,7 @@ pub mod pnp;
 pub mod projection_search;
 pub mod ransac;
 pub mod sim3_solver;
+pub mod system;
 pub mod tracking;
 pub mod triangulation;
 pub mod two_view;
