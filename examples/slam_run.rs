@@ -6,8 +6,11 @@
 //! ```text
 //! cargo run --release --example slam_run -- DATASET [--sensor rgbd|stereo|monocular]
 //!     [--layout tum|euroc] [--mode deterministic|concurrent] [--frames N] [--seed S]
-//!     [--groundtruth FILE] [--sim3] [--trajectory OUT.txt]
+//!     [--groundtruth FILE] [--sim3] [--trajectory OUT.txt] [--frame-poses OUT.txt]
 //! ```
+//!
+//! `--trajectory` writes the final trajectory (TUM), `--frame-poses` the poses as tracked at
+//! each frame (before later keyframe corrections).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -45,6 +48,7 @@ struct Args {
     groundtruth: Option<PathBuf>,
     sim3: bool,
     trajectory: Option<PathBuf>,
+    frame_poses: Option<PathBuf>,
 }
 
 fn parse_args() -> anyhow::Result<Args> {
@@ -59,6 +63,7 @@ fn parse_args() -> anyhow::Result<Args> {
         groundtruth: None,
         sim3: false,
         trajectory: None,
+        frame_poses: None,
     };
     let mut dataset = None;
     while let Some(arg) = raw.next() {
@@ -91,6 +96,7 @@ fn parse_args() -> anyhow::Result<Args> {
             "--groundtruth" => args.groundtruth = Some(value("--groundtruth")?.into()),
             "--sim3" => args.sim3 = true,
             "--trajectory" => args.trajectory = Some(value("--trajectory")?.into()),
+            "--frame-poses" => args.frame_poses = Some(value("--frame-poses")?.into()),
             other if other.starts_with("--") => bail!("unknown option `{other}`"),
             other => dataset = Some(PathBuf::from(other)),
         }
@@ -148,13 +154,29 @@ fn main() -> anyhow::Result<()> {
                 },
                 ..EvalOptions::default()
             };
-            Some(eval::ape(&reference, &estimate, &options)?.to_json())
+            // An empty or unmatched trajectory is a result of the run, not an error.
+            Some(match eval::ape(&reference, &estimate, &options) {
+                Ok(evaluation) => evaluation.to_json(),
+                Err(error) => serde_json::json!({ "error": error.to_string() }),
+            })
         }
         None => None,
     };
     if let Some(path) = &args.trajectory {
         std::fs::write(path, outputs.trajectory_tum())
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.frame_poses {
+        let mut text = String::new();
+        for frame in &outputs.frames {
+            if let Some(p) = frame.pose_twc {
+                text.push_str(&format!(
+                    "{:.6} {} {} {} {} {} {} {}\n",
+                    frame.timestamp, p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+                ));
+            }
+        }
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     let mean = tracking_ms.iter().sum::<f64>() / tracking_ms.len().max(1) as f64;
     let report = serde_json::json!({

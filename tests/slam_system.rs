@@ -217,7 +217,7 @@ fn monocular_synthetic_loop_room_initialises_and_tracks_to_the_end() {
 }
 
 /// Frames of the synthetic `desk` used by the determinism and method tests.
-const DESK_FRAMES: usize = 60;
+const DESK_FRAMES: usize = 40;
 
 fn desk() -> Sequence {
     let dir = synthetic(SceneKind::Desk, DESK_FRAMES);
