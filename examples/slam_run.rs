@@ -7,10 +7,11 @@
 //! cargo run --release --example slam_run -- DATASET [--sensor rgbd|stereo|monocular]
 //!     [--layout tum|euroc] [--mode deterministic|concurrent] [--frames N] [--seed S]
 //!     [--groundtruth FILE] [--sim3] [--trajectory OUT.txt] [--frame-poses OUT.txt]
+//!     [--keyframes OUT.txt] [--settings SETTINGS.yaml]
 //! ```
 //!
-//! `--trajectory` writes the final trajectory (TUM), `--frame-poses` the poses as tracked at
-//! each frame (before later keyframe corrections).
+//! `--trajectory` writes the final trajectory (TUM), `--keyframes` the keyframe trajectory,
+//! `--frame-poses` the poses as tracked at each frame (before later keyframe corrections).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -49,6 +50,8 @@ struct Args {
     sim3: bool,
     trajectory: Option<PathBuf>,
     frame_poses: Option<PathBuf>,
+    keyframes: Option<PathBuf>,
+    settings: Option<PathBuf>,
 }
 
 fn parse_args() -> anyhow::Result<Args> {
@@ -64,6 +67,8 @@ fn parse_args() -> anyhow::Result<Args> {
         sim3: false,
         trajectory: None,
         frame_poses: None,
+        keyframes: None,
+        settings: None,
     };
     let mut dataset = None;
     while let Some(arg) = raw.next() {
@@ -96,6 +101,8 @@ fn parse_args() -> anyhow::Result<Args> {
             "--groundtruth" => args.groundtruth = Some(value("--groundtruth")?.into()),
             "--sim3" => args.sim3 = true,
             "--trajectory" => args.trajectory = Some(value("--trajectory")?.into()),
+            "--settings" => args.settings = Some(value("--settings")?.into()),
+            "--keyframes" => args.keyframes = Some(value("--keyframes")?.into()),
             "--frame-poses" => args.frame_poses = Some(value("--frame-poses")?.into()),
             other if other.starts_with("--") => bail!("unknown option `{other}`"),
             other => dataset = Some(PathBuf::from(other)),
@@ -107,7 +114,8 @@ fn parse_args() -> anyhow::Result<Args> {
 
 fn main() -> anyhow::Result<()> {
     let args = parse_args()?;
-    let mut sequence = dataset::open_sequence_as(&args.dataset, args.layout, None)?;
+    let mut sequence =
+        dataset::open_sequence_as(&args.dataset, args.layout, args.settings.as_deref())?;
     if let Some(frames) = args.frames {
         sequence.frames.truncate(frames);
     }
@@ -166,6 +174,10 @@ fn main() -> anyhow::Result<()> {
         std::fs::write(path, outputs.trajectory_tum())
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    if let Some(path) = &args.keyframes {
+        std::fs::write(path, outputs.keyframe_trajectory_tum())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     if let Some(path) = &args.frame_poses {
         let mut text = String::new();
         for frame in &outputs.frames {
@@ -178,6 +190,11 @@ fn main() -> anyhow::Result<()> {
         }
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     }
+    let tracked_points: Vec<f64> = outputs
+        .frames
+        .iter()
+        .map(|f| f.tracked_points as f64)
+        .collect();
     let mean = tracking_ms.iter().sum::<f64>() / tracking_ms.len().max(1) as f64;
     let report = serde_json::json!({
         "dataset": args.dataset.display().to_string(),
@@ -196,6 +213,10 @@ fn main() -> anyhow::Result<()> {
             "p90": quantile(&tracking_ms, 0.9),
             "mean": mean,
             "max": tracking_ms.iter().copied().fold(f64::NAN, f64::max),
+        },
+        "tracked_points": {
+            "median": quantile(&tracked_points, 0.5),
+            "p10": quantile(&tracked_points, 0.1),
         },
         "mapping_ms_total": outputs.mapping_ms_total,
         "task_calls": calls,
