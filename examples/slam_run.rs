@@ -1,5 +1,6 @@
 //! Runs the SLAM system over a dataset sequence and prints JSON statistics: frames tracked and
-//! lost, tracking-time median / p90 / mean / max (ms), local-mapping time, keyframes, map
+//! lost, tracking-time median / p90 / mean / max (ms, wall clock; `tracking_cpu_ms`: the tracking
+//! thread's CPU time), local-mapping time, keyframes, map
 //! points, task calls per task and, with `--groundtruth`, the APE (evo's `-a`, or `-as` with
 //! `--sim3`). The benchmark `bench/slam_tracking_time.sh` calls it. Usage:
 //!
@@ -217,6 +218,12 @@ fn main() -> anyhow::Result<()> {
         "tracked_points": {
             "median": quantile(&tracked_points, 0.5),
             "p10": quantile(&tracked_points, 0.1),
+        },
+        "tracking_cpu_ms": {
+            "median": quantile(&outputs.tracking_cpu_ms, 0.5),
+            "p90": quantile(&outputs.tracking_cpu_ms, 0.9),
+            "mean": outputs.tracking_cpu_ms.iter().sum::<f64>()
+                / outputs.tracking_cpu_ms.len().max(1) as f64,
         },
         "mapping_ms_total": outputs.mapping_ms_total,
         "task_calls": calls,

@@ -206,6 +206,9 @@ pub struct RunOutputs {
     /// Frames whose tracking or mapping step failed with an error (index, message); each such
     /// frame counts as lost.
     pub failures: Vec<(usize, String)>,
+    /// CPU time of the tracking step per frame in ms (the tracking thread's CPU time over the
+    /// same span as [`FrameResult::tracking_ms`]; insensitive to other processes on the core).
+    pub tracking_cpu_ms: Vec<f64>,
 }
 
 impl RunOutputs {
@@ -404,6 +407,7 @@ pub struct System {
     backend: Backend,
     records: Vec<Option<FrameRecord>>,
     frames: Vec<FrameResult>,
+    tracking_cpu_ms: Vec<f64>,
     lost_events: Vec<(usize, f64)>,
     failures: Vec<(usize, String)>,
     last_state: TrackingState,
@@ -497,6 +501,7 @@ impl System {
             backend,
             records: Vec::new(),
             frames: Vec::new(),
+            tracking_cpu_ms: Vec::new(),
             lost_events: Vec::new(),
             failures: Vec::new(),
             last_state: TrackingState::NotInitialized,
@@ -574,6 +579,7 @@ impl System {
         images: FrameImages<'_>,
     ) -> Result<FrameResult, SlamError> {
         let started = Instant::now();
+        let started_cpu = cpu_time::ThreadTime::try_now().ok();
         let frame = self.build_frame(index, timestamp, images)?;
         let site = CallSite {
             frame_index: index,
@@ -593,6 +599,8 @@ impl System {
                     .track(frame, map, &self.vocabulary, tasks, status)
                     .map_err(|source| SlamError::Tracking { index, source })?;
                 let tracking_ms = started.elapsed().as_secs_f64() * 1e3;
+                self.tracking_cpu_ms
+                    .push(cpu_ms_since(started_cpu.as_ref(), tracking_ms));
                 if outcome.map_reset {
                     mapping.reset();
                 }
@@ -647,6 +655,8 @@ impl System {
                 drop(guard);
                 shared.wake.notify_all();
                 let tracking_ms = started.elapsed().as_secs_f64() * 1e3;
+                self.tracking_cpu_ms
+                    .push(cpu_ms_since(started_cpu.as_ref(), tracking_ms));
                 (outcome, tracking_ms, mapping_ms, statistics)
             }
         };
@@ -716,6 +726,7 @@ impl System {
         error: &SlamError,
     ) -> FrameResult {
         self.failures.push((index, error.to_string()));
+        self.tracking_cpu_ms.push(0.0);
         self.records.push(None);
         if self.last_state != TrackingState::Lost {
             self.lost_events.push((index, timestamp));
@@ -775,6 +786,7 @@ impl System {
             backend,
             records,
             frames,
+            tracking_cpu_ms,
             lost_events,
             mut failures,
             ..
@@ -826,8 +838,14 @@ impl System {
             map: map.statistics(),
             mapping_ms_total,
             failures,
+            tracking_cpu_ms,
         }
     }
+}
+
+/// CPU milliseconds of this thread since `start`; `fallback` when the CPU clock is unavailable.
+fn cpu_ms_since(start: Option<&cpu_time::ThreadTime>, fallback: f64) -> f64 {
+    start.map_or(fallback, |t| t.elapsed().as_secs_f64() * 1e3)
 }
 
 /// `T_wc` of every recorded frame: reference keyframe's pose (culled references followed up
