@@ -293,13 +293,15 @@ impl Tracking {
         }
     }
 
-    /// Forgets everything but the parameters and the RNG stream (ORB-SLAM2's `Reset` of the
-    /// tracker; the caller clears the map).
+    /// Forgets everything but the parameters, the RNG stream and the last pose-task failure
+    /// (ORB-SLAM2's `Reset` of the tracker; the caller clears the map).
     pub fn reset(&mut self) {
         let params = self.params.clone();
         let rng = self.rng.clone();
+        let failure = self.last_pose_failure.take();
         *self = Tracking::new(params);
         self.rng = rng;
+        self.last_pose_failure = failure;
     }
 
     /// The parameters.

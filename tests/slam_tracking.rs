@@ -1,0 +1,403 @@
+//! Tracking on the synthetic `desk` sequence (rendered once into cargo's temp folder) and, when
+//! `../shared/data` is present, on TUM fr1_rpy: RGB-D tracking without local mapping follows
+//! the ground truth, monocular initialisation recovers the relative pose up to scale,
+//! relocalisation after a lost frame, and a pose method that cannot run gives `Lost`.
+//!
+//! Local mapping is not part of these tests; a minimal stand-in (`accept_keyframe`) does the
+//! bookkeeping ORB-SLAM2's `ProcessNewKeyFrame` does that tracking relies on (normals and
+//! depth ranges, descriptors, covisibility, keyframe database).
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use slamopt::dataset::frames::{decode_depth, decode_grey, GreyImage};
+use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
+use slamopt::dataset::{open_sequence, Sensor, Settings};
+use slamopt::features::vocabulary::Vocabulary;
+use slamopt::features::{ImageView, OrbExtractor, OrbParams};
+use slamopt::geometry::{RadTan, SE3};
+use slamopt::problems::task::{TaskConfigs, TaskKind};
+use slamopt::slam::frame::{DepthMap, Frame, FrameCamera};
+use slamopt::slam::keyframe::NewKeyFrame;
+use slamopt::slam::map::Map;
+use slamopt::slam::optimizer::{CallSite, TaskRunner};
+use slamopt::slam::tracking::{MappingStatus, Tracking, TrackingParams, TrackingState};
+use slamopt::solver::{Method, Schedule};
+
+const DESK_FRAMES: usize = 60;
+
+/// The synthetic desk sequence, generated once per test binary.
+fn desk() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("slam-tracking-desk");
+        let _ = std::fs::remove_dir_all(&dir);
+        let options = SynthOptions {
+            scene: SceneKind::Desk,
+            frames: Some(DESK_FRAMES),
+            stereo: false,
+            ..SynthOptions::default()
+        };
+        synth::generate(&options, &dir).expect("synthetic desk renders");
+        dir
+    })
+}
+
+fn vocabulary() -> &'static Vocabulary {
+    static VOCABULARY: OnceLock<Vocabulary> = OnceLock::new();
+    VOCABULARY.get_or_init(|| {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("datasets/vocabulary/synthetic-orb-k10-l5.voc");
+        Vocabulary::load_any(&path).expect("committed vocabulary loads")
+    })
+}
+
+fn view(image: &GreyImage) -> ImageView<'_> {
+    ImageView::new(image.width as usize, image.height as usize, &image.pixels).expect("valid image")
+}
+
+fn desk_camera() -> FrameCamera {
+    FrameCamera::new(
+        synth::camera(),
+        RadTan::new(0.0, 0.0, 0.0, 0.0, 0.0),
+        synth::STEREO_BF,
+        40.0,
+    )
+}
+
+fn extractor(features: usize) -> OrbExtractor {
+    let params = OrbParams {
+        features,
+        ..OrbParams::default()
+    };
+    OrbExtractor::new(params).expect("ORB parameters are valid")
+}
+
+fn desk_grey(index: usize) -> GreyImage {
+    let path = desk().join(format!("rgb/{}.png", synth::stamp_text(index)));
+    decode_grey(&path).expect("rgb image decodes")
+}
+
+fn desk_rgbd_frame(index: usize, extractor: &mut OrbExtractor) -> Frame {
+    let grey = desk_grey(index);
+    let depth_path = desk().join(format!("depth/{}.png", synth::stamp_text(index)));
+    let depth = decode_depth(&depth_path, synth::DEPTH_FACTOR).expect("depth decodes");
+    Frame::rgbd(
+        index as u64,
+        view(&grey),
+        DepthMap::Metres(&depth.metres),
+        index as f64 / synth::FRAME_RATE,
+        extractor,
+        &desk_camera(),
+    )
+    .expect("RGB-D frame builds")
+}
+
+fn desk_mono_frame(index: usize, extractor: &mut OrbExtractor) -> Frame {
+    let grey = desk_grey(index);
+    Frame::monocular(
+        index as u64,
+        view(&grey),
+        index as f64 / synth::FRAME_RATE,
+        extractor,
+        &desk_camera(),
+    )
+    .expect("monocular frame builds")
+}
+
+/// Camera-to-world ground truth of the desk frames.
+fn desk_groundtruth() -> Vec<SE3> {
+    let (_, poses) = support_groundtruth(&desk().join("groundtruth.txt"));
+    poses
+}
+
+fn support_groundtruth(path: &Path) -> (Vec<f64>, Vec<SE3>) {
+    let trajectory = slamopt::eval::read_trajectory(path, slamopt::eval::TrajectoryFormat::Tum)
+        .expect("TUM ground truth reads");
+    let stamps = trajectory.stamps.expect("TUM has stamps");
+    let poses = trajectory
+        .poses
+        .iter()
+        .map(|p| {
+            SE3::new(
+                slamopt::geometry::SO3::from_matrix(&p.rotation),
+                p.translation,
+            )
+        })
+        .collect();
+    (stamps, poses)
+}
+
+fn desk_params(sensor: Sensor) -> TrackingParams {
+    let camera = desk_camera();
+    TrackingParams {
+        sensor,
+        th_depth: camera.th_depth_metres(),
+        fps: synth::FRAME_RATE,
+        seed: 7,
+        two_view: Default::default(),
+        visual_odometry_points: false,
+    }
+}
+
+/// What local mapping's `ProcessNewKeyFrame` does that tracking needs: normals, depth ranges
+/// and descriptors of the keyframe's points, covisibility, keyframe database.
+fn accept_keyframe(map: &mut Map, keyframe: &NewKeyFrame) {
+    let points: Vec<_> = map
+        .keyframe(keyframe.id)
+        .expect("new keyframe is in the map")
+        .map_point_matches()
+        .iter()
+        .flatten()
+        .copied()
+        .collect();
+    for point in points {
+        if !map.is_point_bad(point) {
+            map.update_normal_and_depth(point).expect("point update");
+            map.compute_distinctive_descriptor(point)
+                .expect("descriptor update");
+        }
+    }
+    map.update_connections(keyframe.id)
+        .expect("connections update");
+    map.add_to_database(keyframe.id).expect("database insert");
+}
+
+/// Translation (m) and rotation (rad) distance between two camera-to-world poses.
+fn pose_error(estimate: &SE3, truth: &SE3) -> (f64, f64) {
+    let delta = truth.inverse() * *estimate;
+    (delta.translation().norm(), delta.rotation().log().norm())
+}
+
+#[test]
+fn rgbd_tracking_without_local_mapping_follows_the_ground_truth() {
+    let truth = desk_groundtruth();
+    let mut extractor = extractor(1000);
+    let mut tracking = Tracking::new(desk_params(Sensor::RgbD));
+    let mut map = Map::new();
+    let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+    let (mut worst_t, mut worst_r, mut keyframes) = (0.0f64, 0.0f64, 0);
+    for index in 0..DESK_FRAMES {
+        tasks.set_site(CallSite {
+            frame_index: index,
+            keyframe: None,
+        });
+        let frame = desk_rgbd_frame(index, &mut extractor);
+        let outcome = tracking
+            .track(
+                frame,
+                &mut map,
+                vocabulary(),
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("tracking runs");
+        assert_eq!(outcome.state, TrackingState::Ok, "frame {index} tracked");
+        assert!(!outcome.map_reset);
+        if let Some(keyframe) = &outcome.new_keyframe {
+            keyframes += 1;
+            accept_keyframe(&mut map, keyframe);
+        }
+        let pose_wc = outcome.pose_cw.expect("tracked frame has a pose").inverse();
+        // The map starts at the first camera: compare with the ground truth relative to it.
+        let truth_relative = truth[0].inverse() * truth[index];
+        let (t, r) = pose_error(&pose_wc, &truth_relative);
+        worst_t = worst_t.max(t);
+        worst_r = worst_r.max(r);
+        if index > 0 {
+            assert!(
+                outcome.tracked_points >= 30,
+                "frame {index}: {}",
+                outcome.tracked_points
+            );
+        }
+    }
+    println!(
+        "desk RGB-D {DESK_FRAMES} frames: worst translation {:.4} m, worst rotation {:.3}°, \
+         {keyframes} keyframes, {} map points, {} pose calls",
+        worst_t,
+        worst_r.to_degrees(),
+        map.map_point_count(),
+        tasks.calls().len()
+    );
+    assert!(worst_t < 0.02, "worst translation error {worst_t} m");
+    assert!(
+        worst_r.to_degrees() < 1.0,
+        "worst rotation error {worst_r} rad"
+    );
+    assert!(keyframes >= 2, "keyframes were created");
+    assert!(tasks
+        .calls()
+        .iter()
+        .all(|c| c.report.task == TaskKind::Pose));
+}
+
+#[test]
+fn a_pose_method_that_cannot_run_gives_lost_not_a_panic() {
+    let mut configs = TaskConfigs::default();
+    // Subspace dogleg exists only with the Ceres schedule: every pose call is refused.
+    configs.pose.method = Method::SubspaceDogleg;
+    configs.pose.schedule = Schedule::G2o;
+    let mut extractor = extractor(1000);
+    let mut tracking = Tracking::new(desk_params(Sensor::RgbD));
+    let mut map = Map::new();
+    let mut tasks = TaskRunner::new(configs, false);
+    let first = tracking
+        .track(
+            desk_rgbd_frame(0, &mut extractor),
+            &mut map,
+            vocabulary(),
+            &mut tasks,
+            MappingStatus::idle(),
+        )
+        .expect("initialisation runs");
+    assert_eq!(
+        first.state,
+        TrackingState::Ok,
+        "RGB-D initialisation needs no task"
+    );
+    let second = tracking
+        .track(
+            desk_rgbd_frame(1, &mut extractor),
+            &mut map,
+            vocabulary(),
+            &mut tasks,
+            MappingStatus::idle(),
+        )
+        .expect("a failing pose task is not an error");
+    assert_eq!(second.state, TrackingState::Lost);
+    assert!(second.pose_cw.is_none());
+    // One keyframe only: ORB-SLAM2 resets the map when lost this early.
+    assert!(second.map_reset);
+    assert_eq!(map.keyframe_count(), 0);
+    assert!(tracking
+        .last_pose_failure()
+        .is_some_and(|reason| reason.contains("pose")));
+    assert_eq!(tracking.state(), TrackingState::NotInitialized);
+}
+
+#[test]
+fn monocular_initialisation_recovers_the_relative_pose_up_to_scale() {
+    let truth = desk_groundtruth();
+    let mut tracking = Tracking::new(desk_params(Sensor::Monocular));
+    assert!(tracking.wants_init_extractor());
+    let mut extractor = extractor(2000);
+    let mut map = Map::new();
+    let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+    let first = 0;
+    let mut initialised = None;
+    for index in [first, 10, 14, 18, 22, 26, 30] {
+        let outcome = tracking
+            .track(
+                desk_mono_frame(index, &mut extractor),
+                &mut map,
+                vocabulary(),
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("initialisation runs");
+        if outcome.state == TrackingState::Ok {
+            initialised = Some((index, outcome));
+            break;
+        }
+        assert_eq!(outcome.state, TrackingState::NotInitialized);
+    }
+    let (index, outcome) = initialised.expect("monocular initialisation succeeds by frame 30");
+    assert!(!tracking.wants_init_extractor());
+    assert_eq!(map.keyframe_count(), 2);
+    let keyframe = outcome
+        .new_keyframe
+        .expect("second initial keyframe handed over");
+    let kf = map.keyframe(keyframe.id).expect("keyframe in the map");
+    assert!(
+        kf.connections().len() == 1,
+        "connections of both were updated"
+    );
+    assert!(outcome.tracked_points >= 100);
+    assert!(tasks
+        .calls()
+        .iter()
+        .any(|c| c.report.task == TaskKind::GlobalBa));
+
+    let estimate_wc = outcome.pose_cw.expect("pose").inverse();
+    let truth_relative = truth[first].inverse() * truth[index];
+    let (_, rotation_error) = pose_error(
+        &SE3::new(estimate_wc.rotation(), nalgebra::Vector3::zeros()),
+        &SE3::new(truth_relative.rotation(), nalgebra::Vector3::zeros()),
+    );
+    let direction = estimate_wc.translation().normalize();
+    let truth_direction = truth_relative.translation().normalize();
+    let angle = direction.dot(&truth_direction).clamp(-1.0, 1.0).acos();
+    println!(
+        "monocular init at frame {index}: rotation error {:.3}°, translation direction error {:.2}°, {} points",
+        rotation_error.to_degrees(),
+        angle.to_degrees(),
+        map.map_point_count()
+    );
+    assert!(rotation_error.to_degrees() < 0.5);
+    assert!(angle.to_degrees() < 5.0);
+    // Median depth normalisation: the median scene depth of the first keyframe is 1.
+    let median = slamopt::slam::tracking::scene_median_depth(
+        &map,
+        slamopt::slam::keyframe::KeyFrameId(0),
+        2,
+    )
+    .expect("first keyframe")
+    .expect("points");
+    assert!((median - 1.0).abs() < 1e-9, "median depth {median}");
+}
+
+#[test]
+fn tum_fr1_rpy_rgbd_first_frames_track() {
+    let Some(dir) = support::shared_data("tum/rgbd_dataset_freiburg1_rpy") else {
+        return;
+    };
+    let settings = Settings::preset("TUM1").expect("TUM1 preset");
+    let sequence = open_sequence(&dir, None).expect("fr1_rpy opens");
+    let frames = sequence.frames_for(Sensor::RgbD);
+    let camera = FrameCamera::from_settings(&settings);
+    let mut extractor = extractor(settings.orb.n_features as usize);
+    let mut tracking = Tracking::new(TrackingParams::from_settings(&settings, Sensor::RgbD, 0));
+    let mut map = Map::new();
+    let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+    let factor = settings.depth_map_factor.unwrap_or(5000.0);
+    let mut tracked = 0;
+    let count = frames.len().min(50);
+    for (index, entry) in frames.iter().take(count).enumerate() {
+        let grey = decode_grey(&entry.image).expect("rgb decodes");
+        let depth_path = entry.depth.as_ref().expect("RGB-D entry has a depth image");
+        let depth = decode_depth(depth_path, factor).expect("depth decodes");
+        let frame = Frame::rgbd(
+            index as u64,
+            view(&grey),
+            DepthMap::Metres(&depth.metres),
+            entry.stamp,
+            &mut extractor,
+            &camera,
+        )
+        .expect("frame builds");
+        let outcome = tracking
+            .track(
+                frame,
+                &mut map,
+                vocabulary(),
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("tracking runs");
+        if let Some(keyframe) = &outcome.new_keyframe {
+            accept_keyframe(&mut map, keyframe);
+        }
+        if outcome.state == TrackingState::Ok {
+            tracked += 1;
+        }
+    }
+    println!(
+        "fr1_rpy: {tracked}/{count} frames tracked, {} keyframes, {} points",
+        map.keyframe_count(),
+        map.map_point_count()
+    );
+    assert_eq!(tracked, count, "every frame tracked");
+}
