@@ -26,7 +26,8 @@ use slamopt::slam::optimizer::{CallSite, TaskRunner};
 use slamopt::slam::tracking::{MappingStatus, Tracking, TrackingParams, TrackingState};
 use slamopt::solver::{Method, Schedule};
 
-const DESK_FRAMES: usize = 60;
+/// The whole desk sweep (one period of its trajectory).
+const DESK_FRAMES: usize = 150;
 
 /// The synthetic desk sequence, generated once per test binary.
 fn desk() -> &'static Path {
@@ -400,4 +401,323 @@ fn tum_fr1_rpy_rgbd_first_frames_track() {
         map.map_point_count()
     );
     assert_eq!(tracked, count, "every frame tracked");
+}
+
+/// The map-frame pose `T_cw` of desk frame `index` from the ground truth, the map's world
+/// being the first camera.
+fn desk_true_pose_cw(truth: &[SE3], index: usize) -> SE3 {
+    (truth[0].inverse() * truth[index]).inverse()
+}
+
+/// Fraction of matches (frame keypoint → world point) whose point projects, with the true
+/// pose, within `tolerance` pixels of the keypoint.
+fn correct_fraction(
+    frame: &Frame,
+    true_pose_cw: &SE3,
+    matches: &[(usize, nalgebra::Vector3<f64>)],
+    tolerance: f64,
+) -> f64 {
+    let camera = synth::camera();
+    let good = matches
+        .iter()
+        .filter(|(i, world)| {
+            let pc = true_pose_cw.transform_point(world);
+            let kp = &frame.undistorted_keypoints()[*i];
+            let u = camera.fx * pc.x / pc.z + camera.cx;
+            let v = camera.fy * pc.y / pc.z + camera.cy;
+            pc.z > 0.0 && (u - f64::from(kp.x)).hypot(v - f64::from(kp.y)) < tolerance
+        })
+        .count();
+    good as f64 / matches.len().max(1) as f64
+}
+
+/// A map initialised from desk frame 0 by RGB-D tracking (one keyframe with its points).
+fn desk_initial_map(extractor: &mut OrbExtractor) -> (Map, Tracking, TaskRunner) {
+    let mut tracking = Tracking::new(desk_params(Sensor::RgbD));
+    let mut map = Map::new();
+    let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+    let outcome = tracking
+        .track(
+            desk_rgbd_frame(0, extractor),
+            &mut map,
+            vocabulary(),
+            &mut tasks,
+            MappingStatus::idle(),
+        )
+        .expect("initialisation runs");
+    let keyframe = outcome.new_keyframe.expect("initial keyframe");
+    accept_keyframe(&mut map, &keyframe);
+    (map, tracking, tasks)
+}
+
+#[test]
+fn projection_searches_find_correct_matches_on_the_desk() {
+    use slamopt::slam::keyframe::KeyFrameId;
+    use slamopt::slam::projection_search::{
+        search_by_bow_keyframe, search_for_initialization, search_from_keyframe,
+        search_local_points, FramePoint, VisiblePoint,
+    };
+    let truth = desk_groundtruth();
+    let mut extractor = extractor(1000);
+    let (map, _, _) = desk_initial_map(&mut extractor);
+    let keyframe = KeyFrameId(0);
+    let position = |id| map.map_point(id).expect("point in map").position;
+
+    // SearchByBoW: keyframe 0 against frame 4.
+    let mut frame = desk_rgbd_frame(4, &mut extractor);
+    frame.compute_bow(vocabulary());
+    let true_pose = desk_true_pose_cw(&truth, 4);
+    let bow = search_by_bow_keyframe(&map, keyframe, &frame, 0.7).expect("bow search");
+    let bow_matches: Vec<_> = bow
+        .iter()
+        .enumerate()
+        .filter_map(|(i, m)| m.map(|id| (i, position(id))))
+        .collect();
+    let bow_correct = correct_fraction(&frame, &true_pose, &bow_matches, 3.0);
+    println!(
+        "SearchByBoW: {} matches, {:.1} % correct",
+        bow_matches.len(),
+        100.0 * bow_correct
+    );
+    assert!(bow_matches.len() >= 50);
+    assert!(bow_correct > 0.9);
+
+    // SearchByProjection from the keyframe (relocalisation's), at the true pose.
+    frame.set_pose(true_pose);
+    let mut slots = vec![None; frame.len()];
+    let found = search_from_keyframe(
+        &frame,
+        &mut slots,
+        keyframe,
+        &map,
+        &Default::default(),
+        10.0,
+        100,
+    )
+    .expect("keyframe projection search");
+    let keyframe_matches: Vec<_> = slots
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| {
+            s.and_then(|p: FramePoint| p.map_point())
+                .map(|id| (i, position(id)))
+        })
+        .collect();
+    assert_eq!(found, keyframe_matches.len());
+    let keyframe_correct = correct_fraction(&frame, &true_pose, &keyframe_matches, 3.0);
+    println!(
+        "SearchByProjection(keyframe): {found} matches, {:.1} % correct",
+        100.0 * keyframe_correct
+    );
+    assert!(found > bow_matches.len(), "projection finds more than BoW");
+    // The coarse window (10 px, distance 100) admits mismatches; the fine one (3 px, 64) does not.
+    assert!(keyframe_correct > 0.6);
+    let mut fine_slots = vec![None; frame.len()];
+    let fine = search_from_keyframe(
+        &frame,
+        &mut fine_slots,
+        keyframe,
+        &map,
+        &Default::default(),
+        3.0,
+        64,
+    )
+    .expect("fine keyframe projection search");
+    let fine_matches: Vec<_> = fine_slots
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| {
+            s.and_then(|p: FramePoint| p.map_point())
+                .map(|id| (i, position(id)))
+        })
+        .collect();
+    let fine_correct = correct_fraction(&frame, &true_pose, &fine_matches, 3.0);
+    println!(
+        "SearchByProjection(keyframe, fine): {fine} matches, {:.1} % correct",
+        100.0 * fine_correct
+    );
+    assert!(fine > 200);
+    assert!(fine_correct > 0.9);
+    // Already-found points are not searched again and filled slots are kept.
+    let already: std::collections::BTreeSet<_> = slots
+        .iter()
+        .flatten()
+        .filter_map(FramePoint::map_point)
+        .collect();
+    let before = slots.clone();
+    let again = search_from_keyframe(&frame, &mut slots, keyframe, &map, &already, 10.0, 100)
+        .expect("second search");
+    let mut new_matches = 0;
+    for (old, new) in before.iter().zip(&slots) {
+        match (old, new) {
+            (Some(old), new) => assert_eq!(Some(*old), *new, "a filled slot was overwritten"),
+            (None, Some(point)) => {
+                new_matches += 1;
+                let id = point.map_point().expect("a map point");
+                assert!(
+                    !already.contains(&id),
+                    "an already-found point was matched again"
+                );
+            }
+            (None, None) => {}
+        }
+    }
+    assert_eq!(again, new_matches);
+
+    // SearchByProjection of local points (TrackLocalMap's), from the frustum test.
+    let mut slots = vec![None; frame.len()];
+    let visible: Vec<VisiblePoint> = map
+        .map_points()
+        .into_iter()
+        .filter_map(|id| {
+            let mp = map.map_point(id).ok()?;
+            let projection = frame.project_in_frustum(
+                &mp.position,
+                mp.min_distance_invariance() / 0.8,
+                mp.max_distance_invariance() / 1.2,
+                &mp.normal,
+                0.5,
+            )?;
+            Some(VisiblePoint { id, projection })
+        })
+        .collect();
+    let local =
+        search_local_points(&frame, &mut slots, &visible, &map, 1.0, 0.8).expect("local search");
+    let local_matches: Vec<_> = slots
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| {
+            s.and_then(|p: FramePoint| p.map_point())
+                .map(|id| (i, position(id)))
+        })
+        .collect();
+    let local_correct = correct_fraction(&frame, &true_pose, &local_matches, 3.0);
+    println!(
+        "SearchByProjection(local points): {} visible, {local} matches, {:.1} % correct",
+        visible.len(),
+        100.0 * local_correct
+    );
+    assert!(local > 200);
+    assert!(local_correct > 0.9);
+
+    // SearchForInitialization between frames 0 and 6 (monocular), checked with the depth of
+    // frame 0 and the true motion; with the initialisation extractor (twice the features).
+    let mut init_extractor = self::extractor(2000);
+    let initial = desk_rgbd_frame(0, &mut init_extractor);
+    let current = desk_rgbd_frame(6, &mut init_extractor);
+    let mut previous: Vec<_> = initial
+        .undistorted_keypoints()
+        .iter()
+        .map(|kp| nalgebra::Vector2::new(kp.x, kp.y))
+        .collect();
+    let matches12 = search_for_initialization(&initial, &current, &mut previous, 100.0)
+        .expect("initialisation search");
+    let camera = synth::camera();
+    let init_matches: Vec<_> = matches12
+        .iter()
+        .enumerate()
+        .filter_map(|(i1, m)| {
+            let i2 = (*m)?;
+            let depth = f64::from(initial.depth()[i1]);
+            if depth <= 0.0 {
+                return None;
+            }
+            let kp = &initial.undistorted_keypoints()[i1];
+            let world = camera.unproject(f64::from(kp.x), f64::from(kp.y), depth);
+            Some((i2, world))
+        })
+        .collect();
+    let init_correct =
+        correct_fraction(&current, &desk_true_pose_cw(&truth, 6), &init_matches, 3.0);
+    let count = matches12.iter().flatten().count();
+    println!(
+        "SearchForInitialization: {count} matches, {:.1} % correct",
+        100.0 * init_correct
+    );
+    assert!(count >= 100);
+    assert!(init_correct > 0.9);
+    for (i1, m) in matches12.iter().enumerate() {
+        if let Some(i2) = m {
+            let kp = &current.undistorted_keypoints()[*i2];
+            assert_eq!(previous[i1], nalgebra::Vector2::new(kp.x, kp.y));
+            assert_eq!(initial.undistorted_keypoints()[i1].octave, 0);
+        }
+    }
+}
+
+#[test]
+fn a_lost_frame_is_relocalised_on_the_next_one() {
+    let mut extractor = extractor(1000);
+    let mut tracking = Tracking::new(desk_params(Sensor::RgbD));
+    let mut map = Map::new();
+    let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+    let truth = desk_groundtruth();
+    let mut run = |frame: Frame, map: &mut Map, tracking: &mut Tracking| {
+        let outcome = tracking
+            .track(frame, map, vocabulary(), &mut tasks, MappingStatus::idle())
+            .expect("tracking runs");
+        if let Some(keyframe) = &outcome.new_keyframe {
+            accept_keyframe(map, keyframe);
+        }
+        outcome
+    };
+    // Every third frame: faster motion, more keyframes.
+    let mut index = 0;
+    while map.keyframe_count() <= 5 && index + 3 < DESK_FRAMES {
+        let outcome = run(
+            desk_rgbd_frame(index, &mut extractor),
+            &mut map,
+            &mut tracking,
+        );
+        assert_eq!(outcome.state, TrackingState::Ok, "frame {index}");
+        index += 3;
+    }
+    assert!(map.keyframe_count() > 5, "enough keyframes not to reset");
+    // A black frame has no keypoints: tracking is lost, the map kept.
+    let black = GreyImage {
+        width: 640,
+        height: 480,
+        pixels: vec![0; 640 * 480],
+    };
+    let camera = desk_camera();
+    let lost_frame = Frame::rgbd(
+        1000,
+        view(&black),
+        DepthMap::Metres(&vec![0.0; 640 * 480]),
+        99.0,
+        &mut extractor,
+        &camera,
+    )
+    .expect("black frame builds");
+    let lost = run(lost_frame, &mut map, &mut tracking);
+    assert_eq!(lost.state, TrackingState::Lost);
+    assert!(!lost.map_reset);
+    assert!(lost.pose_cw.is_none());
+    // The next real frame relocalises.
+    let back = run(
+        desk_rgbd_frame(index, &mut extractor),
+        &mut map,
+        &mut tracking,
+    );
+    assert_eq!(back.state, TrackingState::Ok);
+    assert!(back.relocalised);
+    let (t, r) = pose_error(
+        &back.pose_cw.expect("pose").inverse(),
+        &(truth[0].inverse() * truth[index]),
+    );
+    println!(
+        "relocalised at desk frame {index}: {} inliers, error {:.4} m / {:.3}°",
+        back.tracked_points,
+        t,
+        r.to_degrees()
+    );
+    assert!(t < 0.02 && r.to_degrees() < 1.0);
+    // And tracking goes on.
+    let next = run(
+        desk_rgbd_frame(index + 1, &mut extractor),
+        &mut map,
+        &mut tracking,
+    );
+    assert_eq!(next.state, TrackingState::Ok);
+    assert!(!next.relocalised);
 }

@@ -646,7 +646,7 @@ impl Tracking {
         current.frame.set_pose(scaled);
         self.last_keyframe_index = current.index;
         self.last_keyframe = Some(kf_current);
-        self.local_keyframes = vec![kf_initial, kf_current];
+        self.local_keyframes = vec![kf_current, kf_initial];
         self.local_points = map.map_points();
         self.reference_keyframe = Some(kf_current);
         current.reference = Some(kf_current);
