@@ -38,7 +38,7 @@ fn desk() -> &'static Path {
         let options = SynthOptions {
             scene: SceneKind::Desk,
             frames: Some(DESK_FRAMES),
-            stereo: false,
+            stereo: true,
             ..SynthOptions::default()
         };
         synth::generate(&options, &dir).expect("synthetic desk renders");
@@ -348,6 +348,35 @@ fn monocular_initialisation_recovers_the_relative_pose_up_to_scale() {
     .expect("first keyframe")
     .expect("points");
     assert!((median - 1.0).abs() < 1e-9, "median depth {median}");
+
+    // Monocular tracking goes on from the two-keyframe map (motion model, local map), with the
+    // trajectory's scale fixed by the initial baseline. Without local mapping no new points are
+    // triangulated, so only the next few frames keep the 50 inliers ORB-SLAM2 asks for.
+    let scale = truth_relative.translation().norm() / estimate_wc.translation().norm();
+    let mut tracker_extractor = self::extractor(1000);
+    for next in index + 1..index + 6 {
+        let outcome = tracking
+            .track(
+                desk_mono_frame(next, &mut tracker_extractor),
+                &mut map,
+                vocabulary(),
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("tracking runs");
+        if let Some(keyframe) = &outcome.new_keyframe {
+            accept_keyframe(&mut map, keyframe);
+        }
+        assert_eq!(outcome.state, TrackingState::Ok, "monocular frame {next}");
+        println!("monocular frame {next}: {} inliers", outcome.tracked_points);
+        let pose_wc = outcome.pose_cw.expect("pose").inverse();
+        let scaled = SE3::new(pose_wc.rotation(), pose_wc.translation() * scale);
+        let (t, r) = pose_error(&scaled, &(truth[first].inverse() * truth[next]));
+        assert!(
+            t < 0.02 && r.to_degrees() < 1.0,
+            "frame {next}: {t} m, {r} rad"
+        );
+    }
 }
 
 #[test]
@@ -365,6 +394,8 @@ fn tum_fr1_rpy_rgbd_first_frames_track() {
     let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
     let factor = settings.depth_map_factor.unwrap_or(5000.0);
     let mut tracked = 0;
+    let mut estimate = Vec::new();
+    let mut stamps = Vec::new();
     let count = frames.len().min(50);
     for (index, entry) in frames.iter().take(count).enumerate() {
         let grey = decode_grey(&entry.image).expect("rgb decodes");
@@ -393,12 +424,37 @@ fn tum_fr1_rpy_rgbd_first_frames_track() {
         }
         if outcome.state == TrackingState::Ok {
             tracked += 1;
+            let pose_wc = outcome.pose_cw.expect("pose").inverse();
+            estimate.push(slamopt::eval::Pose {
+                rotation: pose_wc.rotation().matrix(),
+                translation: pose_wc.translation(),
+            });
+            stamps.push(entry.stamp);
         }
     }
+    let reference = slamopt::eval::read_trajectory(
+        &dir.join("groundtruth.txt"),
+        slamopt::eval::TrajectoryFormat::Tum,
+    )
+    .expect("ground truth reads");
+    let lines = (1..=estimate.len()).collect();
+    let estimate = slamopt::eval::Trajectory {
+        source: PathBuf::from("fr1_rpy-tracking"),
+        poses: estimate,
+        stamps: Some(stamps),
+        lines,
+    };
+    let options = slamopt::eval::EvalOptions {
+        alignment: slamopt::eval::Alignment::Se3,
+        ..Default::default()
+    };
+    let ape = slamopt::eval::ape(&reference, &estimate, &options).expect("APE");
     println!(
-        "fr1_rpy: {tracked}/{count} frames tracked, {} keyframes, {} points",
+        "fr1_rpy: {tracked}/{count} frames tracked, {} keyframes, {} points, APE (SE3) rmse {:.4} m over {} poses",
         map.keyframe_count(),
-        map.map_point_count()
+        map.map_point_count(),
+        ape.stats.rmse,
+        ape.matched
     );
     assert_eq!(tracked, count, "every frame tracked");
 }
@@ -720,4 +776,88 @@ fn a_lost_frame_is_relocalised_on_the_next_one() {
     );
     assert_eq!(next.state, TrackingState::Ok);
     assert!(!next.relocalised);
+}
+
+fn desk_stereo_frame(index: usize, left: &mut OrbExtractor, right: &mut OrbExtractor) -> Frame {
+    let image = |camera: &str| {
+        let path = desk().join(format!("mav0/{camera}/data/{}.png", synth::stamp_ns(index)));
+        decode_grey(&path).expect("stereo image decodes")
+    };
+    let (l, r) = (image("cam0"), image("cam1"));
+    Frame::stereo(
+        index as u64,
+        view(&l),
+        view(&r),
+        index as f64 / synth::FRAME_RATE,
+        left,
+        right,
+        &desk_camera(),
+    )
+    .expect("stereo frame builds")
+}
+
+/// Tracks `frames` of the desk with `make_frame`; returns the worst translation / rotation
+/// error against the ground truth and the number of keyframes.
+fn track_desk(
+    params: TrackingParams,
+    frames: usize,
+    mut make_frame: impl FnMut(usize) -> Frame,
+) -> (f64, f64, usize) {
+    let truth = desk_groundtruth();
+    let mut tracking = Tracking::new(params);
+    let mut map = Map::new();
+    let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+    let (mut worst_t, mut worst_r) = (0.0f64, 0.0f64);
+    for index in 0..frames {
+        let outcome = tracking
+            .track(
+                make_frame(index),
+                &mut map,
+                vocabulary(),
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("tracking runs");
+        assert_eq!(outcome.state, TrackingState::Ok, "frame {index} tracked");
+        if let Some(keyframe) = &outcome.new_keyframe {
+            accept_keyframe(&mut map, keyframe);
+        }
+        let pose_wc = outcome.pose_cw.expect("pose").inverse();
+        let (t, r) = pose_error(&pose_wc, &(truth[0].inverse() * truth[index]));
+        worst_t = worst_t.max(t);
+        worst_r = worst_r.max(r);
+    }
+    (worst_t, worst_r, map.keyframe_count())
+}
+
+#[test]
+fn stereo_tracking_without_local_mapping_follows_the_ground_truth() {
+    let (mut left, mut right) = (extractor(1000), extractor(1000));
+    let frames = 60;
+    let (t, r, keyframes) = track_desk(desk_params(Sensor::Stereo), frames, |index| {
+        desk_stereo_frame(index, &mut left, &mut right)
+    });
+    println!(
+        "desk stereo {frames} frames: worst translation {t:.4} m, worst rotation {:.3}°, {keyframes} keyframes",
+        r.to_degrees()
+    );
+    assert!(t < 0.02 && r.to_degrees() < 1.0);
+}
+
+#[test]
+fn rgbd_tracking_with_visual_odometry_points_follows_the_ground_truth() {
+    let mut extractor = extractor(1000);
+    let params = TrackingParams {
+        visual_odometry_points: true,
+        ..desk_params(Sensor::RgbD)
+    };
+    let frames = 60;
+    let (t, r, keyframes) = track_desk(params, frames, |index| {
+        desk_rgbd_frame(index, &mut extractor)
+    });
+    println!(
+        "desk RGB-D with VO points {frames} frames: worst translation {t:.4} m, worst rotation {:.3}°, {keyframes} keyframes",
+        r.to_degrees()
+    );
+    assert!(t < 0.02 && r.to_degrees() < 1.0);
 }
