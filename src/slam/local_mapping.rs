@@ -33,6 +33,10 @@ use crate::slam::mapping_search::{
 use crate::slam::optimizer::{CallSite, TaskCallError, TaskRunner};
 use crate::slam::triangulation::{projection_matrix, triangulate};
 
+#[cfg(test)]
+#[path = "local_mapping_tests.rs"]
+mod tests;
+
 /// Recently added points with a found/visible ratio below this are culled.
 pub const MIN_FOUND_RATIO: f64 = 0.25;
 /// Cosine of the smallest parallax for a monocular triangulation (≈ 1.15°).
