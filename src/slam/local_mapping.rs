@@ -150,12 +150,32 @@ impl LocalMapping {
         tasks: &mut TaskRunner,
         control: &TaskControl,
     ) -> Result<MappingReport, LocalMappingError> {
+        self.process_keyframe_with_queue(map, keyframe, tasks, control, 0)
+    }
+
+    /// [`LocalMapping::process_keyframe`] knowing that `queued_keyframes` more keyframes wait
+    /// (concurrent mode): as ORB-SLAM2's `CheckNewKeyFrames` short-cuts, with a non-empty queue
+    /// `CreateNewMapPoints` stops after the first neighbour and `SearchInNeighbors`, the local
+    /// BA and `KeyFrameCulling` are skipped.
+    pub fn process_keyframe_with_queue(
+        &mut self,
+        map: &mut Map,
+        keyframe: &NewKeyFrame,
+        tasks: &mut TaskRunner,
+        control: &TaskControl,
+        queued_keyframes: usize,
+    ) -> Result<MappingReport, LocalMappingError> {
         let start = Instant::now();
         let current = keyframe.id;
+        let queue_empty = queued_keyframes == 0;
         let mut report = MappingReport::default();
         self.process_new_keyframe(map, keyframe)?;
         report.culled_points = self.map_point_culling(map, current)?;
-        report.new_points = self.create_new_map_points(map, current)?;
+        report.new_points = self.create_new_map_points(map, current, !queue_empty)?;
+        if !queue_empty {
+            report.time_s = start.elapsed().as_secs_f64();
+            return Ok(report);
+        }
         report.fused_points = self.search_in_neighbors(map, current)?;
         if map.keyframe_count() > 2 {
             let previous_site = tasks.site();
@@ -247,16 +267,21 @@ impl LocalMapping {
         Ok(culled)
     }
 
-    /// `CreateNewMapPoints`: returns the number of points created.
+    /// `CreateNewMapPoints` (only with the best neighbour when `first_neighbour_only`):
+    /// returns the number of points created.
     fn create_new_map_points(
         &mut self,
         map: &mut Map,
         current: KeyFrameId,
+        first_neighbour_only: bool,
     ) -> Result<usize, LocalMappingError> {
         let monocular = self.params.monocular();
-        let neighbours = map
-            .keyframe(current)?
-            .best_covisibles(if monocular { 20 } else { 10 });
+        let mut neighbours =
+            map.keyframe(current)?
+                .best_covisibles(if monocular { 20 } else { 10 });
+        if first_neighbour_only {
+            neighbours.truncate(1);
+        }
         let mut created = 0;
         for neighbour in neighbours {
             let (Ok(kf1), Ok(kf2)) = (map.keyframe(current), map.keyframe(neighbour)) else {

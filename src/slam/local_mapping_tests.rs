@@ -15,7 +15,11 @@ use crate::slam::mapping_search::{
     fundamental_between, fuse, search_for_triangulation, TriangulationSearchOptions,
 };
 
-use super::{triangulate_match, LocalMapping, LocalMappingParams};
+use super::{triangulate_match, LocalMapping, LocalMappingError, LocalMappingParams};
+use crate::problems::task::{TaskConfigs, TaskControl};
+use crate::slam::keyframe::NewKeyFrame;
+use crate::slam::map::MapError;
+use crate::slam::optimizer::TaskRunner;
 
 const BF: f64 = 40.0;
 
@@ -465,4 +469,63 @@ fn keyframe_culling_only_counts_observations_at_the_same_or_finer_scale() {
     let culled = mapping.keyframe_culling(&mut map, ids[4]).expect("ok");
     assert!(!culled.contains(&ids[1]), "{culled:?}");
     assert!(culled.contains(&ids[2]), "{culled:?}");
+}
+
+#[test]
+fn an_unknown_or_erased_keyframe_is_an_error_naming_it() {
+    let (mut map, ids) = redundant_map(5);
+    let mut mapping = LocalMapping::new(LocalMappingParams::new(Sensor::Monocular));
+    let mut runner = TaskRunner::new(TaskConfigs::default(), false);
+    let control = TaskControl::default();
+    let unknown = NewKeyFrame {
+        id: KeyFrameId(99),
+        points_created_by_tracking: Vec::new(),
+    };
+    let error = mapping
+        .process_keyframe(&mut map, &unknown, &mut runner, &control)
+        .expect_err("no such keyframe");
+    assert!(matches!(
+        error,
+        LocalMappingError::Map(MapError::NoKeyFrame(KeyFrameId(99)))
+    ));
+    assert!(error.to_string().contains("KeyFrameId(99)"), "{error}");
+    assert!(map.set_bad_keyframe(ids[2]).expect("in map"));
+    let erased = NewKeyFrame {
+        id: ids[2],
+        points_created_by_tracking: Vec::new(),
+    };
+    assert!(mapping
+        .process_keyframe(&mut map, &erased, &mut runner, &control)
+        .is_err());
+    assert!(runner.calls().is_empty());
+}
+
+#[test]
+fn a_queued_keyframe_skips_fusion_local_ba_and_keyframe_culling() {
+    let (mut map, ids) = redundant_map(5);
+    let mut mapping = LocalMapping::new(LocalMappingParams::new(Sensor::Monocular));
+    let mut runner = TaskRunner::new(TaskConfigs::default(), false);
+    let control = TaskControl::default();
+    let newest = NewKeyFrame {
+        id: ids[4],
+        points_created_by_tracking: Vec::new(),
+    };
+    let queued = mapping
+        .process_keyframe_with_queue(&mut map, &newest, &mut runner, &control, 1)
+        .expect("runs");
+    assert!(queued.local_ba.is_none() && queued.culled_keyframes.is_empty());
+    assert!(runner.calls().is_empty());
+    assert!(map.database().contains(ids[0]) && map.database().contains(ids[4]));
+    let full = mapping
+        .process_keyframe(&mut map, &newest, &mut runner, &control)
+        .expect("runs");
+    assert!(full.local_ba.is_some());
+    assert_eq!(full.culled_keyframes, vec![ids[1], ids[2]]);
+    assert_eq!(runner.calls().len(), 1);
+    assert_eq!(runner.calls()[0].site.keyframe, Some(ids[4].0));
+    assert_eq!(
+        runner.site().keyframe,
+        None,
+        "the runner's site is restored"
+    );
 }
