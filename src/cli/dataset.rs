@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use clap::{Args, Subcommand, ValueEnum};
 use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
-use slamopt::dataset::{self, DatasetKind, FrameOptions, FrameReader, Sensor, SequenceSummary};
+use slamopt::dataset::{self, DatasetKind, FrameOptions, Sensor, SequenceSummary};
 
 /// Dataset subcommands.
 #[derive(Debug, Subcommand)]
@@ -96,7 +96,7 @@ fn info(args: InfoArgs) -> anyhow::Result<()> {
         };
         let start = Instant::now();
         let mut frames_decoded = 0;
-        for frame in FrameReader::new(sequence.frames_for(sensor), options) {
+        for frame in sequence.frame_reader(sensor, options)? {
             frame?;
             frames_decoded += 1;
         }
@@ -150,7 +150,10 @@ fn print_table(s: &SequenceSummary) {
         sensors.first().map_or("-", String::as_str)
     );
     let c = &s.calibration;
-    println!("calibration  {}", c.source);
+    println!("calibration  {} ({})", c.source, c.sensor);
+    if let Some(rectification) = &c.rectification {
+        println!("  rectification     {rectification}");
+    }
     println!(
         "  fx fy cx cy       {} {} {} {}",
         c.intrinsics[0], c.intrinsics[1], c.intrinsics[2], c.intrinsics[3]

@@ -441,8 +441,8 @@ pub fn raw_stereo_pair(
     })
 }
 
-/// The stereo rectification implied by `mav0/cam0|cam1/sensor.yaml`, with the cam1 file it
-/// needed; `None` without a cam1 sensor.yaml. A degenerate pair (zero baseline, bad resolution)
+/// The stereo rectification implied by `mav0/cam0|cam1/sensor.yaml`, with the path
+/// `DIR/mav0/cam0|cam1/sensor.yaml` naming its source; `None` without both sensor.yaml files. A degenerate pair (zero baseline, bad resolution)
 /// is an error naming cam1's sensor.yaml.
 pub fn implied_rectification(
     dir: &Path,
@@ -460,5 +460,5 @@ pub fn implied_rectification(
             path: right_path.clone(),
             message: err.to_string(),
         })?;
-    Ok(Some((rectification, right_path)))
+    Ok(Some((rectification, dir.join("mav0/cam0|cam1/sensor.yaml"))))
 }

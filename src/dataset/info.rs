@@ -1,5 +1,6 @@
 //! What `slamopt dataset info` reports about a sequence: kind, frame count, rate (median
-//! Δt), resolution (from the first image's header), sensors, calibration and its source,
+//! Δt), resolution (from the first image's header), sensors, calibration (of the default
+//! sensor: the rectified pinhole for EuRoC stereo) and its source, the stereo rectification,
 //! and ground-truth coverage (first/last ground-truth stamp against the frames, and the
 //! fraction of frames with a ground-truth stamp within 0.02 s; KITTI poses match by index).
 
@@ -47,6 +48,10 @@ pub struct CalibrationSummary {
     pub depth_map_factor: Option<f64>,
     /// ORB features per image.
     pub orb_features: u32,
+    /// The sensor these values are for (the default one; stereo values are the rectified ones).
+    pub sensor: Sensor,
+    /// How stereo pairs are rectified, when they are (e.g. `stereo rectified (Bouguet, ...)`).
+    pub rectification: Option<String>,
 }
 
 /// Everything `slamopt dataset info` prints.
@@ -171,7 +176,9 @@ pub fn summarize(sequence: &Sequence) -> Result<SequenceSummary, DatasetError> {
     let stamps = sequence.stamps();
     let mut intervals: Vec<f64> = stamps.windows(2).map(|pair| pair[1] - pair[0]).collect();
     let median_dt = median(&mut intervals);
-    let c = &sequence.settings.calibration;
+    let sensor = sequence.default_sensor();
+    let settings = sequence.settings_for(sensor);
+    let c = &settings.calibration;
     let has = |sensor: Sensor| sequence.sensors.contains(&sensor);
     Ok(SequenceSummary {
         path: sequence.root.display().to_string(),
@@ -196,8 +203,10 @@ pub fn summarize(sequence: &Sequence) -> Result<SequenceSummary, DatasetError> {
             intrinsics: [c.fx, c.fy, c.cx, c.cy],
             distortion: [c.k1, c.k2, c.p1, c.p2, c.k3],
             bf: c.bf,
-            depth_map_factor: sequence.settings.depth_map_factor,
-            orb_features: sequence.settings.orb.n_features,
+            depth_map_factor: settings.depth_map_factor,
+            orb_features: settings.orb.n_features,
+            sensor,
+            rectification: sequence.rectification.as_ref().map(ToString::to_string),
         },
         ground_truth: coverage(sequence)?,
         notes: sequence.notes.clone(),

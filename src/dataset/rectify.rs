@@ -487,6 +487,32 @@ struct FixedSample {
     fy: i32,
 }
 
+impl FixedSample {
+    /// As remap's float-map conversion: `X = saturate_cast<int>(m · 32)`, then `X >> 5` and
+    /// `X & 31`.
+    fn of(map_x: f32, map_y: f32) -> FixedSample {
+        let big_x = round_to_i32(f64::from(map_x) * f64::from(INTER_TAB_SIZE));
+        let big_y = round_to_i32(f64::from(map_y) * f64::from(INTER_TAB_SIZE));
+        FixedSample {
+            x: big_x >> INTER_BITS,
+            y: big_y >> INTER_BITS,
+            fx: big_x & (INTER_TAB_SIZE - 1),
+            fy: big_y & (INTER_TAB_SIZE - 1),
+        }
+    }
+}
+
+/// OpenCV's bilinear fixed-point weights for sub-pixel steps `fx`, `fy` (0..32):
+/// `w00 = (32−fx)(32−fy)·32` etc., summing to `2^15`.
+fn fixed_weights(fx: i32, fy: i32) -> [i32; 4] {
+    [
+        (INTER_TAB_SIZE - fx) * (INTER_TAB_SIZE - fy) * INTER_TAB_SIZE,
+        fx * (INTER_TAB_SIZE - fy) * INTER_TAB_SIZE,
+        (INTER_TAB_SIZE - fx) * fy * INTER_TAB_SIZE,
+        fx * fy * INTER_TAB_SIZE,
+    ]
+}
+
 /// The per-pixel map of one camera (`cv::initUndistortRectifyMap`, `CV_32FC1` maps): for every
 /// rectified pixel, the raw-image position it samples.
 #[derive(Debug, Clone, PartialEq)]
@@ -500,8 +526,14 @@ pub struct RectificationMap {
     /// Raw y of every rectified pixel (OpenCV's `map2`).
     pub map_y: Vec<f32>,
     interpolation: Interpolation,
-    fixed: Vec<FixedSample>,
+    /// Fixed point: `y * width + x` of the top-left neighbour of every pixel.
+    fixed_offsets: Vec<u32>,
+    /// Fixed point: `fy * 32 + fx`, plus [`BORDER_FLAG`] when a neighbour is outside.
+    fixed_codes: Vec<u16>,
 }
+
+/// Marks a pixel of [`RectificationMap`] whose four neighbours are not all inside the image.
+const BORDER_FLAG: u16 = 1 << 15;
 
 /// Rounds half to even like `cvRound` (`lrint`) and saturates to `i32`.
 fn round_to_i32(value: f64) -> i32 {
@@ -580,28 +612,33 @@ impl RectificationMap {
             map_x.len() == count && map_y.len() == count,
             "RectificationMap::from_maps: maps must hold width * height values"
         );
-        let fixed = map_x
-            .iter()
-            .zip(&map_y)
-            .map(|(&mx, &my)| {
-                // As remap's float-map conversion: saturate_cast<int>(m * INTER_TAB_SIZE).
-                let big_x = round_to_i32(f64::from(mx) * f64::from(INTER_TAB_SIZE));
-                let big_y = round_to_i32(f64::from(my) * f64::from(INTER_TAB_SIZE));
-                FixedSample {
-                    x: big_x >> INTER_BITS,
-                    y: big_y >> INTER_BITS,
-                    fx: big_x & (INTER_TAB_SIZE - 1),
-                    fy: big_y & (INTER_TAB_SIZE - 1),
-                }
-            })
-            .collect();
+        let mut fixed_offsets = Vec::with_capacity(count);
+        let mut fixed_codes = Vec::with_capacity(count);
+        for (&mx, &my) in map_x.iter().zip(&map_y) {
+            let s = FixedSample::of(mx, my);
+            let inside = s.x >= 0
+                && s.y >= 0
+                && i64::from(s.x) < i64::from(width) - 1
+                && i64::from(s.y) < i64::from(height) - 1;
+            // 0 <= fx, fy < 32: the code fits 10 bits.
+            let code = (s.fy * INTER_TAB_SIZE + s.fx) as u16;
+            if inside {
+                // Inside the image: the offset is below width * height.
+                fixed_offsets.push(s.y as u32 * width + s.x as u32);
+                fixed_codes.push(code);
+            } else {
+                fixed_offsets.push(0);
+                fixed_codes.push(code | BORDER_FLAG);
+            }
+        }
         RectificationMap {
             width,
             height,
             map_x,
             map_y,
             interpolation,
-            fixed,
+            fixed_offsets,
+            fixed_codes,
         }
     }
 
@@ -647,32 +684,38 @@ impl RectificationMap {
             }
         };
         const ROUND: i32 = 1 << (INTER_REMAP_COEF_BITS - 1);
-        // Weights of the 32×32 table: w00 = (32−fx)(32−fy)·32 etc., summing to 2^15.
-        self.fixed
-            .iter()
-            .map(|s| {
-                let w00 = (INTER_TAB_SIZE - s.fx) * (INTER_TAB_SIZE - s.fy) * INTER_TAB_SIZE;
-                let w01 = s.fx * (INTER_TAB_SIZE - s.fy) * INTER_TAB_SIZE;
-                let w10 = (INTER_TAB_SIZE - s.fx) * s.fy * INTER_TAB_SIZE;
-                let w11 = s.fx * s.fy * INTER_TAB_SIZE;
-                let sum = if s.x >= 0 && s.y >= 0 && s.x < w - 1 && s.y < h - 1 {
-                    let at = s.y as usize * stride + s.x as usize;
-                    i32::from(src[at]) * w00
-                        + i32::from(src[at + 1]) * w01
-                        + i32::from(src[at + stride]) * w10
-                        + i32::from(src[at + stride + 1]) * w11
-                } else if s.x >= w || s.x + 1 < 0 || s.y >= h || s.y + 1 < 0 {
+        let mut out = vec![0u8; self.fixed_codes.len()];
+        let pixels = out
+            .iter_mut()
+            .zip(self.fixed_offsets.iter().zip(&self.fixed_codes))
+            .enumerate();
+        for (index, (target, (&offset, &code))) in pixels {
+            let sum = if code & BORDER_FLAG == 0 {
+                let code = i32::from(code);
+                let [w00, w01, w10, w11] = fixed_weights(code & (INTER_TAB_SIZE - 1), code >> 5);
+                let at = offset as usize;
+                // In bounds: `offset` is a top-left neighbour inside the image (checked when
+                // the map was built, for the size `remap` checked).
+                i32::from(src[at]) * w00
+                    + i32::from(src[at + 1]) * w01
+                    + i32::from(src[at + stride]) * w10
+                    + i32::from(src[at + stride + 1]) * w11
+            } else {
+                let s = FixedSample::of(self.map_x[index], self.map_y[index]);
+                if s.x >= w || s.x + 1 < 0 || s.y >= h || s.y + 1 < 0 {
                     0
                 } else {
+                    let [w00, w01, w10, w11] = fixed_weights(s.fx, s.fy);
                     value(s.x, s.y) * w00
                         + value(s.x + 1, s.y) * w01
                         + value(s.x, s.y + 1) * w10
                         + value(s.x + 1, s.y + 1) * w11
-                };
-                // 0 <= sum <= 255 · 2^15, so the shifted value fits a u8.
-                ((sum + ROUND) >> INTER_REMAP_COEF_BITS) as u8
-            })
-            .collect()
+                }
+            };
+            // 0 <= sum <= 255 · 2^15, so the shifted value fits a u8.
+            *target = ((sum + ROUND) >> INTER_REMAP_COEF_BITS) as u8;
+        }
+        out
     }
 
     fn remap_float(&self, source: &GreyImage) -> Vec<u8> {
@@ -878,8 +921,9 @@ mod tests {
             let in_right = rotation * point + pair.right_from_left_translation;
             let left = rectified.left.projection
                 * (rectified.left.rotation * point).push(1.0);
-            let right = rectified.right.projection
-                * (rectified.right.rotation * in_right).push(1.0);
+            // The rectified right image: P2's intrinsics on the right camera's rotated ray.
+            let right = rectified.right.projection.fixed_view::<3, 3>(0, 0)
+                * (rectified.right.rotation * in_right);
             let (vl, vr) = (left.y / left.z, right.y / right.z);
             assert!((vl - vr).abs() < 1e-9, "rows {vl} {vr}");
             let disparity = left.x / left.z - right.x / right.z;

@@ -174,7 +174,8 @@ pub(crate) struct LayoutScan {
 pub struct SequenceRectification {
     /// `R1 R2 P1 P2` and the raw intrinsics of both cameras.
     pub rectification: StereoRectification,
-    /// The file it was read from (settings) or computed from (EuRoC: cam1's sensor.yaml).
+    /// The settings file it was read from, or the files it was computed from (EuRoC:
+    /// `mav0/cam0|cam1/sensor.yaml`).
     pub source: PathBuf,
     /// True when computed by [`super::rectify::stereo_rectify`], false when read from the
     /// settings' `LEFT/RIGHT` matrices.
@@ -186,7 +187,7 @@ impl fmt::Display for SequenceRectification {
         if self.computed {
             write!(
                 f,
-                "stereo rectified (Bouguet, cv::stereoRectify alpha {}) from {} and cam0",
+                "stereo rectified: cv::stereoRectify (Bouguet, CALIB_ZERO_DISPARITY, alpha {}) of {}",
                 super::euroc::STEREO_RECTIFY_ALPHA,
                 self.source.display()
             )
