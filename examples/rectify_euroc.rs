@@ -14,7 +14,9 @@ fn main() -> anyhow::Result<()> {
         || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
         PathBuf::from,
     );
-    let out_dir = std::env::args().nth(1).map_or_else(std::env::temp_dir, PathBuf::from);
+    let out_dir = std::env::args()
+        .nth(1)
+        .map_or_else(std::env::temp_dir, PathBuf::from);
     let sequence = dataset::open_sequence(&root.join("euroc/V1_01_easy_micro"), None)?;
     let rectified = sequence
         .rectification

@@ -460,5 +460,8 @@ pub fn implied_rectification(
             path: right_path.clone(),
             message: err.to_string(),
         })?;
-    Ok(Some((rectification, dir.join("mav0/cam0|cam1/sensor.yaml"))))
+    Ok(Some((
+        rectification,
+        dir.join("mav0/cam0|cam1/sensor.yaml"),
+    )))
 }

@@ -254,11 +254,10 @@ fn rectified(
     image: &GreyImage,
     path: &Path,
 ) -> Result<GreyImage, DatasetError> {
-    map.remap(image)
-        .map_err(|err| DatasetError::Rectification {
-            path: path.to_path_buf(),
-            message: err.to_string(),
-        })
+    map.remap(image).map_err(|err| DatasetError::Rectification {
+        path: path.to_path_buf(),
+        message: err.to_string(),
+    })
 }
 
 /// [`decode_frame`], then the grey left and right images rectified with `rectifier` (the

@@ -307,7 +307,10 @@ pub fn stereo_rectify(
         });
     }
     let all_finite = pair.right_from_left_rotation.iter().all(|v| v.is_finite())
-        && pair.right_from_left_translation.iter().all(|v| v.is_finite());
+        && pair
+            .right_from_left_translation
+            .iter()
+            .all(|v| v.is_finite());
     if !all_finite {
         return Err(RectifyError::BadValue {
             what: "extrinsics",
@@ -740,7 +743,10 @@ impl RectificationMap {
                 let (x0, y0) = (mx.floor(), my.floor());
                 let (ax, ay) = (mx - x0, my - y0);
                 // Far outside: clamp so that the integer conversion below is exact.
-                let (x0, y0) = (x0.clamp(-2.0, w as f64 + 1.0), y0.clamp(-2.0, h as f64 + 1.0));
+                let (x0, y0) = (
+                    x0.clamp(-2.0, w as f64 + 1.0),
+                    y0.clamp(-2.0, h as f64 + 1.0),
+                );
                 let (x, y) = (x0 as i64, y0 as i64);
                 let v = value(x, y) * (1.0 - ax) * (1.0 - ay)
                     + value(x + 1, y) * ax * (1.0 - ay)
@@ -877,7 +883,10 @@ mod tests {
         let (mx, my) = constant_map(4, 4, 0.0, 0.0);
         let map = RectificationMap::from_maps(4, 4, mx, my, Interpolation::FixedPoint);
         let err = map.remap(&image(5, 4, |_, _| 0)).expect_err("wrong size");
-        assert!(matches!(err, RectifyError::SizeMismatch { found_width: 5, .. }));
+        assert!(matches!(
+            err,
+            RectifyError::SizeMismatch { found_width: 5, .. }
+        ));
     }
 
     fn ideal_pair(rotation: Matrix3<f64>, translation: Vector3<f64>) -> RawStereoPair {
@@ -919,8 +928,7 @@ mod tests {
             Vector3::new(0.0, 0.0, 1.0),
         ] {
             let in_right = rotation * point + pair.right_from_left_translation;
-            let left = rectified.left.projection
-                * (rectified.left.rotation * point).push(1.0);
+            let left = rectified.left.projection * (rectified.left.rotation * point).push(1.0);
             // The rectified right image: P2's intrinsics on the right camera's rotated ray.
             let right = rectified.right.projection.fixed_view::<3, 3>(0, 0)
                 * (rectified.right.rotation * in_right);
@@ -929,7 +937,10 @@ mod tests {
             let disparity = left.x / left.z - right.x / right.z;
             let depth = rectified.bf() / disparity;
             let rectified_depth = (rectified.left.rotation * point).z;
-            assert!((depth - rectified_depth).abs() < 1e-9, "{depth} {rectified_depth}");
+            assert!(
+                (depth - rectified_depth).abs() < 1e-9,
+                "{depth} {rectified_depth}"
+            );
         }
     }
 

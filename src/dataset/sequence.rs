@@ -379,10 +379,21 @@ pub fn open_sequence_as(
     let mut notes = scan.notes;
     if let Some(rectified) = &rectification {
         let size = (
-            settings.calibration.width.unwrap_or(rectified.rectification.width),
-            settings.calibration.height.unwrap_or(rectified.rectification.height),
+            settings
+                .calibration
+                .width
+                .unwrap_or(rectified.rectification.width),
+            settings
+                .calibration
+                .height
+                .unwrap_or(rectified.rectification.height),
         );
-        if size != (rectified.rectification.width, rectified.rectification.height) {
+        if size
+            != (
+                rectified.rectification.width,
+                rectified.rectification.height,
+            )
+        {
             notes.push(format!(
                 "the rectification is for {}x{} images, the calibration says {}x{}",
                 rectified.rectification.width, rectified.rectification.height, size.0, size.1

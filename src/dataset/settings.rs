@@ -303,7 +303,9 @@ fn read_rectification(
 ) -> Result<StereoRectification, DatasetError> {
     let path = raw.path.as_path();
     let matrix = |key: &str, expected: &[(usize, usize)]| -> Result<Vec<f64>, DatasetError> {
-        let block = blocks.get(key).ok_or_else(|| raw.bad(key, "missing".to_string()))?;
+        let block = blocks
+            .get(key)
+            .ok_or_else(|| raw.bad(key, "missing".to_string()))?;
         read_matrix(path, key, block, expected)
     };
     let camera = |side: &str| -> Result<RectifiedCamera, DatasetError> {
@@ -320,8 +322,12 @@ fn read_rectification(
         })
     };
     let size = |field: &str| -> Result<u32, DatasetError> {
-        raw.integer(field, 1)?
-            .ok_or_else(|| raw.bad(field, "missing (needed with the LEFT/RIGHT matrices)".to_string()))
+        raw.integer(field, 1)?.ok_or_else(|| {
+            raw.bad(
+                field,
+                "missing (needed with the LEFT/RIGHT matrices)".to_string(),
+            )
+        })
     };
     let (width, height) = (size("LEFT.width")?, size("LEFT.height")?);
     for (field, value) in [("RIGHT.width", width), ("RIGHT.height", height)] {
@@ -329,7 +335,9 @@ fn read_rectification(
             if right != value {
                 return Err(raw.bad(
                     field,
-                    format!("{right} differs from the LEFT value {value} (one image size is supported)"),
+                    format!(
+                        "{right} differs from the LEFT value {value} (one image size is supported)"
+                    ),
                 ));
             }
         }
@@ -559,7 +567,10 @@ impl Settings {
         integer("ORBextractor.iniThFAST", self.orb.ini_th_fast);
         integer("ORBextractor.minThFAST", self.orb.min_th_fast);
         if let Some(rectification) = &self.rectification {
-            for (side, camera) in [("LEFT", &rectification.left), ("RIGHT", &rectification.right)] {
+            for (side, camera) in [
+                ("LEFT", &rectification.left),
+                ("RIGHT", &rectification.right),
+            ] {
                 out.push_str(&format!("{side}.width: {}\n", rectification.width));
                 out.push_str(&format!("{side}.height: {}\n", rectification.height));
                 let row_major = |values: &[f64], rows: usize, cols: usize| -> Vec<f64> {
