@@ -127,7 +127,7 @@ fn main() -> anyhow::Result<()> {
         ..SystemConfig::new(sensor)
     };
     let vocabulary = Arc::new(load_default_vocabulary()?);
-    let settings = sequence.settings.clone();
+    let settings = sequence.settings_for(sensor);
     let outputs = run_sequence(
         &sequence,
         &settings,

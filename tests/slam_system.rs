@@ -52,7 +52,7 @@ fn run(sequence: &Sequence, config: &SystemConfig) -> RunOutputs {
     let mut events = 0usize;
     let outputs = run_sequence(
         sequence,
-        &sequence.settings,
+        &sequence.settings_for(config.sensor),
         vocabulary(),
         config,
         &mut |_| events += 1,
@@ -411,7 +411,7 @@ fn a_method_that_breaks_tracking_gives_a_lost_status_not_a_crash() {
     let mut lost_events = 0usize;
     let outputs = run_sequence(
         &sequence,
-        &sequence.settings,
+        &sequence.settings_for(config.sensor),
         vocabulary(),
         &config,
         &mut |event| {

@@ -28,7 +28,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::frames::{FrameOptions, FrameReader};
+use crate::dataset::frames::FrameOptions;
 use crate::dataset::{DatasetError, Sensor, Sequence, Settings};
 use crate::features::vocabulary::{Vocabulary, VocabularyError};
 use crate::features::{ImageError, ImageView, OrbError, OrbExtractor, OrbParams};
@@ -240,7 +240,8 @@ pub fn eval_trajectory(source: &str, poses: &[(f64, SE3)]) -> crate::eval::Traje
 fn tum_text(poses: &[(f64, SE3)]) -> String {
     let mut text = String::new();
     for (stamp, pose) in poses {
-        let s = pose.to_storage();
+        // `+ 0.0` turns -0 into 0, so that an identity pose prints without minus signs.
+        let s = pose.to_storage().map(|v| v + 0.0);
         text.push_str(&format!(
             "{stamp:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
             s[0], s[1], s[2], s[3], s[4], s[5], s[6]
@@ -932,10 +933,12 @@ fn local_mapping_thread(shared: &SharedState, mut mapping: LocalMapping) {
     }
 }
 
-/// Runs a whole dataset sequence (decoding frames with [`crate::dataset::frames`]), calling
-/// `observer` for every event; `cancel` stops it between frames (the outputs so far are
-/// returned). Lost tracking and failures inside tracking or local mapping are statuses in the
-/// outputs; `Err` means unusable input (the error names the file).
+/// Runs a whole dataset sequence (decoding frames with [`Sequence::frame_reader`], which
+/// rectifies stereo pairs when the sequence has a rectification), calling `observer` for every
+/// event; `cancel` stops it between frames (the outputs so far are returned). `settings` should
+/// be [`Sequence::settings_for`]`(config.sensor)` (for rectified stereo: the rectified camera).
+/// Lost tracking and failures inside tracking or local mapping are statuses in the outputs;
+/// `Err` means unusable input (the error names the file).
 pub fn run_sequence(
     sequence: &Sequence,
     settings: &Settings,
@@ -965,7 +968,8 @@ pub fn run_sequence(
         frames: entries.len(),
     });
     let paths: Vec<PathBuf> = entries.iter().map(|e| e.image.clone()).collect();
-    let reader = FrameReader::new(entries, options);
+    // Stereo sequences with a rectification (EuRoC) are rectified here.
+    let reader = sequence.frame_reader(config.sensor, options)?;
     for (position, decoded) in reader.enumerate() {
         if cancel.is_cancelled() {
             break;
@@ -1044,4 +1048,134 @@ pub fn run_sequence(
         lost: outputs.frames.len() - tracked,
     });
     Ok(outputs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::vocabulary::{BowVector, FeatureVector};
+    use crate::geometry::SO3;
+    use crate::slam::keyframe::{KeyFrameCamera, KeyFrameData, ScalePyramid};
+    use nalgebra::Vector3;
+
+    fn pose(angle: f64, x: f64) -> SE3 {
+        SE3::new(
+            SO3::exp(&Vector3::new(0.0, angle, 0.0)),
+            Vector3::new(x, 0.1 * x, 0.0),
+        )
+    }
+
+    fn keyframe(timestamp: f64, pose_cw: SE3) -> KeyFrameData {
+        KeyFrameData {
+            frame_id: 0,
+            timestamp,
+            pose: pose_cw,
+            keypoints: Vec::new(),
+            u_right: Vec::new(),
+            depth: Vec::new(),
+            descriptors: Vec::new(),
+            bow: BowVector::default(),
+            features: FeatureVector::default(),
+            camera: KeyFrameCamera {
+                fx: 500.0,
+                fy: 500.0,
+                cx: 320.0,
+                cy: 240.0,
+                bf: 40.0,
+                min_x: 0.0,
+                max_x: 640.0,
+                min_y: 0.0,
+                max_y: 480.0,
+            },
+            pyramid: ScalePyramid::new(8, 1.2),
+        }
+    }
+
+    fn assert_close(a: &SE3, b: &SE3) {
+        let difference = (a.inverse() * *b).log();
+        assert!(difference.norm() < 1e-12, "{a:?} vs {b:?}");
+    }
+
+    #[test]
+    fn a_culled_reference_keyframe_is_followed_up_the_spanning_tree() {
+        let mut map = Map::new();
+        let root = map
+            .add_keyframe(keyframe(0.0, pose(0.0, 0.0)))
+            .expect("root");
+        let culled = map
+            .add_keyframe(keyframe(1.0, pose(0.1, 0.2)))
+            .expect("second");
+        map.change_parent(culled, root).expect("parent");
+        let relative = pose(0.05, 0.03);
+        let records = vec![
+            Some(FrameRecord {
+                timestamp: 1.5,
+                reference: culled,
+                relative_pose: relative,
+            }),
+            None,
+            Some(FrameRecord {
+                timestamp: 2.0,
+                reference: root,
+                relative_pose: relative,
+            }),
+        ];
+        let culled_from_root = *map.keyframe(culled).expect("kf").pose()
+            * map.keyframe(root).expect("kf").pose().inverse();
+        assert!(map.set_bad_keyframe(culled).expect("culling runs"));
+        // A later correction of the root (e.g. a BA) moves the frame tracked against the
+        // culled keyframe with it.
+        let corrected_root = pose(-0.2, 0.5);
+        map.keyframe_mut(root)
+            .expect("root")
+            .set_pose(corrected_root);
+        let trajectory = final_trajectory(&map, &records);
+        assert_eq!(trajectory.len(), 2, "the untracked frame is skipped");
+        assert_eq!(trajectory[0].0, 1.5);
+        assert_close(
+            &trajectory[0].1,
+            &(relative * culled_from_root * corrected_root).inverse(),
+        );
+        assert_close(&trajectory[1].1, &(relative * corrected_root).inverse());
+    }
+
+    #[test]
+    fn a_reference_keyframe_missing_from_the_map_drops_the_frame() {
+        let map = Map::new();
+        let records = vec![Some(FrameRecord {
+            timestamp: 0.0,
+            reference: KeyFrameId(3),
+            relative_pose: SE3::identity(),
+        })];
+        assert!(final_trajectory(&map, &records).is_empty());
+    }
+
+    #[test]
+    fn progress_events_are_tagged_json() {
+        let event = ProgressEvent::Lost {
+            index: 4,
+            timestamp: 1.25,
+        };
+        let text = serde_json::to_string(&event).expect("serialises");
+        assert_eq!(text, r#"{"event":"lost","index":4,"timestamp":1.25}"#);
+        let back: ProgressEvent = serde_json::from_str(&text).expect("parses");
+        assert_eq!(back, event);
+        let mode: ExecutionMode = serde_json::from_str(r#""concurrent""#).expect("parses");
+        assert_eq!(mode, ExecutionMode::Concurrent);
+    }
+
+    #[test]
+    fn the_default_vocabulary_loads() {
+        let vocabulary = load_default_vocabulary().expect("embedded vocabulary loads");
+        assert_eq!((vocabulary.k(), vocabulary.levels()), (10, 5));
+    }
+
+    #[test]
+    fn tum_text_has_no_negative_zero() {
+        let text = tum_text(&[(1.0, SE3::identity())]);
+        assert_eq!(
+            text,
+            "1.000000 0.000000000 0.000000000 0.000000000 0.000000000 0.000000000 0.000000000 1.000000000\n"
+        );
+    }
 }
