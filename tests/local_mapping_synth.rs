@@ -321,6 +321,24 @@ fn run(sensor: Sensor) -> Run {
             map.keyframe_count(),
             map.map_point_count(),
         );
+        let stages = &report.stages;
+        let sum = stages.process_new_keyframe_s
+            + stages.map_point_culling_s
+            + stages.create_new_map_points_s
+            + stages.search_in_neighbors_s
+            + stages.local_ba_s
+            + stages.keyframe_culling_s;
+        assert!(sum <= report.time_s + 1e-9 && sum > 0.5 * report.time_s);
+        println!(
+            "  {:.1} ms: process {:.1}, point culling {:.1}, triangulation {:.1}, fusion {:.1}, local BA {:.1}, keyframe culling {:.1}",
+            report.time_s * 1e3,
+            stages.process_new_keyframe_s * 1e3,
+            stages.map_point_culling_s * 1e3,
+            stages.create_new_map_points_s * 1e3,
+            stages.search_in_neighbors_s * 1e3,
+            stages.local_ba_s * 1e3,
+            stages.keyframe_culling_s * 1e3,
+        );
         reports.push(report);
     }
     Run {

@@ -111,6 +111,25 @@ pub struct MappingReport {
     pub local_ba: Option<TaskReport>,
     /// Wall time of the whole processing, seconds.
     pub time_s: f64,
+    /// Wall time of each step, seconds.
+    pub stages: MappingStageTimes,
+}
+
+/// Wall time of each local-mapping step for one keyframe, seconds (0 for a skipped step).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct MappingStageTimes {
+    /// `ProcessNewKeyFrame` (point updates, connections, database).
+    pub process_new_keyframe_s: f64,
+    /// `MapPointCulling`.
+    pub map_point_culling_s: f64,
+    /// `CreateNewMapPoints`.
+    pub create_new_map_points_s: f64,
+    /// `SearchInNeighbors`.
+    pub search_in_neighbors_s: f64,
+    /// The local BA: export, task call and write-back.
+    pub local_ba_s: f64,
+    /// `KeyFrameCulling`.
+    pub keyframe_culling_s: f64,
 }
 
 /// ORB-SLAM2's local mapping (its state is the recently-added point list).
@@ -169,14 +188,24 @@ impl LocalMapping {
         let current = keyframe.id;
         let queue_empty = queued_keyframes == 0;
         let mut report = MappingReport::default();
+        let mut lap = Instant::now();
+        let mut split = || {
+            let seconds = lap.elapsed().as_secs_f64();
+            lap = Instant::now();
+            seconds
+        };
         self.process_new_keyframe(map, keyframe)?;
+        report.stages.process_new_keyframe_s = split();
         report.culled_points = self.map_point_culling(map, current)?;
+        report.stages.map_point_culling_s = split();
         report.new_points = self.create_new_map_points(map, current, !queue_empty)?;
+        report.stages.create_new_map_points_s = split();
         if !queue_empty {
             report.time_s = start.elapsed().as_secs_f64();
             return Ok(report);
         }
         report.fused_points = self.search_in_neighbors(map, current)?;
+        report.stages.search_in_neighbors_s = split();
         if map.keyframe_count() > 2 {
             let previous_site = tasks.site();
             tasks.set_site(CallSite {
@@ -187,7 +216,9 @@ impl LocalMapping {
             tasks.set_site(previous_site);
             report.local_ba = Some(result?);
         }
+        report.stages.local_ba_s = split();
         report.culled_keyframes = self.keyframe_culling(map, current)?;
+        report.stages.keyframe_culling_s = split();
         report.time_s = start.elapsed().as_secs_f64();
         Ok(report)
     }
