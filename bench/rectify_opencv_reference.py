@@ -4,7 +4,8 @@
 Reads mav0/cam0|cam1/sensor.yaml of a EuRoC sequence, runs cv2.stereoRectify
 (CALIB_ZERO_DISPARITY, alpha 0), cv2.initUndistortRectifyMap (CV_32F) and cv2.remap
 (INTER_LINEAR, border constant 0) on the first stereo pair, and prints the numbers the Rust test
-embeds. With --compare LEFT.png RIGHT.png (written by `cargo run --release --example
+embeds (with --orbslam2: the left grid rectified with ORB-SLAM2's published LEFT matrices
+instead). With --compare LEFT.png RIGHT.png (written by `cargo run --release --example
 rectify_euroc`) it compares slamopt's rectified images with OpenCV's on every pixel.
 
     python3 bench/rectify_opencv_reference.py /work/shared/data/euroc/V1_01_easy_micro
@@ -93,5 +94,25 @@ def main():
                 )
 
 
-if __name__ == "__main__":
+if __name__ == "__main__" and "--orbslam2" not in sys.argv:
     main()
+
+
+def orbslam2_left_grid(root):
+    """The fixed-point grid of the first left image rectified with ORB-SLAM2's published
+    LEFT.K|D|R|P (Examples/Stereo/EuRoC.yaml), as stereo_euroc does."""
+    k = np.array([[458.654, 0.0, 367.215], [0.0, 457.296, 248.375], [0.0, 0.0, 1.0]])
+    d = np.array([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0])
+    r = np.array([0.999966347530033, -0.001422739138722922, 0.008079580483432283,
+                  0.001365741834644127, 0.9999741760894847, 0.007055629199258132,
+                  -0.008089410156878961, -0.007044357138835809, 0.9999424675829176]).reshape(3, 3)
+    p = np.array([[435.2046959714599, 0, 367.4517211914062], [0, 435.2046959714599, 252.2008514404297], [0, 0, 1.0]])
+    mx, my = cv2.initUndistortRectifyMap(k, d, r, p, (752, 480), cv2.CV_32F)
+    image = cv2.imread(first_pair(root)[0], cv2.IMREAD_UNCHANGED)
+    fixed_maps = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+    grid = cv2.remap(image, fixed_maps[0], fixed_maps[1], cv2.INTER_LINEAR)[7::16, 5::16]
+    return "".join(f"{v:02x}" for v in grid.ravel())
+
+
+if __name__ == "__main__" and "--orbslam2" in sys.argv:
+    print("orbslam2 left fixed grid", orbslam2_left_grid(sys.argv[1]))

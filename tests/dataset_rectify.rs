@@ -238,6 +238,41 @@ const CV_RIGHT_FLOAT_GRID: &str = concat!(
     "7776767e7b7d7f7d81818a867f7d8a9eb3e1fffffffffffffffffffff9dadafeffffffe9c998aba199a0a28d94a194",
 );
 
+/// The first left image rectified by OpenCV with ORB-SLAM2's published LEFT.K|D|R|P
+/// (`bench/rectify_opencv_reference.py DIR --orbslam2`), same grid as above.
+const CV_ORBSLAM2_LEFT_FIXED_GRID: &str = concat!(
+    "5c5b484158938d474a575e5e64615a939affffffffffffffffffffffffffffffffffffff827e7f827d777b7a787674",
+    "64696262549290403f4b495159655f818effffffffffffffffffffffffffffffffffffff848c878d928c85757a7779",
+    "4b515d5e568c91404c4e4f5a5c605c6f88ffffffffffffffffffffffffffffffffffffff757274706f7b76786f7574",
+    "605b505252848d4b4d54594c535c667285ffffffffffffffffffffffffffffffffffff70767f837a7d777e78726f70",
+    "534e4b49464d8f754c5360666e73777b7cffffffffffffffffffffffffffffffffffa1858a8b8f8d89887e7c74706d",
+    "6c68695f5750817a4e4f51525b657a838e9298a8bde5ffffe1fcdffffffffffffff26e796d6d696e716f7575897e68",
+    "746c6a6869576e76484d4d4e527c85858c949892ad9d9ba9b9a4a6adccb286c38ab68f9ea1867e7b858b7f776d6146",
+    "6962636365605d6d574e474846668687878f9093977fbfa28d9bb9a4919cbba67aa6886f5a8daca282707870767555",
+    "6d767069675f5f664d524650587a7c86858a929293949786b99f8991aba38788a5957c8681785e6882a3ab86666170",
+    "726f69645c5d5a5447514f545a6d807b88858a8e8b91939b888ab49f80899fa79182645e8aa8b6ad8a6057637b5596",
+    "686966615f5c5553484f535452807d787a85868a878d8d929993748eab997d7f829666a4a1727975929ba2897d5261",
+    "6163625f5d5956513c4d55564f6677727a7d80828a858e938f8d958e7191a98f838d7a6e6e9ca593e0ff2eff32e3ee",
+    "616361595d58575150544d504966757a7577757e827d818a8888878f8e82758c9c7f886c91777691d24bff37b4ff8e",
+    "5c5e5c5b5a5d54405f5c645b6a897272757072777c7b7d7b7b848681878797738077798d7e8c9a76ff2bffc4fc4169",
+    "575e635e50656c74787b76776524495d6370748480817e7c787a827f7e82837d8e737d807287717b2effdc36ff2a5e",
+    "2d4e5f766e6e74797a7b7c7f85888687888e8982692f535a707381737f80767c866f71817a67794b2dc358ff28ff64",
+    "71737179787e817a85858887898b8b8d8f9195999790555b958e928f5b32555e7a606e7f847c5235ffff2aff74af63",
+    "72767e7e7a7f7f8285828b8d8e8d8c959ea2a19a9c995b3999a5a8a7a9aa61a3947e9227b680928d9087868484776f",
+    "74797d7d8185868f8d8c9294978b959aa0a0a5a0a8a4a4322aacaaada4aab9ffffb092886e6991a7bebca78e87827c",
+    "7c7c82878a8992928b90582b9598979aa0a1a2a2afa8afab4f2ea7aaa6aba5bbb2b290b3d78cec67282e839d868c83",
+    "83898e9495999a999852355260979d9c9aa2a1a5a4a6acaeaadf2ea4a6a485ff95e2d9b4a5959291febf6e29a3888a",
+    "87908e9392999628352ca2a5a5a1a0a077a19ca29fa5aea8b1ab2e31949f81c2ff97999fb7ffb2dceafaddaa2d285b",
+    "898c8f9398492b4fa49fa1afa5aaa3a89ba3a39ea9a9a6a8a9a38481379fa5c4c9f9f9e6ebffffb3e6ffe0ebfee74d",
+    "8d99895c53309ba0a1a7a3a9aab0a2a8aca1a0969fa3a4a0a6a6a748342da3f4fffffffffffffffdffffffffd6daf2",
+    "8c3826b1636f9d9fa2aaaaa3ada8a3a4a79e989f9ba09fa09f9a9b9f31c92af2fbffeceba1ffffeefdffdcdefffff5",
+    "9f42749797969aa3a7aaafa8abada2a2a2a2a19ca2a29d989d9e9f9599342d40fefff9ecffffffffffdcfafffffc9e",
+    "448b8e9799a2a09ea8a5a9a1a6a0a29fab9ea29ea29e9d9b9d9a9b989699302c2effffb8fffffffffeffd8edffdaa0",
+    "8b889799999b9aa7aaa6a7aaa9a8a5afaca69ca09a9c9e999e93968a9a9ca09e81817bafffffffffffffffdcf8f6aa",
+    "8a8c929e9da1a39fa5a9a4a4aca8a6a09c9e9d9a9c9b97969a989a999a95a175302b28b9ada4d8e7fffffeddcff6ec",
+    "8e8a96969f9ca49ea697a0aaa2a09e9a9ca099a7989498949495949797988d90a72d294af7fcf9f7f4dacdcfd9d0f8",
+);
+
 /// ORB-SLAM2's `Examples/Stereo/EuRoC.yaml` (raulmur/ORB_SLAM2), the keys slamopt reads.
 const ORB_SLAM2_STEREO_EUROC: &str = "%YAML:1.0
 Camera.fx: 435.2046959714599
@@ -656,8 +691,7 @@ fn settings_with_left_right_matrices_drive_the_rectification() {
         "{:?}",
         sequence.settings.skipped
     );
-    // The rectified frames use these matrices: the maps put the left principal point of P1
-    // (367.45, 252.20) on the raw ray through LEFT.K's principal point after LEFT.R.
+    // The rectified frames use these matrices: equal to OpenCV's remap with them.
     let frame = sequence
         .frame_reader(
             Sensor::Stereo,
@@ -670,7 +704,14 @@ fn settings_with_left_right_matrices_drive_the_rectification() {
         .next()
         .expect("frame")
         .expect("decodes");
-    assert_eq!((frame.grey.width, frame.grey.height), (752, 480));
+    let (equal, near) = agreement(
+        &grid_of(&frame.grey),
+        &hex_bytes(CV_ORBSLAM2_LEFT_FIXED_GRID),
+    );
+    assert!(equal >= 0.999 && near == 1.0, "equal {equal}, ±1 {near}");
+    // ... and not to the rectification computed from sensor.yaml (another P).
+    let (equal_computed, _) = agreement(&grid_of(&frame.grey), &hex_bytes(CV_LEFT_FIXED_GRID));
+    assert!(equal_computed < 0.9, "{equal_computed}");
     let _ = std::fs::remove_file(&settings_path);
 }
 
@@ -689,4 +730,38 @@ fn monocular_euroc_keeps_the_raw_image_and_distortion() {
         .expect("decodes");
     let raw = decode_grey(&sequence.frames[0].image).expect("raw");
     assert_eq!(frame.grey, raw);
+}
+
+#[test]
+fn dataset_info_says_the_stereo_calibration_is_rectified() {
+    let Some(dir) = data_dir() else { return };
+    let run = |json: bool| {
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_slamopt"));
+        command.args(["dataset", "info"]);
+        if json {
+            command.arg("--json");
+        }
+        let output = command.arg(&dir).output().expect("runs");
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        String::from_utf8(output.stdout).expect("UTF-8")
+    };
+    let value: serde_json::Value = serde_json::from_str(&run(true)).expect("JSON");
+    let calibration = &value["calibration"];
+    assert_eq!(calibration["sensor"], "stereo");
+    let description = calibration["rectification"].as_str().expect("rectified");
+    assert!(description.contains("stereo rectified"), "{description}");
+    let bf = calibration["bf"].as_f64().expect("bf");
+    assert!((bf - 48.0208307332968).abs() < 1e-9, "bf {bf}");
+    let fx = calibration["intrinsics"][0].as_f64().expect("fx");
+    assert!((fx - 436.24429564709413).abs() < 1e-9, "fx {fx}");
+    assert_eq!(calibration["distortion"][0], 0.0);
+    let text = run(false);
+    assert!(
+        text.contains("rectification     stereo rectified"),
+        "{text}"
+    );
 }

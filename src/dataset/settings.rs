@@ -666,6 +666,87 @@ mod tests {
         assert_eq!(settings.calibration.cx, 367.4);
     }
 
+    fn stereo_text(right_p: &str) -> String {
+        let block = |key: &str, rows: usize, cols: usize, data: &str| {
+            format!("{key}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data:[{data}]\n")
+        };
+        let mut text = String::from(
+            "%YAML:1.0\nCamera.fx: 400\nCamera.fy: 400\nCamera.cx: 320\nCamera.cy: 240\n",
+        );
+        for side in ["LEFT", "RIGHT"] {
+            text.push_str(&format!("{side}.width: 640\n{side}.height: 480\n"));
+            text.push_str(&block(
+                &format!("{side}.K"),
+                3,
+                3,
+                "410, 0, 321, 0, 411, 239, 0, 0, 1",
+            ));
+            text.push_str(&block(
+                &format!("{side}.D"),
+                1,
+                5,
+                "-0.28, 0.07, 0.0002, 0.00002, 0",
+            ));
+            text.push_str(&block(
+                &format!("{side}.R"),
+                3,
+                3,
+                "1, 0, 0, 0, 1, 0, 0, 0, 1",
+            ));
+        }
+        text.push_str(&block(
+            "LEFT.P",
+            3,
+            4,
+            "400, 0, 320, 0, 0, 400, 240, 0, 0, 0, 1, 0",
+        ));
+        // A data list continued on the next line, as FileStorage writes long ones.
+        text.push_str(&format!(
+            "RIGHT.P: !!opencv-matrix\n   rows: 3\n   cols: 4\n   dt: d\n   data: [{right_p}\n      0, 0, 1, 0]\n"
+        ));
+        text.push_str("ThDepth: 35\n");
+        text
+    }
+
+    #[test]
+    fn left_right_matrices_are_read_and_round_trip() {
+        let text = stereo_text("400, 0, 320, -44, 0, 400, 240, 0,");
+        let settings = Settings::parse(Path::new("s.yaml"), &text).expect("parses");
+        assert!(settings.skipped.is_empty(), "{:?}", settings.skipped);
+        let rectification = settings.rectification.clone().expect("read");
+        assert_eq!((rectification.width, rectification.height), (640, 480));
+        assert_eq!(rectification.bf(), 44.0);
+        assert_eq!(rectification.left.camera_matrix[(1, 2)], 239.0);
+        assert_eq!(rectification.right.distortion.k1, -0.28);
+        assert_eq!(rectification.rectified_pinhole().cx, 320.0);
+        let again = Settings::parse(Path::new("again.yaml"), &settings.to_yaml()).expect("reparse");
+        assert_eq!(again, settings);
+    }
+
+    #[test]
+    fn bad_left_right_matrices_name_the_file_and_field() {
+        let err = Settings::parse(
+            Path::new("s.yaml"),
+            &stereo_text("400, 0, 320, -44, 0, 400, 240,"),
+        )
+        .expect_err("11 values");
+        let message = err.to_string();
+        assert!(
+            message.contains("s.yaml") && message.contains("RIGHT.P"),
+            "{message}"
+        );
+        let err = Settings::parse(
+            Path::new("s.yaml"),
+            &stereo_text("400, 0, 320, 0, 0, 400, 240, 0,"),
+        )
+        .expect_err("zero baseline");
+        assert!(err.to_string().contains("baseline"), "{err}");
+        let text =
+            stereo_text("400, 0, 320, -44, 0, 400, 240, 0,").replace("LEFT.width: 640\n", "");
+        let err = Settings::parse(Path::new("s.yaml"), &text).expect_err("no width");
+        assert!(err.to_string().contains("LEFT.width"), "{err}");
+    }
+
     #[test]
     fn bad_fields_name_the_file_and_field() {
         let base = "Camera.fx: 500\nCamera.fy: 500\nCamera.cx: 320\nCamera.cy: 240\n";
