@@ -143,7 +143,8 @@ fn apply_rotation_check(histogram: &RotationHistogram, slots: &mut [Option<Frame
 /// each to the best free keypoint within `th · scale(octave)` pixels, on octaves chosen by the
 /// camera's forward / backward motion (stereo and RGB-D only), with a right-coordinate check
 /// for keypoints with depth, distance ≤ [`TH_HIGH`] and the rotation check. Writes into
-/// `current_slots`; returns the number of matches.
+/// `current_slots`; returns the number of slots it filled (ORB-SLAM2 counts a slot twice when a
+/// temporary point it holds is overwritten by a later one).
 #[allow(clippy::too_many_arguments)]
 pub fn search_from_last_frame(
     current: &Frame,
@@ -172,7 +173,7 @@ pub fn search_from_last_frame(
     let forward = tlc.z > baseline && !monocular;
     let backward = -tlc.z > baseline && !monocular;
     let mut histogram = RotationHistogram::new();
-    let mut matches = 0;
+    let mut filled = BTreeSet::new();
     let last_keys = last.undistorted_keypoints();
     let current_keys = current.undistorted_keypoints();
     for (i, slot) in last_slots.iter().enumerate() {
@@ -227,11 +228,15 @@ pub fn search_from_last_frame(
         }
         if best.0 <= TH_HIGH {
             current_slots[best.1] = Some(*point);
-            matches += 1;
+            filled.insert(best.1);
             histogram.add(last_keys[i].angle, current_keys[best.1].angle, best.1);
         }
     }
-    Ok(matches - apply_rotation_check(&histogram, current_slots))
+    apply_rotation_check(&histogram, current_slots);
+    Ok(filled
+        .into_iter()
+        .filter(|i| current_slots[*i].is_some())
+        .count())
 }
 
 /// A local map point predicted inside the frame (`isInFrustum` succeeded; ORB-SLAM2's
@@ -483,4 +488,289 @@ pub fn search_for_initialization(
         previous_matched[i1] = Vector2::new(kp.x, kp.y);
     }
     Ok(matches12)
+}
+
+#[cfg(test)]
+pub(crate) mod test_frames {
+    //! Frames of a procedural texture on a fronto-parallel plane, for matcher and tracking
+    //! unit tests: shifting the texture by whole pixels moves every keypoint by exactly that.
+
+    use crate::features::{ImageView, OrbExtractor, OrbParams};
+    use crate::geometry::{PinholeCamera, RadTan};
+    use crate::slam::frame::{DepthMap, Frame, FrameCamera};
+
+    /// Image width.
+    pub const WIDTH: usize = 640;
+    /// Image height.
+    pub const HEIGHT: usize = 480;
+    /// Depth of the textured plane, metres.
+    pub const PLANE_DEPTH: f32 = 2.0;
+
+    /// The test camera (no distortion, `bf` 40, `ThDepth` 40).
+    pub fn camera() -> FrameCamera {
+        FrameCamera::new(
+            PinholeCamera::new(500.0, 500.0, 320.0, 240.0),
+            RadTan::new(0.0, 0.0, 0.0, 0.0, 0.0),
+            40.0,
+            40.0,
+        )
+    }
+
+    fn hash(x: i64, y: i64) -> u8 {
+        let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+        h ^= h >> 29;
+        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h ^= h >> 32;
+        (h & 0xFF) as u8
+    }
+
+    /// The texture seen with the content shifted left by `shift` pixels: random grey blocks
+    /// of 7 × 7 pixels, blurred by a 3 × 3 box.
+    pub fn texture(shift: i64) -> Vec<u8> {
+        let block = |x: i64, y: i64| i64::from(hash(x.div_euclid(7), y.div_euclid(7)));
+        let mut pixels = vec![0u8; WIDTH * HEIGHT];
+        for y in 0..HEIGHT as i64 {
+            for x in 0..WIDTH as i64 {
+                let mut sum = 0;
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        sum += block(x + shift + dx, y + dy);
+                    }
+                }
+                pixels[(y as usize) * WIDTH + x as usize] = (sum / 9) as u8;
+            }
+        }
+        pixels
+    }
+
+    /// An RGB-D frame of the texture shifted by `shift` pixels, everything at [`PLANE_DEPTH`].
+    pub fn rgbd_frame(id: u64, shift: i64, extractor: &mut OrbExtractor) -> Frame {
+        let pixels = texture(shift);
+        let image = ImageView::new(WIDTH, HEIGHT, &pixels).expect("valid test image");
+        let depth = vec![PLANE_DEPTH; WIDTH * HEIGHT];
+        Frame::rgbd(
+            id,
+            image,
+            DepthMap::Metres(&depth),
+            id as f64 / 30.0,
+            extractor,
+            &camera(),
+        )
+        .expect("test frame builds")
+    }
+
+    /// A monocular frame of the texture shifted by `shift` pixels.
+    pub fn mono_frame(id: u64, shift: i64, extractor: &mut OrbExtractor) -> Frame {
+        let pixels = texture(shift);
+        let image = ImageView::new(WIDTH, HEIGHT, &pixels).expect("valid test image");
+        Frame::monocular(id, image, id as f64 / 30.0, extractor, &camera())
+            .expect("test frame builds")
+    }
+
+    /// An extractor of `features` keypoints.
+    pub fn extractor(features: usize) -> OrbExtractor {
+        OrbExtractor::new(OrbParams {
+            features,
+            ..OrbParams::default()
+        })
+        .expect("valid ORB parameters")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_frames::{extractor, mono_frame, rgbd_frame, PLANE_DEPTH};
+    use super::*;
+    use crate::geometry::SE3;
+
+    /// The camera translation (metres along x) that moves the plane's image by `shift` pixels
+    /// to the left.
+    fn translation_for_shift(shift: f64) -> f64 {
+        shift * f64::from(PLANE_DEPTH) / 500.0
+    }
+
+    /// Fraction of matched pairs `(a, b, octave)` with `b ≈ a − shift` in x and equal y, within
+    /// 1.5 pixels at the octave's scale.
+    fn shifted_fraction(pairs: &[(Vector2<f32>, Vector2<f32>, u8)], shift: f32) -> f64 {
+        let good = pairs
+            .iter()
+            .filter(|(a, b, octave)| {
+                let tolerance = 1.5 * 1.2f32.powi(i32::from(*octave));
+                (b.x - (a.x - shift)).abs() <= tolerance && (b.y - a.y).abs() <= tolerance
+            })
+            .count();
+        good as f64 / pairs.len().max(1) as f64
+    }
+
+    #[test]
+    fn radius_by_viewing_cos_is_orb_slam2s() {
+        assert_eq!(radius_by_viewing_cos(0.999), 2.5);
+        assert_eq!(radius_by_viewing_cos(0.998), 4.0);
+        assert_eq!(radius_by_viewing_cos(0.5), 4.0);
+    }
+
+    #[test]
+    fn search_for_initialization_follows_a_shift_and_updates_the_previous_matches() {
+        let mut ex = extractor(2000);
+        let initial = mono_frame(0, 0, &mut ex);
+        let current = mono_frame(1, 6, &mut ex);
+        let mut previous: Vec<Vector2<f32>> = initial
+            .undistorted_keypoints()
+            .iter()
+            .map(|kp| Vector2::new(kp.x, kp.y))
+            .collect();
+        let matches = search_for_initialization(&initial, &current, &mut previous, 100.0)
+            .expect("search runs");
+        let pairs: Vec<_> = matches
+            .iter()
+            .enumerate()
+            .filter_map(|(i, m)| {
+                let a = initial.undistorted_keypoints()[i];
+                let b = current.undistorted_keypoints()[(*m)?];
+                Some((Vector2::new(a.x, a.y), Vector2::new(b.x, b.y), b.octave))
+            })
+            .collect();
+        assert!(pairs.len() > 200, "{} matches", pairs.len());
+        assert!(shifted_fraction(&pairs, 6.0) > 0.95);
+        // One match per current keypoint, octave 0 only, previous positions updated.
+        let mut used = BTreeSet::new();
+        for (i, m) in matches.iter().enumerate() {
+            if let Some(j) = m {
+                assert!(used.insert(*j));
+                assert_eq!(initial.undistorted_keypoints()[i].octave, 0);
+                let kp = current.undistorted_keypoints()[*j];
+                assert_eq!(previous[i], Vector2::new(kp.x, kp.y));
+            }
+        }
+        let wrong_length =
+            search_for_initialization(&initial, &current, &mut previous[1..].to_vec(), 100.0);
+        assert!(matches!(
+            wrong_length,
+            Err(ProjectionSearchError::SlotCount { .. })
+        ));
+    }
+
+    #[test]
+    fn search_from_last_frame_matches_projected_points_at_the_predicted_pose() {
+        let mut ex = extractor(1000);
+        let mut last = rgbd_frame(0, 0, &mut ex);
+        last.set_pose(SE3::identity());
+        let last_slots: Vec<Option<FramePoint>> = (0..last.len())
+            .map(|i| {
+                last.unproject_stereo(i)
+                    .map(|position| FramePoint::Temporary {
+                        position,
+                        descriptor: last.descriptors()[i],
+                    })
+            })
+            .collect();
+        let outliers = vec![false; last.len()];
+        let map = Map::new();
+        let shift = 8.0;
+        let mut current = rgbd_frame(1, 8, &mut ex);
+        current.set_pose(SE3::new(
+            crate::geometry::SO3::identity(),
+            Vector3::new(-translation_for_shift(shift), 0.0, 0.0),
+        ));
+        let mut slots = vec![None; current.len()];
+        let found = search_from_last_frame(
+            &current,
+            &mut slots,
+            &last,
+            &last_slots,
+            &outliers,
+            &map,
+            7.0,
+            false,
+        )
+        .expect("search runs");
+        let pairs: Vec<_> = slots
+            .iter()
+            .enumerate()
+            .filter_map(|(j, s)| {
+                let FramePoint::Temporary { position, .. } = (*s)? else {
+                    return None;
+                };
+                let b = current.undistorted_keypoints()[j];
+                // The last-frame pixel of the point (identity pose, depth 2).
+                let a = Vector2::new(
+                    (500.0 * position.x / position.z + 320.0) as f32,
+                    (500.0 * position.y / position.z + 240.0) as f32,
+                );
+                Some((a, Vector2::new(b.x, b.y), b.octave))
+            })
+            .collect();
+        assert_eq!(found, pairs.len());
+        assert!(found > 300, "{found} matches");
+        let fraction = shifted_fraction(&pairs, shift as f32);
+        assert!(
+            fraction > 0.95,
+            "{:.3} of {found} follow the shift",
+            fraction
+        );
+
+        // Outliers of the last frame are not projected; a far-off prediction finds little.
+        let all_outliers = vec![true; last.len()];
+        let mut slots = vec![None; current.len()];
+        let none = search_from_last_frame(
+            &current,
+            &mut slots,
+            &last,
+            &last_slots,
+            &all_outliers,
+            &map,
+            7.0,
+            false,
+        )
+        .expect("search runs");
+        assert_eq!(none, 0);
+        current.set_pose(SE3::new(
+            crate::geometry::SO3::identity(),
+            Vector3::new(translation_for_shift(60.0), 0.0, 0.0),
+        ));
+        let mut slots = vec![None; current.len()];
+        let off = search_from_last_frame(
+            &current,
+            &mut slots,
+            &last,
+            &last_slots,
+            &outliers,
+            &map,
+            7.0,
+            false,
+        )
+        .expect("search runs");
+        assert!(off < found / 10, "{off} matches at a wrong pose");
+    }
+
+    #[test]
+    fn searches_refuse_frames_without_pose_or_with_wrong_slot_counts() {
+        let mut ex = extractor(500);
+        let last = rgbd_frame(0, 0, &mut ex);
+        let current = rgbd_frame(1, 2, &mut ex);
+        let map = Map::new();
+        let mut slots = vec![None; current.len()];
+        let last_slots = vec![None; last.len()];
+        let outliers = vec![false; last.len()];
+        let err = search_from_last_frame(
+            &current,
+            &mut slots,
+            &last,
+            &last_slots,
+            &outliers,
+            &map,
+            7.0,
+            false,
+        );
+        assert_eq!(err, Err(ProjectionSearchError::NoPose("the current frame")));
+        let mut short = vec![None; current.len() - 1];
+        let err = search_local_points(&current, &mut short, &[], &map, 1.0, 0.8);
+        assert!(matches!(err, Err(ProjectionSearchError::SlotCount { .. })));
+        let err = search_by_bow_keyframe(&map, KeyFrameId(0), &current, 0.7);
+        assert!(matches!(
+            err,
+            Err(ProjectionSearchError::Map(MapError::NoKeyFrame(_)))
+        ));
+    }
 }

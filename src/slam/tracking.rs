@@ -1363,7 +1363,7 @@ fn optimize_pose(
 }
 
 /// The keyframe data of a frame with a pose and BoW vectors.
-fn keyframe_data(frame: &Frame) -> Result<KeyFrameData, TrackingError> {
+pub(crate) fn keyframe_data(frame: &Frame) -> Result<KeyFrameData, TrackingError> {
     let bad = |reason: &str| TrackingError::BadFrame {
         frame: frame.id(),
         reason: reason.to_string(),
@@ -1451,4 +1451,192 @@ pub fn scene_median_depth(
     }
     depths.sort_by(f64::total_cmp);
     Ok(Some(depths[(depths.len() - 1) / q.max(1)]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problems::task::{TaskConfigs, TaskKind};
+    use crate::slam::projection_search::test_frames::{extractor, rgbd_frame, PLANE_DEPTH};
+
+    fn vocabulary() -> Vocabulary {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("datasets/vocabulary/synthetic-orb-k10-l5.voc");
+        Vocabulary::load_any(&path).expect("committed vocabulary loads")
+    }
+
+    fn rgbd_params() -> TrackingParams {
+        TrackingParams {
+            sensor: Sensor::RgbD,
+            th_depth: 40.0 * 40.0 / 500.0,
+            fps: 30.0,
+            seed: 1,
+            two_view: TwoViewOptions::default(),
+            visual_odometry_points: false,
+        }
+    }
+
+    #[test]
+    fn params_from_the_tum1_settings() {
+        let settings = Settings::preset("TUM1").expect("TUM1 preset");
+        let params = TrackingParams::from_settings(&settings, Sensor::RgbD, 5);
+        let calibration = &settings.calibration;
+        let expected = calibration.bf.expect("TUM1 has bf")
+            * settings.th_depth.expect("TUM1 has ThDepth")
+            / calibration.fx;
+        assert!((params.th_depth - expected).abs() < 1e-12);
+        assert!(
+            params.th_depth > 2.0 && params.th_depth < 4.0,
+            "{}",
+            params.th_depth
+        );
+        assert_eq!(params.fps, 30.0);
+        assert_eq!(params.seed, 5);
+        assert!(!params.visual_odometry_points);
+        assert_eq!(params.max_frames(), 30);
+    }
+
+    #[test]
+    fn tracking_state_serialises_kebab_case() {
+        let text = serde_json::to_string(&[
+            TrackingState::NotInitialized,
+            TrackingState::Ok,
+            TrackingState::Lost,
+        ])
+        .expect("serialises");
+        assert_eq!(text, r#"["not-initialized","ok","lost"]"#);
+    }
+
+    #[test]
+    fn stereo_initialisation_needs_more_than_500_keypoints() {
+        let vocabulary = vocabulary();
+        let mut tracking = Tracking::new(rgbd_params());
+        assert!(!tracking.wants_init_extractor());
+        let mut map = Map::new();
+        let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+        let few = rgbd_frame(0, 0, &mut extractor(400));
+        assert!(few.len() <= STEREO_INIT_MIN_KEYPOINTS);
+        let outcome = tracking
+            .track(
+                few,
+                &mut map,
+                &vocabulary,
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("tracking runs");
+        assert_eq!(outcome.state, TrackingState::NotInitialized);
+        assert!(outcome.new_keyframe.is_none());
+        assert_eq!(map.keyframe_count(), 0);
+    }
+
+    #[test]
+    fn rgbd_initialisation_then_tracking_a_moved_camera() {
+        let vocabulary = vocabulary();
+        let mut ex = extractor(1000);
+        let mut tracking = Tracking::new(rgbd_params());
+        let mut map = Map::new();
+        let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+        let first = rgbd_frame(0, 0, &mut ex);
+        let with_depth = first.depth_count();
+        let with_right = (0..first.len())
+            .filter(|i| first.depth()[*i] > 0.0 && first.u_right()[*i] >= 0.0)
+            .count();
+        let outcome = tracking
+            .track(
+                first,
+                &mut map,
+                &vocabulary,
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("tracking runs");
+        assert_eq!(outcome.state, TrackingState::Ok);
+        assert_eq!(outcome.pose_cw, Some(SE3::identity()));
+        let keyframe = outcome.new_keyframe.expect("initial keyframe handed over");
+        assert_eq!(keyframe.points_created_by_tracking.len(), with_depth);
+        assert_eq!(map.map_point_count(), with_depth);
+        assert_eq!(outcome.reference_keyframe, Some(keyframe.id));
+        let median = scene_median_depth(&map, keyframe.id, 2)
+            .expect("keyframe")
+            .expect("points");
+        assert!((median - f64::from(PLANE_DEPTH)).abs() < 1e-6);
+        // RGB-D observations count twice (ORB-SLAM2's `Observations()`), unless the virtual
+        // right coordinate falls left of the image (then the observation is monocular).
+        assert_eq!(
+            tracked_map_points(&map, keyframe.id, 1).expect("kf"),
+            with_depth
+        );
+        assert_eq!(
+            tracked_map_points(&map, keyframe.id, 2).expect("kf"),
+            with_right
+        );
+        assert_eq!(tracked_map_points(&map, keyframe.id, 3).expect("kf"), 0);
+        for id in &keyframe.points_created_by_tracking {
+            let mp = map.map_point(*id).expect("point");
+            assert!((mp.normal.norm() - 1.0).abs() < 1e-9, "normal set");
+            assert_eq!(mp.observations().len(), 1);
+        }
+
+        // The camera moves along x so that the plane shifts by 4 then 8 pixels.
+        for (index, shift) in [(1u64, 4i64), (2, 8)] {
+            let frame = rgbd_frame(index, shift, &mut ex);
+            let outcome = tracking
+                .track(
+                    frame,
+                    &mut map,
+                    &vocabulary,
+                    &mut tasks,
+                    MappingStatus::idle(),
+                )
+                .expect("tracking runs");
+            assert_eq!(outcome.state, TrackingState::Ok, "frame {index}");
+            let expected_x = shift as f64 * f64::from(PLANE_DEPTH) / 500.0;
+            let centre = outcome.pose_cw.expect("pose").inverse().translation();
+            assert!(
+                (centre.x - expected_x).abs() < 2e-3,
+                "frame {index}: {centre:?}"
+            );
+            assert!(centre.y.abs() < 2e-3 && centre.z.abs() < 5e-3, "{centre:?}");
+            assert!(outcome.tracked_points >= INLIERS_AFTER_RELOCALISATION);
+            let relative = outcome.relative_pose.expect("relative pose");
+            let reference = map
+                .keyframe(outcome.reference_keyframe.expect("reference"))
+                .expect("reference keyframe");
+            let recomposed = relative * *reference.pose();
+            assert!(
+                (recomposed.translation() - outcome.pose_cw.expect("pose").translation()).norm()
+                    < 1e-9
+            );
+        }
+        assert!(tasks
+            .calls()
+            .iter()
+            .all(|c| c.report.task == TaskKind::Pose));
+        assert!(tasks.calls().len() >= 4, "two pose calls per tracked frame");
+    }
+
+    #[test]
+    fn reset_forgets_the_map_state() {
+        let vocabulary = vocabulary();
+        let mut tracking = Tracking::new(rgbd_params());
+        let mut map = Map::new();
+        let mut tasks = TaskRunner::new(TaskConfigs::default(), false);
+        let frame = rgbd_frame(0, 0, &mut extractor(1000));
+        tracking
+            .track(
+                frame,
+                &mut map,
+                &vocabulary,
+                &mut tasks,
+                MappingStatus::idle(),
+            )
+            .expect("tracking runs");
+        assert_eq!(tracking.state(), TrackingState::Ok);
+        assert!(tracking.reference_keyframe().is_some());
+        tracking.reset();
+        assert_eq!(tracking.state(), TrackingState::NotInitialized);
+        assert!(tracking.reference_keyframe().is_none());
+        assert!(tracking.local_keyframes().is_empty());
+    }
 }
