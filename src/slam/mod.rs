@@ -15,9 +15,12 @@
 //!   (ORB-SLAM2's monocular initializer: H/F RANSAC, model selection, motion recovery), [`pnp`]
 //!   (EPnP + ORB-SLAM2's PnP RANSAC), [`ransac`] (their incremental calling pattern) and
 //!   [`sim3_solver`] (Horn's similarity + ORB-SLAM2's Sim3
-//!   RANSAC).
+//!   RANSAC);
+//! - [`tracking`] (ORB-SLAM2's `Tracking`: initialisation, motion model, reference keyframe,
+//!   relocalisation, local map, keyframe decision and creation) with its matcher functions in
+//!   [`projection_search`] (`SearchByProjection`, `SearchByBoW`, `SearchForInitialization`).
 //!
-//! Tracking, local mapping and loop closing come with their issues.
+//! Local mapping and loop closing come with their issues.
 
 pub mod covisibility;
 pub mod frame;
