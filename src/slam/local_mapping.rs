@@ -256,9 +256,9 @@ impl LocalMapping {
             map.update_normal_and_depth(point)?;
             map.compute_distinctive_descriptor(point)?;
         }
-        let created: BTreeSet<MapPointId> = self.recent_points.iter().copied().collect();
+        let already_recent: BTreeSet<MapPointId> = self.recent_points.iter().copied().collect();
         for point in &keyframe.points_created_by_tracking {
-            if !map.is_point_bad(*point) && !created.contains(point) {
+            if !map.is_point_bad(*point) && !already_recent.contains(point) {
                 self.recent_points.push(*point);
             }
         }

@@ -20,9 +20,10 @@ use crate::slam::keyframe::{KeyFrame, KeyFrameId};
 use crate::slam::map::{Map, MapError};
 use crate::slam::map_point::MapPointId;
 
-/// χ² (2 degrees of freedom, 95 %) of a monocular reprojection, in σ² (ORB-SLAM2 writes 5.99
-/// in `Fuse`, 5.991 elsewhere).
+/// χ² (2 degrees of freedom, 95 %) of a monocular reprojection, in σ² (`CreateNewMapPoints`).
 pub const CHI2_MONO: f64 = 5.991;
+/// The same bound as ORB-SLAM2's `Fuse` writes it.
+pub const FUSE_CHI2_MONO: f64 = 5.99;
 /// χ² (3 degrees of freedom, 95 %) of a stereo reprojection, in σ² (ORB-SLAM2's 7.8).
 pub const CHI2_STEREO: f64 = 7.8;
 /// The search radius factor of local mapping's `Fuse` calls (ORB-SLAM2's default `th = 3`).
@@ -272,7 +273,7 @@ fn best_fuse_candidate(
             if (ex * ex + ey * ey + er * er) * inv_sigma2 > CHI2_STEREO {
                 continue;
             }
-        } else if (ex * ex + ey * ey) * inv_sigma2 > 5.99 {
+        } else if (ex * ex + ey * ey) * inv_sigma2 > FUSE_CHI2_MONO {
             continue;
         }
         let d = hamming_distance(&mp.descriptor, &kf.descriptors[index]);
