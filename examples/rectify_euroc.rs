@@ -1,6 +1,7 @@
 //! Rectifies the first stereo pair of a EuRoC sequence, writes the two rectified images as PNG
 //! (for `bench/rectify_opencv_reference.py --compare`), and times the map computation and the
-//! remap of one 752×480 image (both interpolations). Usage:
+//! remap of one 752×480 image (both interpolations; wall time and, on Linux, the thread's CPU
+//! time from `/proc/thread-self/schedstat`, which stays meaningful on a loaded machine). Usage:
 //! `SLAMOPT_DATA=... cargo run --release --example rectify_euroc [OUT_DIR]`
 
 use std::path::PathBuf;
@@ -8,6 +9,12 @@ use std::time::Instant;
 
 use slamopt::dataset::frames::decode_grey;
 use slamopt::dataset::{self, Interpolation, Sensor};
+
+/// Nanoseconds this thread has run on a CPU (Linux), if readable.
+fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
 
 fn main() -> anyhow::Result<()> {
     let root = std::env::var_os("SLAMOPT_DATA").map_or_else(
@@ -39,12 +46,19 @@ fn main() -> anyhow::Result<()> {
         let (left_out, right_out) = rectifier.rectify_pair(&left, &right)?;
         const REPEATS: u32 = 200;
         let start = Instant::now();
+        let cpu_start = thread_cpu_ns();
         for _ in 0..REPEATS {
             std::hint::black_box(rectifier.left.remap(std::hint::black_box(&left))?);
         }
         let remap_ms = start.elapsed().as_secs_f64() * 1e3 / f64::from(REPEATS);
+        let cpu_ms = match (cpu_start, thread_cpu_ns()) {
+            (Some(a), Some(b)) => {
+                format!(", CPU {:.3} ms", (b - a) as f64 * 1e-6 / f64::from(REPEATS))
+            }
+            _ => String::new(),
+        };
         println!(
-            "{interpolation:?}: maps (both cameras) {maps_ms:.1} ms, remap of one {}x{} image {remap_ms:.3} ms",
+            "{interpolation:?}: maps (both cameras) {maps_ms:.1} ms, remap of one {}x{} image {remap_ms:.3} ms wall{cpu_ms}",
             left.width, left.height
         );
         for (name, image) in [("left", &left_out), ("right", &right_out)] {

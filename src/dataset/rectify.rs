@@ -12,8 +12,9 @@
 //!   `CV_16SC2` remap on every pixel of a EuRoC image.
 //! - [`Interpolation::Float`]: the floating-point weights OpenCV ≥ 4.11 uses with float maps.
 //!
-//! The maps are computed once per sequence (≈ 15 ms for 752×480 in release builds); a remap
-//! then costs about a millisecond.
+//! The maps are computed once per sequence (both cameras: ≈ 25 ms for 752×480 in a release
+//! build); a fixed-point remap of one 752×480 image then costs about a millisecond
+//! (`examples/rectify_euroc.rs`).
 
 use nalgebra::{Matrix3, Matrix3x4, Matrix4, Rotation3, Vector2, Vector3};
 
@@ -164,25 +165,29 @@ impl StereoRectification {
     /// Checks that the matrices can build maps (finite, invertible `P·R`, positive focal,
     /// non-zero `bf`).
     pub fn validate(&self) -> Result<(), RectifyError> {
-        for (camera, name) in [(&self.left, "left"), (&self.right, "right")] {
+        let sides = [
+            (&self.left, "LEFT", "LEFT.K", "LEFT.P"),
+            (&self.right, "RIGHT", "RIGHT.K", "RIGHT.P"),
+        ];
+        for (camera, side, k_name, p_name) in sides {
             let all_finite = camera.camera_matrix.iter().all(|v| v.is_finite())
                 && camera.rotation.iter().all(|v| v.is_finite())
                 && camera.projection.iter().all(|v| v.is_finite());
             if !all_finite {
                 return Err(RectifyError::BadValue {
-                    what: if name == "left" { "LEFT" } else { "RIGHT" },
+                    what: side,
                     message: "matrices must be finite".to_string(),
                 });
             }
             if camera.camera_matrix[(0, 0)] <= 0.0 || camera.camera_matrix[(1, 1)] <= 0.0 {
                 return Err(RectifyError::BadValue {
-                    what: if name == "left" { "LEFT.K" } else { "RIGHT.K" },
+                    what: k_name,
                     message: "focal lengths must be > 0".to_string(),
                 });
             }
             if camera.projection[(0, 0)] <= 0.0 || camera.projection[(1, 1)] <= 0.0 {
                 return Err(RectifyError::BadValue {
-                    what: if name == "left" { "LEFT.P" } else { "RIGHT.P" },
+                    what: p_name,
                     message: "focal lengths must be > 0".to_string(),
                 });
             }
@@ -590,31 +595,29 @@ impl RectificationMap {
                 hw += ir[(2, 0)];
             }
         }
-        Ok(RectificationMap::from_maps(
-            width,
-            height,
-            map_x,
-            map_y,
-            interpolation,
-        ))
+        RectificationMap::from_maps(width, height, map_x, map_y, interpolation)
     }
 
-    /// A map from explicit per-pixel source positions (`map_x`, `map_y` of `width * height`).
-    ///
-    /// # Panics
-    /// When the maps do not hold `width * height` values (a programming error).
+    /// A map from explicit per-pixel source positions (`map_x`, `map_y` of `width * height`
+    /// values each, row-major).
     pub fn from_maps(
         width: u32,
         height: u32,
         map_x: Vec<f32>,
         map_y: Vec<f32>,
         interpolation: Interpolation,
-    ) -> RectificationMap {
+    ) -> Result<RectificationMap, RectifyError> {
         let count = width as usize * height as usize;
-        assert!(
-            map_x.len() == count && map_y.len() == count,
-            "RectificationMap::from_maps: maps must hold width * height values"
-        );
+        if map_x.len() != count || map_y.len() != count {
+            return Err(RectifyError::BadValue {
+                what: "maps",
+                message: format!(
+                    "{} and {} values for a {width}x{height} image",
+                    map_x.len(),
+                    map_y.len()
+                ),
+            });
+        }
         let mut fixed_offsets = Vec::with_capacity(count);
         let mut fixed_codes = Vec::with_capacity(count);
         for (&mx, &my) in map_x.iter().zip(&map_y) {
@@ -634,7 +637,7 @@ impl RectificationMap {
                 fixed_codes.push(code | BORDER_FLAG);
             }
         }
-        RectificationMap {
+        Ok(RectificationMap {
             width,
             height,
             map_x,
@@ -642,7 +645,7 @@ impl RectificationMap {
             interpolation,
             fixed_offsets,
             fixed_codes,
-        }
+        })
     }
 
     /// The interpolation [`RectificationMap::remap`] uses.
@@ -814,7 +817,7 @@ mod tests {
         let source = image(7, 5, |x, y| (x * 30 + y * 7) as u8);
         for interpolation in [Interpolation::FixedPoint, Interpolation::Float] {
             let (mx, my) = constant_map(7, 5, 0.0, 0.0);
-            let map = RectificationMap::from_maps(7, 5, mx, my, interpolation);
+            let map = RectificationMap::from_maps(7, 5, mx, my, interpolation).expect("map sizes");
             assert_eq!(map.remap(&source).expect("same size"), source);
         }
     }
@@ -825,7 +828,8 @@ mod tests {
         // up: (10x·3/4 + 10(x+1)/4)·2^15 + 2^14 >> 15 = 10x + 3 (for x + 1 inside).
         let source = image(8, 4, |x, _| (10 * x) as u8);
         let (mx, my) = constant_map(8, 4, 0.25, 0.0);
-        let map = RectificationMap::from_maps(8, 4, mx, my, Interpolation::FixedPoint);
+        let map = RectificationMap::from_maps(8, 4, mx, my, Interpolation::FixedPoint)
+            .expect("map sizes");
         let out = map.remap(&source).expect("same size");
         for y in 0..4 {
             for x in 0..7 {
@@ -840,7 +844,8 @@ mod tests {
             map.map_x.clone(),
             map.map_y.clone(),
             Interpolation::Float,
-        );
+        )
+        .expect("map sizes");
         let out = float.remap(&source).expect("same size");
         // Float: 10x + 2.5 rounds half to even.
         assert_eq!(out.pixels[0], 2);
@@ -852,10 +857,12 @@ mod tests {
         // 0.01 px rounds to 0/32: the source value itself; 0.02 px rounds to 1/32.
         let source = image(4, 2, |x, _| if x == 0 { 0 } else { 255 });
         let (mx, my) = constant_map(4, 2, 0.01, 0.0);
-        let map = RectificationMap::from_maps(4, 2, mx, my, Interpolation::FixedPoint);
+        let map = RectificationMap::from_maps(4, 2, mx, my, Interpolation::FixedPoint)
+            .expect("map sizes");
         assert_eq!(map.remap(&source).expect("same size").pixels[0], 0);
         let (mx, my) = constant_map(4, 2, 0.02, 0.0);
-        let map = RectificationMap::from_maps(4, 2, mx, my, Interpolation::FixedPoint);
+        let map = RectificationMap::from_maps(4, 2, mx, my, Interpolation::FixedPoint)
+            .expect("map sizes");
         // 255 · 1/32 = 7.97 → 8.
         assert_eq!(map.remap(&source).expect("same size").pixels[0], 8);
     }
@@ -864,12 +871,14 @@ mod tests {
     fn outside_samples_are_black_and_half_outside_blend_with_black() {
         let source = image(4, 4, |_, _| 200);
         let (mx, my) = constant_map(4, 4, -0.5, 0.0);
-        let map = RectificationMap::from_maps(4, 4, mx, my, Interpolation::FixedPoint);
+        let map = RectificationMap::from_maps(4, 4, mx, my, Interpolation::FixedPoint)
+            .expect("map sizes");
         let out = map.remap(&source).expect("same size");
         assert_eq!(out.pixels[0], 100);
         assert_eq!(out.pixels[1], 200);
         let (mx, my) = constant_map(4, 4, 10.0, -7.0);
-        let map = RectificationMap::from_maps(4, 4, mx, my, Interpolation::FixedPoint);
+        let map = RectificationMap::from_maps(4, 4, mx, my, Interpolation::FixedPoint)
+            .expect("map sizes");
         assert!(map
             .remap(&source)
             .expect("same size")
@@ -881,12 +890,17 @@ mod tests {
     #[test]
     fn size_mismatch_is_an_error() {
         let (mx, my) = constant_map(4, 4, 0.0, 0.0);
-        let map = RectificationMap::from_maps(4, 4, mx, my, Interpolation::FixedPoint);
+        let map = RectificationMap::from_maps(4, 4, mx, my, Interpolation::FixedPoint)
+            .expect("map sizes");
         let err = map.remap(&image(5, 4, |_, _| 0)).expect_err("wrong size");
         assert!(matches!(
             err,
             RectifyError::SizeMismatch { found_width: 5, .. }
         ));
+        let err =
+            RectificationMap::from_maps(4, 4, vec![0.0; 16], vec![0.0; 15], Interpolation::Float)
+                .expect_err("short map");
+        assert!(err.to_string().contains("16 and 15 values"), "{err}");
     }
 
     fn ideal_pair(rotation: Matrix3<f64>, translation: Vector3<f64>) -> RawStereoPair {
