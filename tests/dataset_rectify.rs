@@ -721,6 +721,9 @@ fn monocular_euroc_keeps_the_raw_image_and_distortion() {
     let sequence = dataset::open_sequence(&dir, None).expect("opens");
     let mono = sequence.settings_for(Sensor::Monocular);
     assert_eq!(mono.calibration.fx, 458.654);
+    // ORB-SLAM2's mono / stereo EuRoC.yaml feature counts.
+    assert_eq!(mono.orb.n_features, 1000);
+    assert_eq!(sequence.settings_for(Sensor::Stereo).orb.n_features, 1200);
     assert_eq!(mono.calibration.k1, -0.28340811);
     let frame = sequence
         .frame_reader(Sensor::Monocular, FrameOptions::default())

@@ -169,6 +169,9 @@ pub(crate) struct LayoutScan {
     pub(crate) notes: Vec<String>,
 }
 
+/// `ORBextractor.nFeatures` of ORB-SLAM2's stereo `EuRoC.yaml`.
+pub const EUROC_STEREO_FEATURES: u32 = 1200;
+
 /// The stereo rectification of a sequence and where it came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SequenceRectification {
@@ -248,8 +251,9 @@ impl Sequence {
 
     /// The settings a run with `sensor` uses: for stereo with a rectification, the rectified
     /// pinhole of `P1` (no distortion), `bf = −P2[0,3]`, the rectified image size, and `ThDepth`
-    /// 35 (ORB-SLAM2's stereo EuRoC value) when the settings have none; otherwise
-    /// [`Sequence::settings`] unchanged.
+    /// 35 (ORB-SLAM2's stereo EuRoC value) when the settings have none; with the calibration
+    /// implied by EuRoC's sensor.yaml also ORB-SLAM2's stereo `EuRoC.yaml` feature count
+    /// (1200; its monocular file has 1000). Otherwise [`Sequence::settings`] unchanged.
     pub fn settings_for(&self, sensor: Sensor) -> Settings {
         let mut settings = self.settings.clone();
         if let (Sensor::Stereo, Some(rectified)) = (sensor, &self.rectification) {
@@ -262,6 +266,12 @@ impl Sequence {
             c.width = Some(rectification.width);
             c.height = Some(rectification.height);
             settings.th_depth = settings.th_depth.or(Some(35.0));
+            if matches!(
+                self.calibration_source,
+                CalibrationSource::EurocSensorYaml(_)
+            ) {
+                settings.orb.n_features = EUROC_STEREO_FEATURES;
+            }
         }
         settings
     }
