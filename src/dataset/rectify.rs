@@ -543,6 +543,17 @@ pub struct RectificationMap {
 /// Marks a pixel of [`RectificationMap`] whose four neighbours are not all inside the image.
 const BORDER_FLAG: u16 = 1 << 15;
 
+/// `floor` of a finite f32 of moderate size (|x| < 2^31) without a libm call; larger values
+/// saturate, which puts them far outside any image.
+fn floor_f32(x: f32) -> f32 {
+    let truncated = x as i32 as f32;
+    if truncated > x {
+        truncated - 1.0
+    } else {
+        truncated
+    }
+}
+
 /// Rounds half to even like `cvRound` (`lrint`) and saturates to `i32`.
 fn round_to_i32(value: f64) -> i32 {
     let rounded = value.round_ties_even();
@@ -735,30 +746,39 @@ impl RectificationMap {
                 0.0
             }
         };
-        self.map_x
-            .iter()
-            .zip(&self.map_y)
-            .map(|(&mx, &my)| {
-                let (mx, my) = (f64::from(mx), f64::from(my));
-                if !mx.is_finite() || !my.is_finite() {
-                    return 0;
-                }
-                let (x0, y0) = (mx.floor(), my.floor());
-                let (ax, ay) = (mx - x0, my - y0);
+        let (last_x, last_y) = ((w - 1) as f32, (h - 1) as f32);
+        let mut out = vec![0u8; self.map_x.len()];
+        for (target, (&mx, &my)) in out.iter_mut().zip(self.map_x.iter().zip(&self.map_y)) {
+            if !mx.is_finite() || !my.is_finite() {
+                continue;
+            }
+            let (fx0, fy0) = (floor_f32(mx), floor_f32(my));
+            let (ax, ay) = (
+                f64::from(mx) - f64::from(fx0),
+                f64::from(my) - f64::from(fy0),
+            );
+            let v = if fx0 >= 0.0 && fy0 >= 0.0 && fx0 < last_x && fy0 < last_y {
+                // All four neighbours inside (the common case).
+                let at = fy0 as usize * stride + fx0 as usize;
+                f64::from(src[at]) * (1.0 - ax) * (1.0 - ay)
+                    + f64::from(src[at + 1]) * ax * (1.0 - ay)
+                    + f64::from(src[at + stride]) * (1.0 - ax) * ay
+                    + f64::from(src[at + stride + 1]) * ax * ay
+            } else {
                 // Far outside: clamp so that the integer conversion below is exact.
-                let (x0, y0) = (
-                    x0.clamp(-2.0, w as f64 + 1.0),
-                    y0.clamp(-2.0, h as f64 + 1.0),
-                );
-                let (x, y) = (x0 as i64, y0 as i64);
-                let v = value(x, y) * (1.0 - ax) * (1.0 - ay)
+                let x = f64::from(fx0).clamp(-2.0, w as f64 + 1.0) as i64;
+                let y = f64::from(fy0).clamp(-2.0, h as f64 + 1.0) as i64;
+                value(x, y) * (1.0 - ax) * (1.0 - ay)
                     + value(x + 1, y) * ax * (1.0 - ay)
                     + value(x, y + 1) * (1.0 - ax) * ay
-                    + value(x + 1, y + 1) * ax * ay;
-                // A convex combination of u8 values: within 0..=255.
-                v.round_ties_even().clamp(0.0, 255.0) as u8
-            })
-            .collect()
+                    + value(x + 1, y + 1) * ax * ay
+            };
+            // A convex combination of u8 values: within 0..=255. Adding and subtracting 2^52
+            // rounds half to even (as `round_ties_even`, without a libm call on baseline x86-64).
+            const ROUND_TO_INTEGER: f64 = 4_503_599_627_370_496.0;
+            *target = ((v + ROUND_TO_INTEGER) - ROUND_TO_INTEGER).clamp(0.0, 255.0) as u8;
+        }
+        out
     }
 }
 
