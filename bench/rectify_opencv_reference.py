@@ -19,10 +19,8 @@ import numpy as np
 
 
 def sensor(path):
-    fs = cv2.FileStorage(path, cv2.FILE_STORAGE_READ)
     # sensor.yaml is YAML 1.0 with plain lists; parse the few fields by hand.
     text = open(path).read()
-    fs.release()
 
     def numbers(key):
         start = text.index(key + ":")
