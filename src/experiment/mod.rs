@@ -1,15 +1,18 @@
 //! Experiments: configuration (JSON, also the published `data.json` shape, canonical form and
 //! hash, sweep expansion), per-run metrics and statistics for comparing configurations.
 //!
-//! Built so far: [`config`], [`metrics`], [`stats`] and [`provenance`]. The runner (one child
-//! process per run with progress events) and `slamopt run`/`sweep` come with the SLAM system;
-//! they store their results through [`crate::store`].
+//! Built: [`config`], [`metrics`], [`stats`], [`provenance`], [`report`], the [`runner`] (the
+//! parent side: one child process per run, progress events, cancellation, sweeps with N
+//! concurrent workers) and the [`worker`] (the child side: heartbeats, the SLAM run, storing
+//! results through [`crate::store`]).
 
 pub mod config;
 pub mod metrics;
 pub mod provenance;
 pub mod report;
+pub mod runner;
 pub mod stats;
+pub mod worker;
 
 pub use config::{
     expand_grid, expand_sweep, parse_grid, parse_permute_tasks, CanonicalConfig, ConfigFileError,
