@@ -11,8 +11,10 @@ mod eval;
 mod history;
 mod import;
 mod replay;
+mod run;
 mod solve;
 mod solve_bal;
+mod sweep;
 mod vocab;
 
 use clap::{Parser, Subcommand};
@@ -39,6 +41,10 @@ enum Command {
     Solve(solve::SolveCommand),
     /// Re-solve a captured task call, with other methods or all of them; export BA captures to BAL.
     Replay(replay::ReplayArgs),
+    /// Run the SLAM system on a dataset (default: the embedded synthetic desk sequence).
+    Run(run::RunArgs),
+    /// Run a grid of configurations × datasets × repeats with N concurrent workers.
+    Sweep(sweep::SweepArgs),
     /// Import an external TUM trajectory as a run, with APE/RPE against the dataset's ground truth.
     ImportTrajectory(import::ImportArgs),
     /// List the runs of the history (table, --csv, --json; filters).
@@ -78,6 +84,8 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),
         Command::Replay(args) => replay::run(&args),
+        Command::Run(args) => run::run(args),
+        Command::Sweep(args) => sweep::run(args),
         Command::ImportTrajectory(args) => import::run(args),
         Command::History(args) => history::history(args),
         Command::Show(args) => history::show(args),
@@ -96,6 +104,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
+    use slamopt::experiment::runner::RunnerError;
     use slamopt::experiment::ConfigFileError;
     use slamopt::features::vocabulary::VocabularyError;
     use slamopt::problems::{bal::BalError, capture::CaptureError, posegraph::PoseGraphError};
@@ -112,6 +121,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<SynthError>(cause, SynthError::is_bad_input)
             || is_bad::<StoreError>(cause, StoreError::is_bad_input)
             || is_bad::<ConfigFileError>(cause, ConfigFileError::is_bad_input)
+            || is_bad::<RunnerError>(cause, RunnerError::is_bad_input)
             || is_bad::<VocabularyError>(cause, VocabularyError::is_bad_input)
             || cause.is::<slamopt::features::ImageError>()
     });

@@ -7,6 +7,7 @@
 //! results through [`crate::store`]).
 
 pub mod config;
+pub mod default_dataset;
 pub mod metrics;
 pub mod provenance;
 pub mod report;

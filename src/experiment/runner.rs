@@ -130,6 +130,8 @@ pub struct RunRequest {
     pub experiment_id: Option<i64>,
     /// Sweep member the run is an attempt of.
     pub sweep_member: Option<i64>,
+    /// Tags given to the run.
+    pub tags: Vec<String>,
 }
 
 /// Stores a `queued` run of `config` (its dataset and sensor already resolved: `dataset` set,
@@ -163,6 +165,9 @@ pub fn prepare_run(
         provenance,
     })?;
     store.set_task_configs(run_id, &config.tasks)?;
+    for tag in &request.tags {
+        store.add_tag(run_id, tag)?;
+    }
     let out_dir = request
         .out_dir
         .clone()
@@ -413,14 +418,15 @@ impl WorkerHandle {
     }
 }
 
-/// Cancellation of a whole sweep: stops taking new members and cancels the running workers.
+/// Cancellation of a group of workers (a sweep, or the one run of `slamopt run`): stops taking
+/// new members and cancels the running workers. Cloneable, shareable with a signal handler.
 #[derive(Clone, Debug, Default)]
-pub struct SweepCancel {
+pub struct CancelGroup {
     stopped: Arc<AtomicBool>,
     active: Arc<Mutex<Vec<WorkerCanceller>>>,
 }
 
-impl SweepCancel {
+impl CancelGroup {
     /// A control not yet cancelled.
     pub fn new() -> Self {
         Self::default()
@@ -436,12 +442,13 @@ impl SweepCancel {
         }
     }
 
-    /// Whether [`SweepCancel::cancel`] was called.
+    /// Whether [`CancelGroup::cancel`] was called.
     pub fn is_cancelled(&self) -> bool {
         self.stopped.load(Ordering::SeqCst)
     }
 
-    fn register(&self, worker: WorkerCanceller) {
+    /// Adds a running worker to the group (cancelled at once when the group already is).
+    pub fn register(&self, worker: WorkerCanceller) {
         if let Ok(mut active) = self.active.lock() {
             active.push(worker.clone());
         }
@@ -451,7 +458,8 @@ impl SweepCancel {
         }
     }
 
-    fn unregister(&self, worker: &WorkerCanceller) {
+    /// Removes a worker that ended.
+    pub fn unregister(&self, worker: &WorkerCanceller) {
         if let Ok(mut active) = self.active.lock() {
             active.retain(|w| !Arc::ptr_eq(&w.requested, &worker.requested));
         }
@@ -506,8 +514,9 @@ pub fn run_sweep_members<E: DeserializeOwned>(
     command: &WorkerCommand,
     sweep_id: i64,
     jobs: Vec<SweepJob>,
+    tags: &[String],
     parallel: usize,
-    cancel: &SweepCancel,
+    cancel: &CancelGroup,
     on_event: &(dyn Fn(i64, &E) + Sync),
     on_finished: &(dyn Fn(&WorkerOutcome) + Sync),
 ) -> Result<Vec<WorkerOutcome>, RunnerError> {
@@ -537,6 +546,7 @@ pub fn run_sweep_members<E: DeserializeOwned>(
                             &job.config,
                             &RunRequest {
                                 sweep_member: Some(job.member.id),
+                                tags: tags.to_vec(),
                                 ..RunRequest::default()
                             },
                         )?;
@@ -586,4 +596,120 @@ pub fn run_sweep_members<E: DeserializeOwned>(
         },
     )?;
     Ok(outcomes.into_inner().unwrap_or_default())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("slamopt-runner-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir
+    }
+
+    /// A worker stand-in: `sh -c SCRIPT` (the run's own arguments follow as `$@`).
+    fn shell_worker(db_path: &Path, script: &str) -> WorkerCommand {
+        WorkerCommand {
+            program: PathBuf::from("/bin/sh"),
+            leading_args: vec!["-c".into(), script.into(), "worker".into()],
+            db_path: db_path.to_path_buf(),
+        }
+    }
+
+    fn prepared(dir: &Path) -> (Store, PreparedRun) {
+        let db = dir.join("db.sqlite");
+        let mut store = Store::open(&db).expect("db");
+        let config = ExperimentConfig {
+            dataset: Some(dir.to_path_buf()),
+            sensor: SensorChoice::Rgbd,
+            ..ExperimentConfig::default()
+        };
+        let run = prepare_run(
+            &mut store,
+            &config,
+            &RunRequest {
+                tags: vec!["t1".into()],
+                ..RunRequest::default()
+            },
+        )
+        .expect("prepare");
+        (store, run)
+    }
+
+    #[test]
+    fn prepare_stores_a_queued_run_with_its_config_file() {
+        let dir = temp_dir("prepare");
+        let (store, run) = prepared(&dir);
+        let record = store.get_run(run.run_id).expect("run");
+        assert_eq!(record.status, RunStatus::Queued);
+        assert_eq!(record.provenance.sensor.as_deref(), Some("rgbd"));
+        assert_eq!(store.tags(run.run_id).expect("tags"), vec!["t1".to_string()]);
+        assert_eq!(run.out_dir, std::fs::canonicalize(dir.join("runs").join(run.run_id.to_string())).expect("out"));
+        let written = ExperimentConfig::from_file(&run.config_path).expect("config.json parses");
+        assert_eq!(written.sensor, SensorChoice::Rgbd);
+        assert_eq!(record.out_dir.as_deref(), Some(run.out_dir.display().to_string().as_str()));
+    }
+
+    #[test]
+    fn a_crashing_worker_leaves_a_failed_run_with_its_stderr_tail() {
+        let dir = temp_dir("crash");
+        let (mut store, run) = prepared(&dir);
+        let script = r#"echo '{"event":"started","frames":3}'; echo 'not json'; echo "boom: $1 $2" >&2; exit 3"#;
+        let command = shell_worker(&dir.join("db.sqlite"), script);
+        let worker = spawn_worker(&command, &run).expect("spawn");
+        let mut events = Vec::new();
+        let outcome = worker
+            .watch::<serde_json::Value>(&mut store, &mut |event| events.push(event.clone()))
+            .expect("watch");
+        assert_eq!(events.len(), 1);
+        assert_eq!(events[0]["event"], "started");
+        assert_eq!(outcome.unparsed_lines, 1);
+        assert_eq!(outcome.status, RunStatus::Failed);
+        assert_eq!(outcome.exit.and_then(|s| s.code()), Some(3));
+        let error = outcome.error.expect("error text");
+        assert!(error.contains("exit status: 3"), "{error}");
+        // The script saw the run's own arguments: `--run-id ID`.
+        assert!(error.contains(&format!("boom: --run-id {}", run.run_id)), "{error}");
+        let record = store.get_run(run.run_id).expect("run");
+        assert_eq!(record.status, RunStatus::Failed);
+        let log = std::fs::read_to_string(run.out_dir.join("log.txt")).expect("log");
+        assert!(log.contains("boom"), "{log}");
+    }
+
+    #[test]
+    fn cancel_reaches_the_worker_on_stdin() {
+        let dir = temp_dir("cancel");
+        let (mut store, run) = prepared(&dir);
+        // Echoes what arrives on stdin, then exits without a final status.
+        let script = r#"read line; echo "{\"got\":\"$line\"}""#;
+        let command = shell_worker(&dir.join("db.sqlite"), script);
+        let worker = spawn_worker(&command, &run).expect("spawn");
+        let group = CancelGroup::new();
+        let canceller = worker.canceller();
+        group.register(canceller.clone());
+        group.cancel();
+        assert!(canceller.is_requested());
+        let mut got = Vec::new();
+        let outcome = worker
+            .watch::<serde_json::Value>(&mut store, &mut |event| got.push(event.clone()))
+            .expect("watch");
+        assert_eq!(got, vec![serde_json::json!({"got": CANCEL_LINE})]);
+        assert_eq!(outcome.status, RunStatus::Failed, "no final status was stored");
+        // Registering after the group was cancelled cancels at once.
+        let late = spawn_worker(&command, &run).expect("spawn");
+        group.register(late.canceller());
+        assert!(late.canceller().is_requested());
+        let _ = late.watch::<serde_json::Value>(&mut store, &mut |_| {});
+    }
+
+    #[test]
+    fn default_out_dir_is_beside_the_database() {
+        assert_eq!(
+            default_out_dir(Path::new("/x/db/slamopt.sqlite"), 7),
+            PathBuf::from("/x/db/runs/7")
+        );
+        assert_eq!(default_out_dir(Path::new("a.sqlite"), 2), PathBuf::from("./runs/2"));
+    }
 }

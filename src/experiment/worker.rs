@@ -58,6 +58,8 @@ pub struct RunResults {
     pub loop_ms: Option<f64>,
     /// Times tracking was lost.
     pub lost_events: usize,
+    /// Remarks for the run's log (e.g. frames whose processing failed).
+    pub notes: Vec<String>,
 }
 
 impl RunResults {
@@ -531,6 +533,9 @@ fn execute(
         &mut |event| emit_line(&stdout, &event),
         cancel,
     )?;
+    for note in &results.notes {
+        log.line(note);
+    }
     log.line(&format!(
         "{} frames in {:.1} s: {} tracked, {} keyframes, {} map points, {} task calls",
         results.frames.len(),

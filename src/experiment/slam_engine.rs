@@ -1,0 +1,89 @@
+//! The worker's [`SlamEngine`] over slamopt's own SLAM system: builds the
+//! [`SystemConfig`] from the experiment configuration, loads the default vocabulary, runs
+//! [`run_sequence`] (every [`ProgressEvent`] forwarded as JSON) and converts its
+//! [`RunOutputs`] into the runner's [`RunResults`].
+
+use std::sync::Arc;
+
+use crate::slam::system::{
+    load_default_vocabulary, run_sequence, FrameResult, RunOutputs, SystemConfig,
+};
+use crate::slam::tracking::TrackingState;
+use crate::solver::CancelToken;
+use crate::store::FrameTiming;
+
+use super::worker::{EngineInput, RunResults, SlamEngine};
+
+/// The SLAM system as the worker's engine.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SystemEngine;
+
+/// The system configuration of an engine input.
+pub fn system_config(input: &EngineInput<'_>) -> SystemConfig {
+    SystemConfig {
+        sensor: input.sensor,
+        mode: input.config.mode,
+        tasks: input.config.tasks.clone(),
+        capture: input.config.capture,
+        seed: input.config.seed,
+    }
+}
+
+/// The stored timing of a frame result (tracked when its state is `Ok`).
+pub fn frame_timing(frame: &FrameResult) -> FrameTiming {
+    FrameTiming {
+        frame_index: frame.index,
+        stamp: frame.timestamp,
+        tracking_ms: frame.tracking_ms,
+        tracked: frame.state == TrackingState::Ok,
+    }
+}
+
+/// The runner's view of a system run.
+pub fn run_results(outputs: RunOutputs) -> RunResults {
+    RunResults {
+        frames: outputs.frames.iter().map(frame_timing).collect(),
+        trajectory: outputs.trajectory,
+        keyframe_trajectory: outputs.keyframe_trajectory,
+        task_calls: outputs.task_calls,
+        captures: outputs.captures,
+        keyframes: outputs.map.keyframes,
+        map_points: outputs.map.map_points,
+        loops: None,
+        mapping_ms: outputs.mapping_ms_total,
+        loop_ms: None,
+        lost_events: outputs.lost_events.len(),
+        notes: outputs
+            .failures
+            .iter()
+            .map(|(index, message)| format!("frame {index} failed: {message}"))
+            .collect(),
+    }
+}
+
+impl SlamEngine for SystemEngine {
+    fn run(
+        &self,
+        input: &EngineInput<'_>,
+        emit: &mut dyn FnMut(serde_json::Value),
+        cancel: &CancelToken,
+    ) -> Result<RunResults, String> {
+        let vocabulary =
+            Arc::new(load_default_vocabulary().map_err(|e| format!("vocabulary: {e}"))?);
+        let config = system_config(input);
+        let outputs = run_sequence(
+            input.sequence,
+            input.settings,
+            vocabulary,
+            &config,
+            &mut |event| {
+                if let Ok(value) = serde_json::to_value(event) {
+                    emit(value);
+                }
+            },
+            cancel,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(run_results(outputs))
+    }
+}
