@@ -23,13 +23,18 @@ pub mod covisibility;
 pub mod frame;
 pub mod keyframe;
 pub mod keyframe_database;
+pub mod local_mapping;
 pub mod map;
 pub mod map_ba;
 pub mod map_point;
+pub mod mapping_search;
 pub mod optimizer;
 pub mod pnp;
+pub mod projection_search;
 pub mod ransac;
 pub mod sim3_solver;
+pub mod system;
+pub mod tracking;
 pub mod triangulation;
 pub mod two_view;
 
