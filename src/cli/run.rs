@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
 use slamopt::dataset::open_sequence;
-use slamopt::experiment::default_dataset::{default_dataset_dir, default_options, ensure_synthetic};
+use slamopt::experiment::default_dataset::{
+    default_dataset_dir, default_options, ensure_synthetic,
+};
 use slamopt::experiment::report::run_json;
 use slamopt::experiment::runner::{
     prepare_run, spawn_worker, CancelGroup, RunRequest, WorkerCommand, CANCEL_LINE,
@@ -102,10 +104,8 @@ pub fn resolve_config(
         Some(path) => ExperimentConfig::from_file(path)?,
         None => ExperimentConfig::default(),
     };
-    let source_name = config_file.map_or_else(
-        || "command line".to_string(),
-        |p| p.display().to_string(),
-    );
+    let source_name =
+        config_file.map_or_else(|| "command line".to_string(), |p| p.display().to_string());
     if let Some(dir) = dataset {
         config.dataset = Some(dir.to_path_buf());
     }
@@ -230,7 +230,10 @@ impl ProgressPrinter {
             ProgressEvent::TaskCall(_) => {}
             ProgressEvent::Finished { tracked, lost } => {
                 self.newline();
-                eprintln!("{}finished: {tracked} tracked, {lost} not tracked", self.prefix);
+                eprintln!(
+                    "{}finished: {tracked} tracked, {lost} not tracked",
+                    self.prefix
+                );
             }
         }
     }
@@ -301,9 +304,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         status => Err(anyhow::anyhow!(
             "run {} {status}{}",
             outcome.run_id,
-            outcome
-                .error
-                .map_or_else(String::new, |e| format!(": {e}"))
+            outcome.error.map_or_else(String::new, |e| format!(": {e}"))
         )),
     }
 }
@@ -321,7 +322,12 @@ fn print_summary(store: &Store, run: &slamopt::store::RunRecord) -> anyhow::Resu
         );
     }
     if let Some(tracking) = json.get("tracking_ms").filter(|v| !v.is_null()) {
-        let get = |k: &str| tracking.get(k).and_then(serde_json::Value::as_f64).unwrap_or(0.0);
+        let get = |k: &str| {
+            tracking
+                .get(k)
+                .and_then(serde_json::Value::as_f64)
+                .unwrap_or(0.0)
+        };
         println!(
             "  tracking ms: mean {:.2}, median {:.2}, p90 {:.2}, max {:.2}",
             get("mean"),
@@ -333,22 +339,43 @@ fn print_summary(store: &Store, run: &slamopt::store::RunRecord) -> anyhow::Resu
     if let Some(ape) = json.get("ape").filter(|v| !v.is_null()) {
         println!(
             "  APE rmse {:.6} m ({} matched, {})",
-            ape.get("rmse").and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN),
-            ape.get("matched").and_then(serde_json::Value::as_u64).unwrap_or(0),
-            ape.get("alignment").and_then(serde_json::Value::as_str).unwrap_or("")
+            ape.get("rmse")
+                .and_then(serde_json::Value::as_f64)
+                .unwrap_or(f64::NAN),
+            ape.get("matched")
+                .and_then(serde_json::Value::as_u64)
+                .unwrap_or(0),
+            ape.get("alignment")
+                .and_then(serde_json::Value::as_str)
+                .unwrap_or("")
         );
     }
     if let Some(tasks) = json.get("tasks").and_then(serde_json::Value::as_object) {
         for (task, entry) in tasks {
-            let calls = entry.get("calls").and_then(serde_json::Value::as_u64).unwrap_or(0);
+            let calls = entry
+                .get("calls")
+                .and_then(serde_json::Value::as_u64)
+                .unwrap_or(0);
             if calls > 0 {
                 println!(
                     "  {task}: {} calls, {:.1} ms, {} iterations ({}/{})",
                     calls,
-                    entry.get("time_ms").and_then(serde_json::Value::as_f64).unwrap_or(0.0),
-                    entry.get("iterations").and_then(serde_json::Value::as_u64).unwrap_or(0),
-                    entry.get("method").and_then(serde_json::Value::as_str).unwrap_or(""),
-                    entry.get("schedule").and_then(serde_json::Value::as_str).unwrap_or("")
+                    entry
+                        .get("time_ms")
+                        .and_then(serde_json::Value::as_f64)
+                        .unwrap_or(0.0),
+                    entry
+                        .get("iterations")
+                        .and_then(serde_json::Value::as_u64)
+                        .unwrap_or(0),
+                    entry
+                        .get("method")
+                        .and_then(serde_json::Value::as_str)
+                        .unwrap_or(""),
+                    entry
+                        .get("schedule")
+                        .and_then(serde_json::Value::as_str)
+                        .unwrap_or("")
                 );
             }
         }
@@ -368,10 +395,7 @@ fn worker(args: &RunArgs) -> anyhow::Result<()> {
     let (Some(run_id), Some(config_path), Some(out_dir)) =
         (args.run_id, args.config.clone(), args.out.clone())
     else {
-        return Err(super::BadInput(
-            "--worker needs --run-id, --config and --out".into(),
-        )
-        .into());
+        return Err(super::BadInput("--worker needs --run-id, --config and --out".into()).into());
     };
     let cancel = CancelToken::new();
     {

@@ -159,10 +159,7 @@ fn first_line(text: &str) -> &str {
 }
 
 /// Validates and expands a new sweep, then stores it (only then is the database touched).
-fn new_sweep(
-    args: &SweepArgs,
-    db_path: &Path,
-) -> anyhow::Result<(i64, Vec<SweepJob>, SweepSpec)> {
+fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<SweepJob>, SweepSpec)> {
     if args.repeats == 0 {
         return Err(BadInput("--repeats: must be at least 1".into()).into());
     }
@@ -192,11 +189,9 @@ fn new_sweep(
             .iter()
             .map(|dir| {
                 if !dir.is_dir() {
-                    return Err(BadInput(format!(
-                        "--datasets: {} is not a folder",
-                        dir.display()
-                    ))
-                    .into());
+                    return Err(
+                        BadInput(format!("--datasets: {} is not a folder", dir.display())).into(),
+                    );
                 }
                 Ok(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone()))
             })
@@ -216,7 +211,10 @@ fn new_sweep(
     let spec = SweepSpec {
         grid: args.grid.clone(),
         permute_methods: args.permute_methods.clone(),
-        datasets: dataset_dirs.iter().map(|d| d.display().to_string()).collect(),
+        datasets: dataset_dirs
+            .iter()
+            .map(|d| d.display().to_string())
+            .collect(),
         repeats: args.repeats,
         seed,
         vary_seed: args.vary_seed,
@@ -305,13 +303,15 @@ fn resume_jobs(
     Ok((sweep_id, jobs, spec))
 }
 
+/// APE rmse, mean tracking time and status of one member's run.
+type MemberResult = (Option<f64>, Option<f64>, RunStatus);
+
 /// Prints the members' table and the per-configuration summary (or the JSON object).
 fn summarize(store: &Store, sweep_id: i64, as_json: bool) -> anyhow::Result<()> {
     let sweep = store.get_sweep(sweep_id)?;
     let members = store.sweep_members(sweep_id)?;
     let mut member_rows = Vec::new();
-    let mut groups: BTreeMap<(String, String), Vec<(Option<f64>, Option<f64>, RunStatus)>> =
-        BTreeMap::new();
+    let mut groups: BTreeMap<(String, String), Vec<MemberResult>> = BTreeMap::new();
     for member in &members {
         let config = store.get_config(member.config_id)?;
         let label = ExperimentConfig::from_json_str(&config.canonical_json, "stored")
@@ -357,7 +357,12 @@ fn summarize(store: &Store, sweep_id: i64, as_json: bool) -> anyhow::Result<()> 
         );
         return Ok(());
     }
-    println!("sweep {} ({}): {}", sweep.id, sweep.name, sweep.status.as_str());
+    println!(
+        "sweep {} ({}): {}",
+        sweep.id,
+        sweep.name,
+        sweep.status.as_str()
+    );
     let header: Vec<String> = [
         "config",
         "dataset",

@@ -31,16 +31,9 @@ pub enum SensorChoice {
     Stereo,
 }
 
-/// How tracking, local mapping and loop closing are scheduled.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ExecutionMode {
-    /// One thread, interleaved: the same config on the same data gives the same trajectory.
-    #[default]
-    Deterministic,
-    /// Threads as in ORB-SLAM2 (realistic timing, not reproducible).
-    Concurrent,
-}
+/// How tracking, local mapping and loop closing are scheduled: the SLAM system's own mode
+/// (`deterministic` or `concurrent` in JSON).
+pub use crate::slam::system::ExecutionMode;
 
 /// Overrides of the ORB extractor settings of the dataset's settings file; absent fields keep
 /// the file's values.

@@ -27,7 +27,7 @@ pub fn default_dataset_dir() -> PathBuf {
     let base = std::env::current_dir()
         .ok()
         .and_then(|cwd| find_checkout(&cwd))
-        .map_or_else(user_data_dir, |root| root);
+        .unwrap_or_else(user_data_dir);
     base.join("datasets")
         .join(format!("synthetic-{}", DEFAULT_SCENE.name()))
 }

@@ -12,6 +12,7 @@ pub mod metrics;
 pub mod provenance;
 pub mod report;
 pub mod runner;
+pub mod slam_engine;
 pub mod stats;
 pub mod worker;
 

@@ -603,7 +603,8 @@ mod tests {
     use super::*;
 
     fn temp_dir(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("slamopt-runner-{name}-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("slamopt-runner-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("temp dir");
         dir
@@ -645,11 +646,20 @@ mod tests {
         let record = store.get_run(run.run_id).expect("run");
         assert_eq!(record.status, RunStatus::Queued);
         assert_eq!(record.provenance.sensor.as_deref(), Some("rgbd"));
-        assert_eq!(store.tags(run.run_id).expect("tags"), vec!["t1".to_string()]);
-        assert_eq!(run.out_dir, std::fs::canonicalize(dir.join("runs").join(run.run_id.to_string())).expect("out"));
+        assert_eq!(
+            store.tags(run.run_id).expect("tags"),
+            vec!["t1".to_string()]
+        );
+        assert_eq!(
+            run.out_dir,
+            std::fs::canonicalize(dir.join("runs").join(run.run_id.to_string())).expect("out")
+        );
         let written = ExperimentConfig::from_file(&run.config_path).expect("config.json parses");
         assert_eq!(written.sensor, SensorChoice::Rgbd);
-        assert_eq!(record.out_dir.as_deref(), Some(run.out_dir.display().to_string().as_str()));
+        assert_eq!(
+            record.out_dir.as_deref(),
+            Some(run.out_dir.display().to_string().as_str())
+        );
     }
 
     #[test]
@@ -671,7 +681,10 @@ mod tests {
         let error = outcome.error.expect("error text");
         assert!(error.contains("exit status: 3"), "{error}");
         // The script saw the run's own arguments: `--run-id ID`.
-        assert!(error.contains(&format!("boom: --run-id {}", run.run_id)), "{error}");
+        assert!(
+            error.contains(&format!("boom: --run-id {}", run.run_id)),
+            "{error}"
+        );
         let record = store.get_run(run.run_id).expect("run");
         assert_eq!(record.status, RunStatus::Failed);
         let log = std::fs::read_to_string(run.out_dir.join("log.txt")).expect("log");
@@ -696,7 +709,11 @@ mod tests {
             .watch::<serde_json::Value>(&mut store, &mut |event| got.push(event.clone()))
             .expect("watch");
         assert_eq!(got, vec![serde_json::json!({"got": CANCEL_LINE})]);
-        assert_eq!(outcome.status, RunStatus::Failed, "no final status was stored");
+        assert_eq!(
+            outcome.status,
+            RunStatus::Failed,
+            "no final status was stored"
+        );
         // Registering after the group was cancelled cancels at once.
         let late = spawn_worker(&command, &run).expect("spawn");
         group.register(late.canceller());
@@ -710,6 +727,9 @@ mod tests {
             default_out_dir(Path::new("/x/db/slamopt.sqlite"), 7),
             PathBuf::from("/x/db/runs/7")
         );
-        assert_eq!(default_out_dir(Path::new("a.sqlite"), 2), PathBuf::from("./runs/2"));
+        assert_eq!(
+            default_out_dir(Path::new("a.sqlite"), 2),
+            PathBuf::from("./runs/2")
+        );
     }
 }
