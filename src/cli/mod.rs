@@ -105,6 +105,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
     use slamopt::experiment::runner::RunnerError;
+    use slamopt::experiment::worker::WorkerSetupError;
     use slamopt::experiment::ConfigFileError;
     use slamopt::features::vocabulary::VocabularyError;
     use slamopt::problems::{bal::BalError, capture::CaptureError, posegraph::PoseGraphError};
@@ -122,6 +123,7 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<StoreError>(cause, StoreError::is_bad_input)
             || is_bad::<ConfigFileError>(cause, ConfigFileError::is_bad_input)
             || is_bad::<RunnerError>(cause, RunnerError::is_bad_input)
+            || is_bad::<WorkerSetupError>(cause, WorkerSetupError::is_bad_input)
             || is_bad::<VocabularyError>(cause, VocabularyError::is_bad_input)
             || cause.is::<slamopt::features::ImageError>()
     });

@@ -10,7 +10,6 @@ use std::io::{BufRead, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
-use slamopt::dataset::open_sequence;
 use slamopt::experiment::default_dataset::{
     default_dataset_dir, default_options, ensure_synthetic,
 };
@@ -19,7 +18,7 @@ use slamopt::experiment::runner::{
     prepare_run, spawn_worker, CancelGroup, RunRequest, WorkerCommand, CANCEL_LINE,
 };
 use slamopt::experiment::slam_engine::SystemEngine;
-use slamopt::experiment::worker::{resolve_sensor, run_worker, sensor_choice, WorkerArgs};
+use slamopt::experiment::worker::{open_for_sensor, run_worker, sensor_choice, WorkerArgs};
 use slamopt::experiment::{ExperimentConfig, SensorChoice};
 use slamopt::slam::system::ProgressEvent;
 use slamopt::slam::tracking::TrackingState;
@@ -128,8 +127,7 @@ pub fn resolve_config(
         None => generate_default_dataset()?,
     };
     let dataset_dir = std::fs::canonicalize(&dataset_dir).unwrap_or(dataset_dir);
-    let sequence = open_sequence(&dataset_dir, None)?;
-    let sensor = resolve_sensor(config.sensor, &sequence, &source_name)?;
+    let (_, sensor) = open_for_sensor(&dataset_dir, config.sensor, &source_name)?;
     config.dataset = Some(dataset_dir);
     config.sensor = sensor_choice(sensor);
     Ok(config)

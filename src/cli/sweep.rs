@@ -13,13 +13,12 @@ use std::sync::Mutex;
 
 use clap::Args;
 use serde_json::{json, Value};
-use slamopt::dataset::open_sequence;
 use slamopt::experiment::config::{expand_sweep, parse_grid, parse_permute_tasks};
 use slamopt::experiment::report::first_evaluation;
 use slamopt::experiment::runner::{
     member_config, run_sweep_members, CancelGroup, SweepJob, WorkerCommand, WorkerOutcome,
 };
-use slamopt::experiment::worker::{resolve_sensor, sensor_choice};
+use slamopt::experiment::worker::{open_for_sensor, sensor_choice};
 use slamopt::experiment::ExperimentConfig;
 use slamopt::slam::system::ProgressEvent;
 use slamopt::store::{
@@ -199,11 +198,11 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
     };
     let mut resolved: Vec<(ExperimentConfig, PathBuf)> = Vec::new();
     for dir in &dataset_dirs {
-        let sequence = open_sequence(dir, None)?;
         for (index, config) in configs.iter().enumerate() {
             let mut config = config.clone();
             let source = format!("sweep configuration {index}");
-            config.sensor = sensor_choice(resolve_sensor(config.sensor, &sequence, &source)?);
+            let (_, sensor) = open_for_sensor(dir, config.sensor, &source)?;
+            config.sensor = sensor_choice(sensor);
             config.dataset = None;
             resolved.push((config, dir.clone()));
         }

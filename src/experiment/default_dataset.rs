@@ -5,6 +5,7 @@
 //! it, so concurrent first runs never see a half-written sequence.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::dataset::synth::{self, SceneKind, SynthError, SynthOptions};
 use crate::store::{find_checkout, user_data_dir};
@@ -55,7 +56,9 @@ pub fn ensure_synthetic(
     let name = dir
         .file_name()
         .map_or_else(|| "synthetic".into(), |n| n.to_string_lossy().into_owned());
-    let staging = dir.with_file_name(format!(".{name}.partial-{}", std::process::id()));
+    static ATTEMPT: AtomicUsize = AtomicUsize::new(0);
+    let attempt = ATTEMPT.fetch_add(1, Ordering::Relaxed);
+    let staging = dir.with_file_name(format!(".{name}.partial-{}-{attempt}", std::process::id()));
     let io_error = |path: &Path, source: std::io::Error| SynthError::Io {
         path: path.to_path_buf(),
         source,

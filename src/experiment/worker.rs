@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::dataset::{open_sequence, Sensor, Sequence, Settings};
+use crate::dataset::{open_sequence, open_sequence_as, DatasetKind, Sensor, Sequence, Settings};
 use crate::eval::{self, Alignment, EvalOptions, Pose, RpeOptions, Trajectory};
 use crate::geometry::SE3;
 use crate::problems::capture::Capture;
@@ -245,6 +245,50 @@ pub fn resolve_sensor(
                 available.join(", ")
             ),
         })
+    }
+}
+
+/// Opens `dir` for `choice`: as recognised, and when that view has no stereo pair but the
+/// folder also holds an EuRoC-like `mav0/` (as `slamopt dataset synth` writes), `--sensor
+/// stereo` opens that one. Returns the sequence and the resolved sensor; errors are bad input.
+pub fn open_for_sensor(
+    dir: &Path,
+    choice: SensorChoice,
+    source_name: &str,
+) -> Result<(Sequence, Sensor), WorkerSetupError> {
+    let sequence = open_sequence(dir, None)?;
+    let wants_stereo = choice == SensorChoice::Stereo;
+    if wants_stereo
+        && !sequence.sensors.contains(&Sensor::Stereo)
+        && sequence.kind != DatasetKind::Euroc
+        && dir.join("mav0").is_dir()
+    {
+        let euroc = open_sequence_as(dir, Some(DatasetKind::Euroc), None)?;
+        let sensor = resolve_sensor(choice, &euroc, source_name)?;
+        return Ok((euroc, sensor));
+    }
+    let sensor = resolve_sensor(choice, &sequence, source_name)?;
+    Ok((sequence, sensor))
+}
+
+/// Why a dataset cannot be opened for a run (both are bad input).
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerSetupError {
+    /// The dataset folder is unreadable or malformed.
+    #[error(transparent)]
+    Dataset(#[from] crate::dataset::DatasetError),
+    /// The configuration asks for a sensor the dataset lacks.
+    #[error(transparent)]
+    Config(#[from] ConfigFileError),
+}
+
+impl WorkerSetupError {
+    /// Whether the error is caused by bad input (exit status 2).
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            WorkerSetupError::Dataset(e) => e.is_bad_input(),
+            WorkerSetupError::Config(e) => e.is_bad_input(),
+        }
     }
 }
 
@@ -509,9 +553,8 @@ fn execute(
     let dataset = config.dataset.clone().ok_or_else(|| {
         format!("{source_name}: dataset: missing (the parent resolves the default dataset)")
     })?;
-    let sequence = open_sequence(&dataset, None).map_err(|e| e.to_string())?;
-    let sensor =
-        resolve_sensor(config.sensor, &sequence, &source_name).map_err(|e| e.to_string())?;
+    let (sequence, sensor) =
+        open_for_sensor(&dataset, config.sensor, &source_name).map_err(|e| e.to_string())?;
     let mut settings = sequence.settings.clone();
     apply_overrides(&mut settings, &config.settings);
     log.line(&format!(
