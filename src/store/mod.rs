@@ -356,9 +356,22 @@ fn describe_open_error(error: &rusqlite::Error) -> String {
     }
 }
 
-/// Whether process `pid` exists on this machine (`/proc/<pid>`).
+/// Whether process `pid` exists on this machine and is not a zombie (`/proc/<pid>/stat`
+/// present, state not `Z`/`X`: a killed worker whose parent died too may stay an unreaped
+/// zombie when the init process does not reap orphans).
 pub fn process_alive(pid: i64) -> bool {
-    pid > 0 && Path::new(&format!("/proc/{pid}")).exists()
+    if pid <= 0 {
+        return false;
+    }
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => {
+            let state = stat
+                .rfind(')')
+                .and_then(|end| stat[end + 1..].split_whitespace().next());
+            !matches!(state, Some("Z") | Some("X"))
+        }
+        Err(_) => Path::new(&format!("/proc/{pid}")).exists(),
+    }
 }
 
 /// This machine's host name (`/proc/sys/kernel/hostname`, else `$HOSTNAME`, else `unknown`).
