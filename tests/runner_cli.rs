@@ -508,3 +508,60 @@ fn compare_over_five_repeats_reports_cis_p_values_and_no_difference_for_identica
     let p = pose["wilcoxon"]["p_value"].as_f64().expect("p-value");
     assert!((0.0..=1.0).contains(&p), "{pose}");
 }
+
+#[test]
+fn sigint_cancels_a_run_cleanly() {
+    let dir = work_dir("sigint");
+    let db = dir.join("db.sqlite");
+    let mut run = slamopt()
+        .args(["run", "--json", "--dataset"])
+        .arg(dataset())
+        .arg("--db")
+        .arg(&db)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("run starts");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        assert!(
+            Instant::now() < deadline,
+            "the run did not start within 60 s"
+        );
+        let running = Store::open_existing(&db).ok().and_then(|store| {
+            store
+                .list_runs(&RunFilter {
+                    status: Some(RunStatus::Running),
+                    ..RunFilter::default()
+                })
+                .ok()
+        });
+        if running.is_some_and(|runs| !runs.is_empty()) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(status.success());
+    let output = run.wait_with_output().expect("run ends");
+    assert_eq!(output.status.code(), Some(1), "a cancelled run exits 1");
+    let json = stdout_json(&output);
+    assert_eq!(json["status"], "cancelled", "{json:#}");
+    // What was processed before the cancel is stored, files included.
+    let frames = json["frames"].as_u64().expect("frames");
+    assert!(
+        frames < TEST_FRAMES as u64,
+        "{frames} frames: the cancel came too late"
+    );
+    let out_dir = PathBuf::from(json["out_dir"].as_str().expect("out_dir"));
+    let trajectory = std::fs::read_to_string(out_dir.join("trajectory.txt")).expect("trajectory");
+    assert_eq!(
+        non_comment_lines(&trajectory).len() as u64,
+        json["tracked_frames"].as_u64().expect("tracked")
+    );
+    let store = Store::open_existing(&db).expect("db");
+    assert_eq!(store.integrity_check().expect("check"), "ok");
+}
