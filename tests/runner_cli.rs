@@ -513,7 +513,7 @@ fn compare_over_five_repeats_reports_cis_p_values_and_no_difference_for_identica
 fn sigint_cancels_a_run_cleanly() {
     let dir = work_dir("sigint");
     let db = dir.join("db.sqlite");
-    let mut run = slamopt()
+    let run = slamopt()
         .args(["run", "--json", "--dataset"])
         .arg(dataset())
         .arg("--db")
