@@ -1,13 +1,18 @@
 //! Runs the SLAM system over a dataset sequence and prints JSON statistics: frames tracked and
-//! lost, tracking-time median / p90 / mean / max (ms), local-mapping time, keyframes, map
+//! lost, tracking-time median / p90 / mean / max (ms, wall clock; `tracking_cpu_ms`: the tracking
+//! thread's CPU time), local-mapping time, keyframes, map
 //! points, task calls per task and, with `--groundtruth`, the APE (evo's `-a`, or `-as` with
 //! `--sim3`). The benchmark `bench/slam_tracking_time.sh` calls it. Usage:
 //!
 //! ```text
 //! cargo run --release --example slam_run -- DATASET [--sensor rgbd|stereo|monocular]
 //!     [--layout tum|euroc] [--mode deterministic|concurrent] [--frames N] [--seed S]
-//!     [--groundtruth FILE] [--sim3] [--trajectory OUT.txt]
+//!     [--groundtruth FILE] [--sim3] [--trajectory OUT.txt] [--frame-poses OUT.txt]
+//!     [--keyframes OUT.txt] [--settings SETTINGS.yaml]
 //! ```
+//!
+//! `--trajectory` writes the final trajectory (TUM), `--keyframes` the keyframe trajectory,
+//! `--frame-poses` the poses as tracked at each frame (before later keyframe corrections).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -45,6 +50,9 @@ struct Args {
     groundtruth: Option<PathBuf>,
     sim3: bool,
     trajectory: Option<PathBuf>,
+    frame_poses: Option<PathBuf>,
+    keyframes: Option<PathBuf>,
+    settings: Option<PathBuf>,
 }
 
 fn parse_args() -> anyhow::Result<Args> {
@@ -59,6 +67,9 @@ fn parse_args() -> anyhow::Result<Args> {
         groundtruth: None,
         sim3: false,
         trajectory: None,
+        frame_poses: None,
+        keyframes: None,
+        settings: None,
     };
     let mut dataset = None;
     while let Some(arg) = raw.next() {
@@ -91,6 +102,9 @@ fn parse_args() -> anyhow::Result<Args> {
             "--groundtruth" => args.groundtruth = Some(value("--groundtruth")?.into()),
             "--sim3" => args.sim3 = true,
             "--trajectory" => args.trajectory = Some(value("--trajectory")?.into()),
+            "--settings" => args.settings = Some(value("--settings")?.into()),
+            "--keyframes" => args.keyframes = Some(value("--keyframes")?.into()),
+            "--frame-poses" => args.frame_poses = Some(value("--frame-poses")?.into()),
             other if other.starts_with("--") => bail!("unknown option `{other}`"),
             other => dataset = Some(PathBuf::from(other)),
         }
@@ -101,7 +115,8 @@ fn parse_args() -> anyhow::Result<Args> {
 
 fn main() -> anyhow::Result<()> {
     let args = parse_args()?;
-    let mut sequence = dataset::open_sequence_as(&args.dataset, args.layout, None)?;
+    let mut sequence =
+        dataset::open_sequence_as(&args.dataset, args.layout, args.settings.as_deref())?;
     if let Some(frames) = args.frames {
         sequence.frames.truncate(frames);
     }
@@ -112,7 +127,7 @@ fn main() -> anyhow::Result<()> {
         ..SystemConfig::new(sensor)
     };
     let vocabulary = Arc::new(load_default_vocabulary()?);
-    let settings = sequence.settings.clone();
+    let settings = sequence.settings_for(sensor);
     let outputs = run_sequence(
         &sequence,
         &settings,
@@ -148,7 +163,11 @@ fn main() -> anyhow::Result<()> {
                 },
                 ..EvalOptions::default()
             };
-            Some(eval::ape(&reference, &estimate, &options)?.to_json())
+            // An empty or unmatched trajectory is a result of the run, not an error.
+            Some(match eval::ape(&reference, &estimate, &options) {
+                Ok(evaluation) => evaluation.to_json(),
+                Err(error) => serde_json::json!({ "error": error.to_string() }),
+            })
         }
         None => None,
     };
@@ -156,6 +175,27 @@ fn main() -> anyhow::Result<()> {
         std::fs::write(path, outputs.trajectory_tum())
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    if let Some(path) = &args.keyframes {
+        std::fs::write(path, outputs.keyframe_trajectory_tum())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.frame_poses {
+        let mut text = String::new();
+        for frame in &outputs.frames {
+            if let Some(p) = frame.pose_twc {
+                text.push_str(&format!(
+                    "{:.6} {} {} {} {} {} {} {}\n",
+                    frame.timestamp, p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+                ));
+            }
+        }
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    let tracked_points: Vec<f64> = outputs
+        .frames
+        .iter()
+        .map(|f| f.tracked_points as f64)
+        .collect();
     let mean = tracking_ms.iter().sum::<f64>() / tracking_ms.len().max(1) as f64;
     let report = serde_json::json!({
         "dataset": args.dataset.display().to_string(),
@@ -174,6 +214,16 @@ fn main() -> anyhow::Result<()> {
             "p90": quantile(&tracking_ms, 0.9),
             "mean": mean,
             "max": tracking_ms.iter().copied().fold(f64::NAN, f64::max),
+        },
+        "tracked_points": {
+            "median": quantile(&tracked_points, 0.5),
+            "p10": quantile(&tracked_points, 0.1),
+        },
+        "tracking_cpu_ms": {
+            "median": quantile(&outputs.tracking_cpu_ms, 0.5),
+            "p90": quantile(&outputs.tracking_cpu_ms, 0.9),
+            "mean": outputs.tracking_cpu_ms.iter().sum::<f64>()
+                / outputs.tracking_cpu_ms.len().max(1) as f64,
         },
         "mapping_ms_total": outputs.mapping_ms_total,
         "task_calls": calls,

@@ -293,13 +293,15 @@ impl Tracking {
         }
     }
 
-    /// Forgets everything but the parameters and the RNG stream (ORB-SLAM2's `Reset` of the
-    /// tracker; the caller clears the map).
+    /// Forgets everything but the parameters, the RNG stream and the last pose-task failure
+    /// (ORB-SLAM2's `Reset` of the tracker; the caller clears the map).
     pub fn reset(&mut self) {
         let params = self.params.clone();
         let rng = self.rng.clone();
+        let failure = self.last_pose_failure.take();
         *self = Tracking::new(params);
         self.rng = rng;
+        self.last_pose_failure = failure;
     }
 
     /// The parameters.
@@ -644,7 +646,7 @@ impl Tracking {
         current.frame.set_pose(scaled);
         self.last_keyframe_index = current.index;
         self.last_keyframe = Some(kf_current);
-        self.local_keyframes = vec![kf_initial, kf_current];
+        self.local_keyframes = vec![kf_current, kf_initial];
         self.local_points = map.map_points();
         self.reference_keyframe = Some(kf_current);
         current.reference = Some(kf_current);
