@@ -599,3 +599,225 @@ fn execute(
     )
     .map_err(|e| format!("storing the results: {e}"))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::synth::{SceneKind, SynthOptions};
+    use crate::experiment::default_dataset::ensure_synthetic;
+    use crate::experiment::runner::{prepare_run, RunRequest};
+
+    /// Replays the sequence's ground truth as the "estimate", the last `untracked` frames lost.
+    struct GroundTruthEngine {
+        untracked: usize,
+    }
+
+    impl SlamEngine for GroundTruthEngine {
+        fn run(
+            &self,
+            input: &EngineInput<'_>,
+            emit: &mut dyn FnMut(serde_json::Value),
+            _cancel: &CancelToken,
+        ) -> Result<RunResults, String> {
+            let gt = input
+                .sequence
+                .ground_truth
+                .as_ref()
+                .ok_or("no ground truth")?;
+            let reference =
+                eval::read_trajectory(&gt.path, gt.format).map_err(|e| e.to_string())?;
+            let stamps = reference.stamps.clone().unwrap_or_default();
+            let tracked = reference.len() - self.untracked;
+            emit(serde_json::json!({"event": "started", "frames": reference.len()}));
+            let mut results = RunResults::default();
+            for (index, (pose, stamp)) in reference.poses.iter().zip(&stamps).enumerate() {
+                let ok = index < tracked;
+                results.frames.push(FrameTiming {
+                    frame_index: index,
+                    stamp: *stamp,
+                    tracking_ms: 1.0 + index as f64,
+                    tracked: ok,
+                });
+                if ok {
+                    let matrix = pose.to_matrix();
+                    results.trajectory.push((*stamp, SE3::from_matrix(&matrix)));
+                }
+            }
+            results.keyframes = 2;
+            results.map_points = 10;
+            results.keyframe_trajectory = results.trajectory[..2].to_vec();
+            Ok(results)
+        }
+    }
+
+    fn setup(name: &str) -> (PathBuf, Store, WorkerArgs) {
+        let root =
+            std::env::temp_dir().join(format!("slamopt-worker-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let options = SynthOptions {
+            scene: SceneKind::Desk,
+            frames: Some(6),
+            stereo: false,
+            ..SynthOptions::default()
+        };
+        let data = ensure_synthetic(&root.join("desk6"), &options, &|_, _| {}).expect("synth");
+        let db = root.join("db.sqlite");
+        let mut store = Store::open(&db).expect("db");
+        let config = ExperimentConfig {
+            dataset: Some(data),
+            sensor: SensorChoice::Rgbd,
+            settings: SettingsOverrides {
+                orb_features: Some(500),
+                ..SettingsOverrides::default()
+            },
+            ..ExperimentConfig::default()
+        };
+        let run = prepare_run(&mut store, &config, &RunRequest::default()).expect("prepare");
+        let args = WorkerArgs {
+            run_id: run.run_id,
+            db_path: db,
+            config_path: run.config_path,
+            out_dir: run.out_dir,
+            sweep_member: None,
+        };
+        (root, store, args)
+    }
+
+    #[test]
+    fn worker_stores_trajectories_evaluation_metrics_and_status() {
+        let (_root, store, args) = setup("done");
+        let status = run_worker(
+            &args,
+            &GroundTruthEngine { untracked: 0 },
+            &CancelToken::new(),
+        )
+        .expect("worker");
+        assert_eq!(status, RunStatus::Done);
+        let run = store.get_run(args.run_id).expect("run");
+        assert_eq!(run.status, RunStatus::Done);
+        assert!(run.pid.is_some() && run.heartbeat_at.is_some());
+        let evaluations = store.evaluations(args.run_id).expect("evaluations");
+        assert_eq!(evaluations.len(), 2);
+        let ape = &evaluations[0];
+        assert_eq!(ape.metric, Metric::Ape);
+        assert_eq!(ape.matched, 6);
+        assert_eq!(ape.alignment, "with SE(3) Umeyama alignment");
+        assert!(ape.rmse < 1e-6, "ground truth against itself: {}", ape.rmse);
+        let metrics = store
+            .run_metrics(args.run_id)
+            .expect("metrics")
+            .expect("stored");
+        assert_eq!(metrics.frames, Some(6));
+        assert_eq!(metrics.tracked_frames, Some(6));
+        assert_eq!(metrics.tracking_ms_max, Some(6.0));
+        assert_eq!(metrics.keyframes, Some(2));
+        assert!(metrics.cpu_user_s.is_some() && metrics.peak_rss_mb.is_some());
+        let text = std::fs::read_to_string(args.out_dir.join("trajectory.txt")).expect("file");
+        assert_eq!(text.lines().count(), 6);
+        let keyframes = store
+            .trajectory(args.run_id, TrajectoryKind::Keyframe)
+            .expect("keyframes")
+            .expect("stored");
+        assert_eq!(keyframes.rows.len(), 2);
+        assert_eq!(store.frame_timings(args.run_id).expect("timings").len(), 6);
+    }
+
+    #[test]
+    fn a_track_that_ends_lost_is_a_lost_run_and_a_cancel_is_cancelled() {
+        let (_root, mut store, args) = setup("lost");
+        let status = run_worker(
+            &args,
+            &GroundTruthEngine { untracked: 2 },
+            &CancelToken::new(),
+        )
+        .expect("worker");
+        assert_eq!(status, RunStatus::Lost);
+        let metrics = store
+            .run_metrics(args.run_id)
+            .expect("metrics")
+            .expect("stored");
+        assert_eq!(
+            (metrics.tracked_frames, metrics.lost_frames),
+            (Some(4), Some(2))
+        );
+        assert_eq!(store.evaluations(args.run_id).expect("eval")[0].matched, 4);
+
+        // A second run of the same configuration, cancelled (here: before it starts).
+        let config = ExperimentConfig::from_file(&args.config_path).expect("config");
+        let run = prepare_run(&mut store, &config, &RunRequest::default()).expect("prepare");
+        let second = WorkerArgs {
+            run_id: run.run_id,
+            config_path: run.config_path,
+            out_dir: run.out_dir,
+            ..args.clone()
+        };
+        let cancel = CancelToken::new();
+        cancel.cancel();
+        let status =
+            run_worker(&second, &GroundTruthEngine { untracked: 0 }, &cancel).expect("worker");
+        assert_eq!(status, RunStatus::Cancelled);
+        assert_eq!(
+            store.get_run(second.run_id).expect("run").status,
+            RunStatus::Cancelled
+        );
+    }
+
+    #[test]
+    fn an_engine_error_is_a_failed_run_with_its_text() {
+        struct Failing;
+        impl SlamEngine for Failing {
+            fn run(
+                &self,
+                _: &EngineInput<'_>,
+                _: &mut dyn FnMut(serde_json::Value),
+                _: &CancelToken,
+            ) -> Result<RunResults, String> {
+                Err("frame 3: broken image".into())
+            }
+        }
+        let (_root, store, args) = setup("failed");
+        let status = run_worker(&args, &Failing, &CancelToken::new()).expect("worker");
+        assert_eq!(status, RunStatus::Failed);
+        let run = store.get_run(args.run_id).expect("run");
+        assert_eq!(run.error.as_deref(), Some("frame 3: broken image"));
+    }
+
+    #[test]
+    fn overrides_and_sensor_resolution() {
+        let mut settings = Settings::preset("TUM1").expect("preset");
+        apply_overrides(
+            &mut settings,
+            &SettingsOverrides {
+                orb_features: Some(1500),
+                pyramid_levels: Some(4),
+                scale_factor: Some(1.5),
+                fast_initial_threshold: Some(30),
+                fast_min_threshold: Some(5),
+            },
+        );
+        let orb = &settings.orb;
+        assert_eq!(
+            (
+                orb.n_features,
+                orb.n_levels,
+                orb.scale_factor,
+                orb.ini_th_fast,
+                orb.min_th_fast
+            ),
+            (1500, 4, 1.5, 30, 5)
+        );
+        let (root, _store, args) = setup("sensor");
+        let config = ExperimentConfig::from_file(&args.config_path).expect("config");
+        let data = config.dataset.expect("dataset");
+        let (_, sensor) = open_for_sensor(&data, SensorChoice::Auto, "c").expect("auto");
+        assert_eq!(sensor, Sensor::RgbD);
+        let (_, sensor) = open_for_sensor(&data, SensorChoice::Mono, "c").expect("mono");
+        assert_eq!(sensor, Sensor::Monocular);
+        // Rendered without the stereo pair: stereo is refused, naming the field.
+        let message = open_for_sensor(&data, SensorChoice::Stereo, "c.json")
+            .expect_err("no stereo")
+            .to_string();
+        assert!(message.contains("c.json: sensor"), "{message}");
+        let _ = std::fs::remove_dir_all(root);
+    }
+}
