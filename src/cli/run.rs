@@ -10,15 +10,13 @@ use std::io::{BufRead, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
-use slamopt::experiment::default_dataset::{
-    default_dataset_dir, default_options, ensure_synthetic,
-};
+use slamopt::experiment::default_dataset::{default_dataset_dir, default_options};
 use slamopt::experiment::report::run_json;
 use slamopt::experiment::runner::{
-    prepare_run, spawn_worker, CancelGroup, RunRequest, WorkerCommand, CANCEL_LINE,
+    self, execute_run, CancelGroup, RunRequest, WorkerCommand, CANCEL_LINE,
 };
 use slamopt::experiment::slam_engine::SystemEngine;
-use slamopt::experiment::worker::{open_for_sensor, run_worker, sensor_choice, WorkerArgs};
+use slamopt::experiment::worker::{run_worker, WorkerArgs};
 use slamopt::experiment::{ExperimentConfig, SensorChoice};
 use slamopt::slam::system::ProgressEvent;
 use slamopt::slam::tracking::TrackingState;
@@ -91,8 +89,9 @@ pub struct RunArgs {
 }
 
 /// The configuration of `--config` (or the default) with the command-line overrides, its
-/// dataset resolved (the default one generated when needed) and checked, and its sensor
-/// resolved against the dataset. Errors are bad input; nothing touches the database.
+/// dataset resolved (the default one generated when needed, progress on stderr) and checked,
+/// and its sensor resolved against the dataset. Errors are bad input; nothing touches the
+/// database.
 pub fn resolve_config(
     config_file: Option<&Path>,
     dataset: Option<&Path>,
@@ -103,10 +102,11 @@ pub fn resolve_config(
         Some(path) => ExperimentConfig::from_file(path)?,
         None => ExperimentConfig::default(),
     };
-    let source_name =
+    let mut source_name =
         config_file.map_or_else(|| "command line".to_string(), |p| p.display().to_string());
     if let Some(dir) = dataset {
         config.dataset = Some(dir.to_path_buf());
+        source_name = "--dataset".into();
     }
     if let Some(sensor) = sensor {
         config.sensor = sensor.choice();
@@ -114,44 +114,24 @@ pub fn resolve_config(
     if let Some(seed) = seed {
         config.seed = seed;
     }
-    let dataset_dir = match &config.dataset {
-        Some(dir) => {
-            let source = if dataset.is_some() {
-                "--dataset".to_string()
-            } else {
-                source_name.clone()
-            };
-            config.check_dataset(&source)?;
-            dir.clone()
-        }
-        None => generate_default_dataset()?,
-    };
-    let dataset_dir = std::fs::canonicalize(&dataset_dir).unwrap_or(dataset_dir);
-    let (_, sensor) = open_for_sensor(&dataset_dir, config.sensor, &source_name)?;
-    config.dataset = Some(dataset_dir);
-    config.sensor = sensor_choice(sensor);
-    Ok(config)
-}
-
-/// The embedded default dataset, generated on first use (progress on stderr).
-fn generate_default_dataset() -> anyhow::Result<PathBuf> {
-    let dir = default_dataset_dir();
-    let options = default_options();
-    let announce = !dir.join("synth.json").is_file();
-    if announce {
+    if config.dataset.is_none() && !default_dataset_dir().join("synth.json").is_file() {
+        let options = default_options();
         eprintln!(
             "generating the default synthetic dataset ({} scene, {} frames) into {}",
             options.scene.name(),
             options.frame_count(),
-            dir.display()
+            default_dataset_dir().display()
         );
     }
-    let dir = ensure_synthetic(&dir, &options, &|done, total| {
-        if done % 25 == 0 || done == total {
-            eprintln!("  rendered {done}/{total}");
-        }
-    })?;
-    Ok(dir)
+    Ok(runner::resolve_config(
+        config,
+        &source_name,
+        &|done, total| {
+            if done % 25 == 0 || done == total {
+                eprintln!("  rendered {done}/{total}");
+            }
+        },
+    )?)
 }
 
 /// Installs the process's SIGINT/SIGTERM handler: cancels `group`. Later calls keep the first
@@ -260,8 +240,22 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if !stale.is_empty() {
         eprintln!("marked stale (worker gone): runs {stale:?}");
     }
-    let prepared = prepare_run(
+    eprintln!(
+        "{} on {} ({})",
+        config.method_summary(),
+        config
+            .dataset
+            .as_deref()
+            .map_or_else(String::new, |d| d.display().to_string()),
+        runner::sensor_name(config.sensor),
+    );
+    let command = WorkerCommand::this_binary(&db_path)?;
+    let group = CancelGroup::new();
+    install_interrupt_handler(&group);
+    let mut printer = ProgressPrinter::new(String::new());
+    let outcome = execute_run::<ProgressEvent>(
         &mut store,
+        &command,
         &config,
         &RunRequest {
             name: args.name.clone(),
@@ -269,28 +263,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             tags: args.tag.clone(),
             ..RunRequest::default()
         },
+        &group,
+        &mut |run_id, event| {
+            if let ProgressEvent::Started { .. } = event {
+                eprintln!("run {run_id} started");
+            }
+            printer.event(event);
+        },
     )?;
-    eprintln!(
-        "run {}: {} on {} ({}), output {}",
-        prepared.run_id,
-        config.method_summary(),
-        config
-            .dataset
-            .as_deref()
-            .map_or_else(String::new, |d| d.display().to_string()),
-        slamopt::experiment::runner::sensor_name(config.sensor),
-        prepared.out_dir.display()
-    );
-    let command = WorkerCommand::this_binary(&db_path)?;
-    let group = CancelGroup::new();
-    install_interrupt_handler(&group);
-    let worker = spawn_worker(&command, &prepared)?;
-    let canceller = worker.canceller();
-    group.register(canceller.clone());
-    let mut printer = ProgressPrinter::new(String::new());
-    let outcome = worker.watch::<ProgressEvent>(&mut store, &mut |event| printer.event(event));
-    group.unregister(&canceller);
-    let outcome = outcome?;
     let record = store.get_run(outcome.run_id)?;
     if args.json {
         println!("{}", run_json(&store, &record)?);

@@ -57,6 +57,12 @@ pub enum RunnerError {
         #[source]
         source: std::io::Error,
     },
+    /// The dataset cannot be opened for the configured sensor.
+    #[error(transparent)]
+    Setup(#[from] super::worker::WorkerSetupError),
+    /// The default synthetic dataset could not be generated.
+    #[error("generating the default dataset: {0}")]
+    Synth(#[from] crate::dataset::synth::SynthError),
     /// A sweep member has no stored configuration JSON that parses.
     #[error("sweep member {member}: stored configuration {config_id} is unreadable: {reason}")]
     MemberConfig {
@@ -75,6 +81,8 @@ impl RunnerError {
         match self {
             RunnerError::Store(e) => e.is_bad_input(),
             RunnerError::Config(e) => e.is_bad_input(),
+            RunnerError::Setup(e) => e.is_bad_input(),
+            RunnerError::Synth(e) => e.is_bad_input(),
             _ => false,
         }
     }
@@ -186,6 +194,54 @@ pub fn prepare_run(
         config_path,
         sweep_member: request.sweep_member,
     })
+}
+
+/// Resolves a configuration for a run: its dataset (`config.dataset`, else the embedded default,
+/// generated on first use with `progress(done, total)` per frame) checked and made absolute,
+/// its sensor resolved against the dataset (`auto` → the dataset's default). `source_name`
+/// names the configuration's origin in errors. Touches no database.
+pub fn resolve_config(
+    mut config: ExperimentConfig,
+    source_name: &str,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<ExperimentConfig, RunnerError> {
+    let dataset_dir = match &config.dataset {
+        Some(dir) => {
+            config.check_dataset(source_name)?;
+            dir.clone()
+        }
+        None => super::default_dataset::ensure_synthetic(
+            &super::default_dataset::default_dataset_dir(),
+            &super::default_dataset::default_options(),
+            progress,
+        )?,
+    };
+    let dataset_dir = std::fs::canonicalize(&dataset_dir).unwrap_or(dataset_dir);
+    let (_, sensor) = super::worker::open_for_sensor(&dataset_dir, config.sensor, source_name)?;
+    config.dataset = Some(dataset_dir);
+    config.sensor = super::worker::sensor_choice(sensor);
+    Ok(config)
+}
+
+/// Prepares, starts and watches one run (what `slamopt run` does, and the TUI): returns its
+/// outcome; `on_event` receives its progress events; the worker joins `group` while it runs,
+/// so cancelling the group cancels it.
+pub fn execute_run<E: DeserializeOwned>(
+    store: &mut Store,
+    command: &WorkerCommand,
+    config: &ExperimentConfig,
+    request: &RunRequest,
+    group: &CancelGroup,
+    on_event: &mut dyn FnMut(i64, &E),
+) -> Result<WorkerOutcome, RunnerError> {
+    let prepared = prepare_run(store, config, request)?;
+    let worker = spawn_worker(command, &prepared)?;
+    let canceller = worker.canceller();
+    group.register(canceller.clone());
+    let run_id = prepared.run_id;
+    let outcome = worker.watch::<E>(store, &mut |event| on_event(run_id, event));
+    group.unregister(&canceller);
+    outcome
 }
 
 /// How to start a worker: the program (normally this binary) and the database path.
