@@ -7,6 +7,8 @@
 //! local BA runs through the `TaskRunner` (its call log names the keyframe) and keeps the
 //! ground-truth poses, and the map stays consistent.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -15,7 +17,6 @@ use slamopt::dataset::frames::{decode_depth, decode_grey};
 use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
 use slamopt::dataset::Sensor;
 use slamopt::eval::{read_trajectory, TrajectoryFormat};
-use slamopt::features::vocabulary::Vocabulary;
 use slamopt::features::{ImageView, OrbExtractor, OrbParams};
 use slamopt::geometry::{RadTan, SE3};
 use slamopt::problems::task::{TaskConfigs, TaskControl, TaskKind};
@@ -46,15 +47,6 @@ fn sequence() -> &'static Path {
         };
         synth::generate(&options, &dir).expect("synthetic desk renders");
         dir
-    })
-}
-
-fn vocabulary() -> &'static Vocabulary {
-    static VOCABULARY: OnceLock<Vocabulary> = OnceLock::new();
-    VOCABULARY.get_or_init(|| {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("datasets/vocabulary/synthetic-orb-k10-l5.voc");
-        Vocabulary::load_any(&path).expect("committed vocabulary loads")
     })
 }
 
@@ -103,7 +95,7 @@ fn frame(index: usize, extractor: &mut OrbExtractor, pose_cw: SE3) -> Frame {
         &camera(),
     )
     .expect("frame builds");
-    frame.compute_bow(vocabulary());
+    frame.compute_bow(support::slam::vocabulary());
     frame.set_pose(pose_cw);
     frame
 }

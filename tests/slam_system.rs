@@ -7,26 +7,17 @@
 mod support;
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::Mutex;
 
 use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
 use slamopt::dataset::{open_sequence, open_sequence_as, DatasetKind, Sensor, Sequence};
 use slamopt::eval::{self, Alignment, EvalOptions, TrajectoryFormat};
-use slamopt::features::vocabulary::Vocabulary;
 use slamopt::problems::task::{TaskKind, TaskSolverConfig};
 use slamopt::slam::system::{
-    eval_trajectory, load_default_vocabulary, run_sequence, ExecutionMode, ProgressEvent,
-    RunOutputs, SystemConfig,
+    eval_trajectory, run_sequence, ExecutionMode, ProgressEvent, RunOutputs, SystemConfig,
 };
 use slamopt::slam::tracking::TrackingState;
 use slamopt::solver::{CancelToken, Method, Schedule};
-
-fn vocabulary() -> Arc<Vocabulary> {
-    static VOCABULARY: OnceLock<Arc<Vocabulary>> = OnceLock::new();
-    Arc::clone(VOCABULARY.get_or_init(|| {
-        Arc::new(load_default_vocabulary().expect("the committed vocabulary loads"))
-    }))
-}
 
 /// A synthetic scene with `frames` frames, rendered once per test binary.
 fn synthetic(scene: SceneKind, frames: usize) -> PathBuf {
@@ -53,7 +44,7 @@ fn run(sequence: &Sequence, config: &SystemConfig) -> RunOutputs {
     let outputs = run_sequence(
         sequence,
         &sequence.settings_for(config.sensor),
-        vocabulary(),
+        support::slam::vocabulary_arc(),
         config,
         &mut |_| events += 1,
         &CancelToken::new(),
@@ -412,7 +403,7 @@ fn a_method_that_breaks_tracking_gives_a_lost_status_not_a_crash() {
     let outputs = run_sequence(
         &sequence,
         &sequence.settings_for(config.sensor),
-        vocabulary(),
+        support::slam::vocabulary_arc(),
         &config,
         &mut |event| {
             if matches!(event, ProgressEvent::Lost { .. }) {

@@ -15,7 +15,6 @@ use std::sync::OnceLock;
 use slamopt::dataset::frames::{decode_depth, decode_grey, GreyImage};
 use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
 use slamopt::dataset::{open_sequence, Sensor, Settings};
-use slamopt::features::vocabulary::Vocabulary;
 use slamopt::features::{ImageView, OrbExtractor, OrbParams};
 use slamopt::geometry::{RadTan, SE3};
 use slamopt::problems::task::{TaskConfigs, TaskKind};
@@ -43,15 +42,6 @@ fn desk() -> &'static Path {
         };
         synth::generate(&options, &dir).expect("synthetic desk renders");
         dir
-    })
-}
-
-fn vocabulary() -> &'static Vocabulary {
-    static VOCABULARY: OnceLock<Vocabulary> = OnceLock::new();
-    VOCABULARY.get_or_init(|| {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("datasets/vocabulary/synthetic-orb-k10-l5.voc");
-        Vocabulary::load_any(&path).expect("committed vocabulary loads")
     })
 }
 
@@ -190,7 +180,7 @@ fn rgbd_tracking_without_local_mapping_follows_the_ground_truth() {
             .track(
                 frame,
                 &mut map,
-                vocabulary(),
+                support::slam::vocabulary(),
                 &mut tasks,
                 MappingStatus::idle(),
             )
@@ -249,7 +239,7 @@ fn a_pose_method_that_cannot_run_gives_lost_not_a_panic() {
         .track(
             desk_rgbd_frame(0, &mut extractor),
             &mut map,
-            vocabulary(),
+            support::slam::vocabulary(),
             &mut tasks,
             MappingStatus::idle(),
         )
@@ -263,7 +253,7 @@ fn a_pose_method_that_cannot_run_gives_lost_not_a_panic() {
         .track(
             desk_rgbd_frame(1, &mut extractor),
             &mut map,
-            vocabulary(),
+            support::slam::vocabulary(),
             &mut tasks,
             MappingStatus::idle(),
         )
@@ -294,7 +284,7 @@ fn monocular_initialisation_recovers_the_relative_pose_up_to_scale() {
             .track(
                 desk_mono_frame(index, &mut extractor),
                 &mut map,
-                vocabulary(),
+                support::slam::vocabulary(),
                 &mut tasks,
                 MappingStatus::idle(),
             )
@@ -359,7 +349,7 @@ fn monocular_initialisation_recovers_the_relative_pose_up_to_scale() {
             .track(
                 desk_mono_frame(next, &mut tracker_extractor),
                 &mut map,
-                vocabulary(),
+                support::slam::vocabulary(),
                 &mut tasks,
                 MappingStatus::idle(),
             )
@@ -414,7 +404,7 @@ fn tum_fr1_rpy_rgbd_first_frames_track() {
             .track(
                 frame,
                 &mut map,
-                vocabulary(),
+                support::slam::vocabulary(),
                 &mut tasks,
                 MappingStatus::idle(),
             )
@@ -496,7 +486,7 @@ fn desk_initial_map(extractor: &mut OrbExtractor) -> (Map, Tracking, TaskRunner)
         .track(
             desk_rgbd_frame(0, extractor),
             &mut map,
-            vocabulary(),
+            support::slam::vocabulary(),
             &mut tasks,
             MappingStatus::idle(),
         )
@@ -521,7 +511,7 @@ fn projection_searches_find_correct_matches_on_the_desk() {
 
     // SearchByBoW: keyframe 0 against frame 4.
     let mut frame = desk_rgbd_frame(4, &mut extractor);
-    frame.compute_bow(vocabulary());
+    frame.compute_bow(support::slam::vocabulary());
     let true_pose = desk_true_pose_cw(&truth, 4);
     let bow = search_by_bow_keyframe(&map, keyframe, &frame, 0.7).expect("bow search");
     let bow_matches: Vec<_> = bow
@@ -710,7 +700,13 @@ fn a_lost_frame_is_relocalised_on_the_next_one() {
     let truth = desk_groundtruth();
     let mut run = |frame: Frame, map: &mut Map, tracking: &mut Tracking| {
         let outcome = tracking
-            .track(frame, map, vocabulary(), &mut tasks, MappingStatus::idle())
+            .track(
+                frame,
+                map,
+                support::slam::vocabulary(),
+                &mut tasks,
+                MappingStatus::idle(),
+            )
             .expect("tracking runs");
         if let Some(keyframe) = &outcome.new_keyframe {
             accept_keyframe(map, keyframe);
@@ -813,7 +809,7 @@ fn track_desk(
             .track(
                 make_frame(index),
                 &mut map,
-                vocabulary(),
+                support::slam::vocabulary(),
                 &mut tasks,
                 MappingStatus::idle(),
             )
