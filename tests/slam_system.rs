@@ -409,7 +409,10 @@ fn every_method_on_every_task_runs_the_desk_end_to_end() {
 fn a_method_that_breaks_tracking_gives_a_lost_status_not_a_crash() {
     let sequence = desk();
     let mut config = SystemConfig::new(Sensor::RgbD);
+    // Local BA alone re-anchors every new keyframe (which now carries all of the frame's
+    // matches, as in ORB-SLAM2), so it must not move anything either.
     *config.tasks.get_mut(TaskKind::Pose) = broken_pose_solver();
+    *config.tasks.get_mut(TaskKind::LocalBa) = broken_local_ba_solver();
     let mut lost_events = 0usize;
     let outputs = run_sequence(
         &sequence,
@@ -443,6 +446,16 @@ fn broken_pose_solver() -> TaskSolverConfig {
     TaskSolverConfig {
         lambda_init: Some(1e30),
         iterations: Some(vec![1, 1, 1, 1]),
+        ..TaskSolverConfig::with_method(Method::LevenbergMarquardt, Schedule::G2o)
+    }
+}
+
+/// A local BA that never moves anything: the same enormous initial damping, one iteration per
+/// pass.
+fn broken_local_ba_solver() -> TaskSolverConfig {
+    TaskSolverConfig {
+        lambda_init: Some(1e30),
+        iterations: Some(vec![1, 1]),
         ..TaskSolverConfig::with_method(Method::LevenbergMarquardt, Schedule::G2o)
     }
 }

@@ -13,9 +13,9 @@
 //! - `UpdateLastFrame` creates temporary visual-odometry points only in ORB-SLAM2's
 //!   localisation-only mode, which slamopt does not have; [`TrackingParams::visual_odometry_points`]
 //!   turns them on for stereo / RGB-D (default off = ORB-SLAM2's SLAM mode).
-//! - `CreateNewKeyFrame` follows the hand-over rule of the SLAM contract: the keyframe is added
-//!   to the map with an observation for every inlier map point (ORB-SLAM2 copies outliers into
-//!   the keyframe too, and local mapping adds their observations).
+//! - `CreateNewKeyFrame` adds the keyframe's observations itself, for every map point of the
+//!   frame including the `pose` outliers of `TrackLocalMap` (as ORB-SLAM2, which copies them into
+//!   the keyframe so that local BA decides; `ProcessNewKeyFrame` adds their observations there).
 //! - after the monocular median-depth normalisation the points' normals and depth ranges are
 //!   recomputed (ORB-SLAM2 leaves the unscaled distances until local mapping refreshes them).
 //! - a failed `pose` task call (the configured method refused the instance or produced a
@@ -1226,7 +1226,7 @@ impl Tracking {
         let keyframe = map.add_keyframe(keyframe_data(&current.frame)?)?;
         for i in 0..current.slots.len() {
             if let Some(FramePoint::Map(id)) = current.slots[i] {
-                if !current.outliers[i] && !map.is_point_bad(id) {
+                if !map.is_point_bad(id) {
                     map.add_observation(id, keyframe, i)?;
                 }
             }
