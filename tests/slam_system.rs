@@ -127,7 +127,7 @@ fn fr1_rpy_rgbd() -> Option<(RunOutputs, f64)> {
 }
 
 /// Regression guard on fr1_rpy: every frame tracked and the APE no worse than the dense-VO
-/// reference of the data README (0.033 m on the first 100 frames); measured 0.0287 m.
+/// reference of the data README (0.033 m on the first 100 frames); measured 0.0279 m.
 #[test]
 fn rgbd_tum_fr1_rpy_tracks_every_frame() {
     let Some((_, rmse)) = fr1_rpy_rgbd() else {
@@ -136,13 +136,13 @@ fn rgbd_tum_fr1_rpy_tracks_every_frame() {
     assert!(rmse <= 0.033, "rmse {rmse}");
 }
 
-/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met yet (0.0287 m; the
+/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met yet (0.0279 m; the
 /// same pipeline scores 0.0006 m on the synthetic desk), so it is ignored by default; run with
 /// `--ignored`. bench/slam_accuracy_fr1_rpy.md has the diagnosis: the estimated trajectory is
-/// too large (Sim(3) scale 0.66, rmse 0.0200 m with `-as`), and 50–70 % of the descriptor-good
-/// matches exceed the χ² bound even under the ground-truth pose (motion blur at 50–120 °/s).
+/// too large (Sim(3) scale 0.65, rmse 0.0172 m with `-as`); on the blurred fast-rotation
+/// frames (50–120 °/s) one rigid pose explains only 32–89 % of the ORB matches at 2.45 px.
 #[test]
-#[ignore = "APE 0.0287 m > 0.020 m on fr1_rpy: trajectory scale 0.66 (see bench/slam_accuracy_fr1_rpy.md)"]
+#[ignore = "APE 0.0279 m > 0.020 m on fr1_rpy: trajectory scale 0.65 (see bench/slam_accuracy_fr1_rpy.md)"]
 fn rgbd_tum_fr1_rpy_within_two_centimetres() {
     let Some((_, rmse)) = fr1_rpy_rgbd() else {
         return;
