@@ -118,7 +118,7 @@ fn fr1_rpy_rgbd() -> Option<(RunOutputs, f64)> {
 }
 
 /// Regression guard on fr1_rpy: every frame tracked and the APE no worse than the dense-VO
-/// reference of the data README (0.033 m on the first 100 frames); measured 0.0287 m.
+/// reference of the data README (0.033 m on the first 100 frames); measured 0.0279 m.
 #[test]
 fn rgbd_tum_fr1_rpy_tracks_every_frame() {
     let Some((_, rmse)) = fr1_rpy_rgbd() else {
@@ -127,11 +127,13 @@ fn rgbd_tum_fr1_rpy_tracks_every_frame() {
     assert!(rmse <= 0.033, "rmse {rmse}");
 }
 
-/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met yet (0.0287 m: the
-/// keyframe poses after local BA are already at 0.032 m, while the same pipeline scores
-/// 0.0006 m on the synthetic desk), so it is ignored by default; run with `--ignored`.
+/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met yet (0.0279 m; the
+/// same pipeline scores 0.0006 m on the synthetic desk), so it is ignored by default; run with
+/// `--ignored`. bench/slam_accuracy_fr1_rpy.md has the diagnosis: the estimated trajectory is
+/// too large (Sim(3) scale 0.65, rmse 0.0172 m with `-as`); on the blurred fast-rotation
+/// frames (50–120 °/s) one rigid pose explains only 32–89 % of the ORB matches at 2.45 px.
 #[test]
-#[ignore = "APE 0.0287 m > 0.020 m yardstick on fr1_rpy (tracking / local BA accuracy on real data)"]
+#[ignore = "APE 0.0279 m > 0.020 m on fr1_rpy: trajectory scale 0.65 (see bench/slam_accuracy_fr1_rpy.md)"]
 fn rgbd_tum_fr1_rpy_within_two_centimetres() {
     let Some((_, rmse)) = fr1_rpy_rgbd() else {
         return;
@@ -398,7 +400,10 @@ fn every_method_on_every_task_runs_the_desk_end_to_end() {
 fn a_method_that_breaks_tracking_gives_a_lost_status_not_a_crash() {
     let sequence = desk();
     let mut config = SystemConfig::new(Sensor::RgbD);
+    // Local BA alone re-anchors every new keyframe (which now carries all of the frame's
+    // matches, as in ORB-SLAM2), so it must not move anything either.
     *config.tasks.get_mut(TaskKind::Pose) = broken_pose_solver();
+    *config.tasks.get_mut(TaskKind::LocalBa) = broken_local_ba_solver();
     let mut lost_events = 0usize;
     let outputs = run_sequence(
         &sequence,
@@ -432,6 +437,16 @@ fn broken_pose_solver() -> TaskSolverConfig {
     TaskSolverConfig {
         lambda_init: Some(1e30),
         iterations: Some(vec![1, 1, 1, 1]),
+        ..TaskSolverConfig::with_method(Method::LevenbergMarquardt, Schedule::G2o)
+    }
+}
+
+/// A local BA that never moves anything: the same enormous initial damping, one iteration per
+/// pass.
+fn broken_local_ba_solver() -> TaskSolverConfig {
+    TaskSolverConfig {
+        lambda_init: Some(1e30),
+        iterations: Some(vec![1, 1]),
         ..TaskSolverConfig::with_method(Method::LevenbergMarquardt, Schedule::G2o)
     }
 }
