@@ -14,7 +14,15 @@ if [ ! -d "$sequence" ]; then
 fi
 runs="${1:-1}"
 cargo build --release --quiet --example slam_run
+# Two placements, both with a single-threaded tracking step (RAYON_NUM_THREADS=1):
+#   pinned: the whole process on core 0, so the PNG-decoding thread competes with tracking;
+#   free:   the decoding thread may use the second core, as ORB-SLAM2's loader runs outside
+#           the timed TrackRGBD call.
 for _ in $(seq "$runs"); do
+    echo "# pinned (taskset -c 0)"
     RAYON_NUM_THREADS=1 taskset -c 0 ./target/release/examples/slam_run "$sequence" \
+        --sensor rgbd --mode deterministic --groundtruth "$sequence/groundtruth.txt"
+    echo "# free (decoding thread on the other core)"
+    RAYON_NUM_THREADS=1 ./target/release/examples/slam_run "$sequence" \
         --sensor rgbd --mode deterministic --groundtruth "$sequence/groundtruth.txt"
 done
