@@ -649,6 +649,20 @@ impl Frame {
         &self.depth
     }
 
+    /// `(depth, index)` of the keypoints with a positive depth, nearest first (ties by index):
+    /// the order in which ORB-SLAM2 creates close points (`CreateNewKeyFrame`, `UpdateLastFrame`).
+    pub fn keypoints_by_depth(&self) -> Vec<(f32, usize)> {
+        let mut by_depth: Vec<(f32, usize)> = self
+            .depth
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| **d > 0.0)
+            .map(|(i, d)| (*d, i))
+            .collect();
+        by_depth.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        by_depth
+    }
+
     /// Number of keypoints with a depth.
     pub fn depth_count(&self) -> usize {
         self.depth.iter().filter(|&&d| d > 0.0).count()

@@ -705,15 +705,7 @@ impl Tracking {
         {
             return;
         }
-        let mut by_depth: Vec<(f32, usize)> = last
-            .frame
-            .depth()
-            .iter()
-            .enumerate()
-            .filter(|(_, d)| **d > 0.0)
-            .map(|(i, d)| (*d, i))
-            .collect();
-        by_depth.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let by_depth = last.frame.keypoints_by_depth();
         let mut points = 0;
         for (depth, i) in by_depth {
             let create =
@@ -1235,15 +1227,7 @@ impl Tracking {
         current.reference = Some(keyframe);
         let mut created = Vec::new();
         if !self.params.monocular() {
-            let mut by_depth: Vec<(f32, usize)> = current
-                .frame
-                .depth()
-                .iter()
-                .enumerate()
-                .filter(|(_, d)| **d > 0.0)
-                .map(|(i, d)| (*d, i))
-                .collect();
-            by_depth.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let by_depth = current.frame.keypoints_by_depth();
             let mut points = 0;
             for (depth, i) in by_depth {
                 let has_point =
