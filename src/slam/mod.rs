@@ -18,9 +18,17 @@
 //!   RANSAC);
 //! - [`tracking`] (ORB-SLAM2's `Tracking`: initialisation, motion model, reference keyframe,
 //!   relocalisation, local map, keyframe decision and creation) with its matcher functions in
-//!   [`projection_search`] (`SearchByProjection`, `SearchByBoW`, `SearchForInitialization`).
+//!   [`projection_search`] (`SearchByProjection`, `SearchByBoW`, `SearchForInitialization`);
+//! - [`local_mapping`] (ORB-SLAM2's `LocalMapping`: keyframe processing, point culling, new
+//!   points by triangulation, duplicate fusion, local BA, keyframe culling) with its matcher
+//!   functions in [`mapping_search`] (`SearchForTriangulation`, `Fuse`);
+//! - [`optimizer`]: [`optimizer::TaskRunner`], the only door to the six tasks (configured
+//!   solver, call log, capture);
+//! - [`system`]: the [`system::System`] that owns map, tracking, local mapping, extractors and
+//!   vocabulary, in deterministic or concurrent mode, and [`system::run_sequence`] over a
+//!   dataset.
 //!
-//! Local mapping and loop closing come with their issues.
+//! Loop closing comes with its issue.
 
 pub mod covisibility;
 pub mod frame;
