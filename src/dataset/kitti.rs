@@ -1,6 +1,6 @@
 //! KITTI odometry reader: `times.txt` (one stamp in seconds per line), `image_0/NNNNNN.png`
 //! (left) and `image_1/NNNNNN.png` (right), `calib.txt` (`P0:`/`P1:` 3×4 projection matrices
-//! of the rectified cameras → fx, fy, cx, cy and bf = −P1[0,3]), ground truth
+//! of the rectified cameras → fx, fy, cx, cy and bf = −P1\[0,3\]), ground truth
 //! `poses/NN.txt` (KITTI format, one pose per frame).
 
 use std::path::{Path, PathBuf};

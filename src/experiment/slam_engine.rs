@@ -1,6 +1,6 @@
 //! The worker's [`SlamEngine`] over slamopt's own SLAM system: builds the
 //! [`SystemConfig`] from the experiment configuration, loads the default vocabulary, runs
-//! [`run_sequence`] (every [`ProgressEvent`] forwarded as JSON) and converts its
+//! [`run_sequence`] (every [`ProgressEvent`](crate::slam::system::ProgressEvent) forwarded as JSON) and converts its
 //! [`RunOutputs`] into the runner's [`RunResults`].
 
 use std::sync::Arc;
