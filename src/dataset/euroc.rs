@@ -28,7 +28,7 @@ use super::sequence::{
     read_text, require_image, CalibrationSource, FrameEntry, GroundTruth, GroundTruthFrame,
     LayoutScan, Sensor,
 };
-use super::settings::{Calibration, OrbExtractorSettings, Settings};
+use super::settings::{parse_number_list, Calibration, OrbExtractorSettings, Settings};
 
 /// One row of a camera `data.csv`.
 #[derive(Debug, Clone, PartialEq)]
@@ -165,19 +165,8 @@ fn numbers(
         .get(field)
         .ok_or_else(|| bad("missing".to_string()))?;
     let inner = text.trim().trim_start_matches('[').trim_end_matches(']');
-    let parsed: Result<Vec<f64>, _> = inner
-        .split(',')
-        .map(str::trim)
-        .filter(|item| !item.is_empty())
-        .map(|item| {
-            item.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or(item)
-        })
-        .collect();
-    let parsed =
-        parsed.map_err(|item| bad(format!("line {line}: `{item}` is not a finite number")))?;
+    let parsed = parse_number_list(inner)
+        .map_err(|item| bad(format!("line {line}: `{item}` is not a finite number")))?;
     if parsed.len() != count {
         return Err(bad(format!(
             "line {line}: expected {count} numbers, found {}",

@@ -265,18 +265,8 @@ fn read_matrix(
     if close < open {
         return Err(bad("`data` must be a `[...]` list".to_string()));
     }
-    let values: Result<Vec<f64>, String> = data[open + 1..close]
-        .split(',')
-        .map(str::trim)
-        .filter(|item| !item.is_empty())
-        .map(|item| {
-            item.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| item.to_string())
-        })
-        .collect();
-    let values = values.map_err(|item| bad(format!("`{item}` is not a finite number")))?;
+    let values = parse_number_list(&data[open + 1..close])
+        .map_err(|item| bad(format!("`{item}` is not a finite number")))?;
     if values.len() != rows * cols {
         return Err(bad(format!(
             "{rows}x{cols} matrix with {} values",
@@ -294,6 +284,22 @@ fn read_matrix(
         )));
     }
     Ok(values)
+}
+
+/// The finite numbers of a comma-separated list (the inside of a YAML `[...]`; empty items
+/// are skipped); `Err` holds the first item that is not a finite number.
+pub(crate) fn parse_number_list(items: &str) -> Result<Vec<f64>, &str> {
+    items
+        .split(',')
+        .map(str::trim)
+        .filter(|item| !item.is_empty())
+        .map(|item| {
+            item.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or(item)
+        })
+        .collect()
 }
 
 /// Reads `LEFT|RIGHT.K|D|R|P` and `LEFT|RIGHT.width|height` (all present, checked by the caller).
