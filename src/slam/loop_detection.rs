@@ -5,16 +5,37 @@
 //! the loop neighbourhood). The correction itself is done by the loop closer that calls
 //! [`LoopDetector::detect`].
 
+use std::collections::BTreeSet;
+
 use thiserror::Error;
 
-use crate::geometry::Sim3;
-use crate::slam::keyframe::KeyFrameId;
+use crate::geometry::{PinholeCamera, Sim3};
+use crate::problems::sim3::{Intrinsics, Sim3Input, Sim3Maps, Sim3Task};
+use crate::problems::task::{orb_constants, TaskControl, TaskError, TaskOutcome};
+use crate::rng::SeededRng;
+use crate::slam::keyframe::{KeyFrame, KeyFrameId};
+use crate::slam::loop_search::{
+    search_by_bow_keyframes, search_by_projection_sim3, search_by_sim3, LoopSearchError,
+    LOOP_BOW_RATIO, LOOP_PROJECTION_RADIUS, SIM3_SEARCH_RADIUS,
+};
 use crate::slam::map::{Map, MapError};
 use crate::slam::map_point::MapPointId;
 use crate::slam::optimizer::{TaskCallError, TaskRunner};
+use crate::slam::sim3_solver::{Sim3Match, Sim3Ransac, Sim3RansacParams, Sim3SolverError};
 
 /// ORB-SLAM2's `mnCovisibilityConsistencyTh`.
 pub const COVISIBILITY_CONSISTENCY: usize = 3;
+/// No detection before this many keyframes after the map start or the last loop
+/// (`mpCurrentKF->mnId < mLastLoopKFid + 10`).
+pub const MIN_KEYFRAMES_SINCE_LOOP: u32 = 10;
+/// A candidate needs this many BoW matches to get a Sim3 RANSAC.
+pub const MIN_BOW_MATCHES: usize = 20;
+/// RANSAC iterations per candidate and round (`pSolver->iterate(5, ...)`).
+pub const RANSAC_ITERATIONS_PER_ROUND: usize = 5;
+/// The `sim3` task must keep this many inliers.
+pub const MIN_SIM3_INLIERS: usize = 20;
+/// The loop is accepted with this many matches after the search by projection.
+pub const MIN_PROJECTION_MATCHES: usize = 40;
 
 /// Parameters of the loop detector.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -97,10 +118,68 @@ pub enum LoopClosingError {
     /// A task call could not run.
     #[error("loop closing: {0}")]
     Task(#[from] TaskCallError),
+    /// A matcher refused its input.
+    #[error("loop closing: {0}")]
+    Search(#[from] LoopSearchError),
+    /// The Sim3 RANSAC refused its input.
+    #[error("loop closing: Sim3 RANSAC: {0}")]
+    Sim3Solver(#[from] Sim3SolverError),
 }
 
-/// A covisibility group of a past candidate with its consistency counter.
-type ConsistentGroup = (std::collections::BTreeSet<KeyFrameId>, usize);
+/// A covisibility group (a candidate and its connected keyframes) with its consistency
+/// counter (ORB-SLAM2's `ConsistentGroup`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ConsistentGroup {
+    /// The keyframes of the group.
+    pub keyframes: BTreeSet<KeyFrameId>,
+    /// In how many consecutive keyframes' candidate groups it was seen, minus one.
+    pub consistency: usize,
+}
+
+/// The consistency step of `DetectLoop`: each candidate's group (the candidate and its
+/// connected keyframes, `groups[i]` for `candidates[i]`) is compared with the `previous`
+/// groups; sharing a keyframe with previous group `g` continues `g` with counter + 1 (each
+/// previous group continued once), a group continuing none starts at 0. Candidates whose
+/// continued counter reaches `threshold` are returned (once each), with the new groups.
+pub fn update_consistent_groups(
+    previous: &[ConsistentGroup],
+    candidates: &[KeyFrameId],
+    groups: &[BTreeSet<KeyFrameId>],
+    threshold: usize,
+) -> (Vec<ConsistentGroup>, Vec<KeyFrameId>) {
+    let mut current: Vec<ConsistentGroup> = Vec::new();
+    let mut enough: Vec<KeyFrameId> = Vec::new();
+    let mut continued = vec![false; previous.len()];
+    for (candidate, group) in candidates.iter().zip(groups) {
+        let mut enough_consistent = false;
+        let mut consistent_for_some = false;
+        for (g, previous_group) in previous.iter().enumerate() {
+            if group.is_disjoint(&previous_group.keyframes) {
+                continue;
+            }
+            consistent_for_some = true;
+            let consistency = previous_group.consistency + 1;
+            if !continued[g] {
+                current.push(ConsistentGroup {
+                    keyframes: group.clone(),
+                    consistency,
+                });
+                continued[g] = true;
+            }
+            if consistency >= threshold && !enough_consistent {
+                enough.push(*candidate);
+                enough_consistent = true;
+            }
+        }
+        if !consistent_for_some {
+            current.push(ConsistentGroup {
+                keyframes: group.clone(),
+                consistency: 0,
+            });
+        }
+    }
+    (current, enough)
+}
 
 /// ORB-SLAM2's loop detector state (`mvConsistentGroups`, `mLastLoopKFid`).
 #[derive(Clone, Debug)]
@@ -108,6 +187,179 @@ pub struct LoopDetector {
     params: LoopDetectorParams,
     consistent_groups: Vec<ConsistentGroup>,
     last_loop_keyframe: KeyFrameId,
+}
+
+/// A candidate of `ComputeSim3` with its BoW matches and RANSAC.
+struct Sim3Candidate {
+    keyframe: KeyFrameId,
+    bow_matches: Vec<Option<MapPointId>>,
+    /// Keypoint of the current keyframe of each RANSAC match.
+    ransac_keypoints: Vec<usize>,
+    ransac: Option<Sim3Ransac>,
+}
+
+/// Tallies of `ComputeSim3` for the rejection reason.
+#[derive(Default)]
+struct VerificationTally {
+    bad_candidates: usize,
+    few_bow_matches: usize,
+    ransac_hypotheses: usize,
+    task_attempts: usize,
+    task_failures: Vec<String>,
+    best_inliers: usize,
+}
+
+impl VerificationTally {
+    fn reason(&self, candidates: usize) -> String {
+        let mut parts = vec![format!("{candidates} consistent candidate(s)")];
+        if self.bad_candidates > 0 {
+            parts.push(format!("{} erased", self.bad_candidates));
+        }
+        if self.few_bow_matches > 0 {
+            parts.push(format!(
+                "{} with < {MIN_BOW_MATCHES} BoW matches",
+                self.few_bow_matches
+            ));
+        }
+        parts.push(format!(
+            "{} RANSAC hypothesis(es), {} sim3 call(s), best {} inlier(s) (< {MIN_SIM3_INLIERS})",
+            self.ransac_hypotheses, self.task_attempts, self.best_inliers
+        ));
+        for failure in &self.task_failures {
+            parts.push(format!("sim3 failed: {failure}"));
+        }
+        parts.join(", ")
+    }
+}
+
+/// The pinhole camera of a keyframe.
+fn pinhole(keyframe: &KeyFrame) -> PinholeCamera {
+    let c = &keyframe.camera;
+    PinholeCamera::new(c.fx, c.fy, c.cx, c.cy)
+}
+
+/// The `sim3` task intrinsics of a keyframe.
+fn intrinsics(keyframe: &KeyFrame) -> Intrinsics {
+    let c = &keyframe.camera;
+    Intrinsics {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+    }
+}
+
+/// `Sim3Solver`'s correspondences between `current` (keyframe 1) and `candidate` (keyframe 2):
+/// per BoW match whose two points are in the map and observed by their keyframes, the points
+/// in camera coordinates, their projections and level σ². Returns them with the keypoint of
+/// `current` each came from.
+fn ransac_matches(
+    map: &Map,
+    current: &KeyFrame,
+    candidate: &KeyFrame,
+    matches12: &[Option<MapPointId>],
+) -> (Vec<Sim3Match>, Vec<usize>) {
+    let (camera1, camera2) = (pinhole(current), pinhole(candidate));
+    let mut matches = Vec::new();
+    let mut keypoints = Vec::new();
+    for (i1, slot) in matches12.iter().enumerate() {
+        let Some(id2) = slot else { continue };
+        let Some(point1) = current.map_point(i1).and_then(|id| map.map_point(id).ok()) else {
+            continue;
+        };
+        let Ok(point2) = map.map_point(*id2) else {
+            continue;
+        };
+        let Some(i2) = point2.index_in(candidate.id) else {
+            continue;
+        };
+        let level1 = usize::from(current.keypoints[i1].octave);
+        let level2 = usize::from(candidate.keypoints[i2].octave);
+        let (Some(sigma2_1), Some(sigma2_2)) = (
+            current.pyramid.level_sigma2.get(level1),
+            candidate.pyramid.level_sigma2.get(level2),
+        ) else {
+            continue;
+        };
+        let built = Sim3Match::from_points(
+            current.pose().transform_point(&point1.position),
+            candidate.pose().transform_point(&point2.position),
+            *sigma2_1,
+            *sigma2_2,
+            &camera1,
+            &camera2,
+        );
+        if let Some(m) = built {
+            matches.push(m);
+            keypoints.push(i1);
+        }
+    }
+    (matches, keypoints)
+}
+
+/// The `sim3` task input of `OptimizeSim3(pKF1, pKF2, vpMatches1, S12, th2, bFixScale)`
+/// with the keypoint of keyframe 1 of each correspondence.
+fn sim3_input(
+    map: &Map,
+    current: &KeyFrame,
+    candidate: &KeyFrame,
+    matches12: &[Option<MapPointId>],
+    s12: &Sim3,
+    fix_scale: bool,
+) -> (Sim3Input, Vec<usize>) {
+    let mut matches = Vec::new();
+    let mut keypoints = Vec::new();
+    let levels = current
+        .pyramid
+        .levels()
+        .min(candidate.pyramid.levels());
+    for (i1, slot) in matches12.iter().enumerate() {
+        let Some(id2) = slot else { continue };
+        let Some(point1) = current.map_point(i1).and_then(|id| map.map_point(id).ok()) else {
+            continue;
+        };
+        let Ok(point2) = map.map_point(*id2) else {
+            continue;
+        };
+        let Some(i2) = point2.index_in(candidate.id) else {
+            continue;
+        };
+        let (kp1, kp2) = (&current.keypoints[i1], &candidate.keypoints[i2]);
+        let (octave1, octave2) = (usize::from(kp1.octave), usize::from(kp2.octave));
+        if octave1 >= levels || octave2 >= levels {
+            continue;
+        }
+        let p1 = current.pose().transform_point(&point1.position);
+        let p2 = candidate.pose().transform_point(&point2.position);
+        matches.push(crate::problems::sim3::Sim3Match {
+            p1: [p1.x, p1.y, p1.z],
+            p2: [p2.x, p2.y, p2.z],
+            x1: [f64::from(kp1.x), f64::from(kp1.y)],
+            octave1,
+            x2: [f64::from(kp2.x), f64::from(kp2.y)],
+            octave2,
+        });
+        keypoints.push(i1);
+    }
+    let input = Sim3Input {
+        k1: intrinsics(current),
+        k2: intrinsics(candidate),
+        s12: s12.to_storage(),
+        fix_scale,
+        matches,
+        inv_sigma2: current.pyramid.inv_level_sigma2[..levels].to_vec(),
+        th2: orb_constants::CHI2_SIM3,
+        sim3_maps: Sim3Maps::default(),
+    };
+    (input, keypoints)
+}
+
+/// Releases the "not erase" protection of `keyframe` if it is still in the map.
+fn release(map: &mut Map, keyframe: KeyFrameId) -> Result<(), MapError> {
+    if map.keyframe(keyframe).is_ok() {
+        map.set_erase(keyframe)?;
+    }
+    Ok(())
 }
 
 impl LoopDetector {
@@ -125,20 +377,262 @@ impl LoopDetector {
         &self.params
     }
 
+    /// The covisibility groups kept from the last detection (`mvConsistentGroups`).
+    pub fn consistent_groups(&self) -> &[ConsistentGroup] {
+        &self.consistent_groups
+    }
+
     /// ORB-SLAM2 `DetectLoop()` then `ComputeSim3()` for one new keyframe, already in the map
     /// and the keyframe database. Calls the `sim3` task only through `tasks`, with the call
     /// site already set by the caller. Sets and clears "not erase" on keyframes as ORB-SLAM2
-    /// does (`SetNotErase` / `SetErase`).
+    /// does (`SetNotErase` / `SetErase`); on [`LoopDetection::Found`] the current and the loop
+    /// keyframe stay protected (the corrector's loop edge keeps them).
+    ///
+    /// A `sim3` call whose solver fails (or that cannot run with the configured solver) rejects
+    /// its candidate; only a map inconsistency or an invalid task input is an error.
     pub fn detect(
         &mut self,
         map: &mut Map,
         keyframe: KeyFrameId,
         tasks: &mut TaskRunner,
     ) -> Result<LoopDetection, LoopClosingError> {
-        let _ = (map, keyframe, tasks);
-        Ok(LoopDetection::NoCandidates {
-            reason: "loop detection not implemented yet",
-        })
+        map.set_not_erase(keyframe)?;
+        if keyframe.0 < self.last_loop_keyframe.0 + MIN_KEYFRAMES_SINCE_LOOP {
+            map.set_erase(keyframe)?;
+            return Ok(LoopDetection::NoCandidates {
+                reason: "fewer than 10 keyframes since the map start or the last loop",
+            });
+        }
+        let current = map.keyframe(keyframe)?;
+        let mut min_score: f64 = 1.0;
+        for covisible in current.covisibles() {
+            if let Ok(other) = map.keyframe(covisible) {
+                min_score = min_score.min(current.bow.score(&other.bow));
+            }
+        }
+        let candidates = map.detect_loop_candidates(keyframe, min_score)?;
+        if candidates.is_empty() {
+            self.consistent_groups.clear();
+            map.set_erase(keyframe)?;
+            return Ok(LoopDetection::NoCandidates {
+                reason: "no keyframe-database candidate above the covisibles' minimum score",
+            });
+        }
+        let mut groups = Vec::with_capacity(candidates.len());
+        for candidate in &candidates {
+            let mut group: BTreeSet<KeyFrameId> =
+                map.keyframe(*candidate)?.connections().keys().copied().collect();
+            group.insert(*candidate);
+            groups.push(group);
+        }
+        let (groups, consistent) = update_consistent_groups(
+            &self.consistent_groups,
+            &candidates,
+            &groups,
+            self.params.covisibility_consistency,
+        );
+        self.consistent_groups = groups;
+        if consistent.is_empty() {
+            map.set_erase(keyframe)?;
+            return Ok(LoopDetection::Rejected {
+                candidates: candidates.len(),
+                consistent: 0,
+                verified_attempts: 0,
+                reason: format!(
+                    "{} candidate(s), none consistent over {} consecutive keyframes",
+                    candidates.len(),
+                    self.params.covisibility_consistency
+                ),
+            });
+        }
+        self.compute_sim3(map, keyframe, tasks, candidates.len(), &consistent)
+    }
+
+    /// ORB-SLAM2's `ComputeSim3()` over the consistent candidates (round-robin RANSAC).
+    fn compute_sim3(
+        &mut self,
+        map: &mut Map,
+        keyframe: KeyFrameId,
+        tasks: &mut TaskRunner,
+        candidate_count: usize,
+        consistent: &[KeyFrameId],
+    ) -> Result<LoopDetection, LoopClosingError> {
+        let mut tally = VerificationTally::default();
+        let mut states: Vec<Sim3Candidate> = Vec::with_capacity(consistent.len());
+        for candidate in consistent {
+            let mut state = Sim3Candidate {
+                keyframe: *candidate,
+                bow_matches: Vec::new(),
+                ransac_keypoints: Vec::new(),
+                ransac: None,
+            };
+            if map.keyframe(*candidate).is_err() {
+                tally.bad_candidates += 1;
+                states.push(state);
+                continue;
+            }
+            map.set_not_erase(*candidate)?;
+            let matches = search_by_bow_keyframes(map, keyframe, *candidate, LOOP_BOW_RATIO)?;
+            if matches.iter().flatten().count() < MIN_BOW_MATCHES {
+                tally.few_bow_matches += 1;
+                states.push(state);
+                continue;
+            }
+            let current = map.keyframe(keyframe)?;
+            let other = map.keyframe(*candidate)?;
+            let (ransac_matches, ransac_keypoints) =
+                ransac_matches(map, current, other, &matches);
+            state.ransac = Some(Sim3Ransac::new(
+                &pinhole(current),
+                &pinhole(other),
+                &ransac_matches,
+                self.params.fix_scale,
+                &Sim3RansacParams::default(),
+            )?);
+            state.bow_matches = matches;
+            state.ransac_keypoints = ransac_keypoints;
+            states.push(state);
+        }
+        let mut rng = SeededRng::stream(self.params.seed, u64::from(keyframe.0));
+        let mut active = states.iter().filter(|s| s.ransac.is_some()).count();
+        let mut found: Option<(KeyFrameId, Sim3, Vec<Option<MapPointId>>, usize)> = None;
+        'rounds: while active > 0 {
+            for state in states.iter_mut() {
+                let Some(ransac) = state.ransac.as_mut() else {
+                    continue;
+                };
+                let result = ransac.iterate(RANSAC_ITERATIONS_PER_ROUND, &mut rng);
+                if result.no_more {
+                    state.ransac = None;
+                    active -= 1;
+                }
+                let Some(s12) = result.sim3 else { continue };
+                tally.ransac_hypotheses += 1;
+                let current = map.keyframe(keyframe)?;
+                let mut matches = vec![None; current.len()];
+                for (j, inlier) in result.inliers.iter().enumerate() {
+                    if *inlier {
+                        let i1 = state.ransac_keypoints[j];
+                        matches[i1] = state.bow_matches[i1];
+                    }
+                }
+                search_by_sim3(
+                    map,
+                    keyframe,
+                    state.keyframe,
+                    &mut matches,
+                    &s12,
+                    SIM3_SEARCH_RADIUS,
+                )?;
+                let other = map.keyframe(state.keyframe)?;
+                let (input, keypoints) =
+                    sim3_input(map, current, other, &matches, &s12, self.params.fix_scale);
+                tally.task_attempts += 1;
+                let (output, report) =
+                    match tasks.run::<Sim3Task>(&input, &TaskControl::default()) {
+                        Ok(solved) => solved,
+                        Err(TaskCallError::Task {
+                            source: source @ (TaskError::Solver(_) | TaskError::Config(_)),
+                            ..
+                        }) => {
+                            tally.task_failures.push(source.to_string());
+                            continue;
+                        }
+                        Err(e) => return Err(e.into()),
+                    };
+                if matches!(report.outcome, TaskOutcome::SolverFailed | TaskOutcome::Aborted) {
+                    tally
+                        .task_failures
+                        .push(format!("{:?} with {:?}", report.outcome, report.method));
+                    continue;
+                }
+                tally.best_inliers = tally.best_inliers.max(output.n_inliers);
+                if output.n_inliers < MIN_SIM3_INLIERS {
+                    continue;
+                }
+                let s12 = Sim3::from_storage(&output.s12);
+                // OptimizeSim3 nulls the outlier correspondences.
+                let mut inlier_matches = vec![None; matches.len()];
+                for (k, i1) in keypoints.iter().enumerate() {
+                    if output.inliers.get(k).copied().unwrap_or(false) {
+                        inlier_matches[*i1] = matches[*i1];
+                    }
+                }
+                found = Some((state.keyframe, s12, inlier_matches, output.n_inliers));
+                break 'rounds;
+            }
+        }
+        let Some((loop_keyframe, s12, mut current_matches, inliers)) = found else {
+            for candidate in consistent {
+                release(map, *candidate)?;
+            }
+            map.set_erase(keyframe)?;
+            return Ok(LoopDetection::Rejected {
+                candidates: candidate_count,
+                consistent: consistent.len(),
+                verified_attempts: tally.task_attempts,
+                reason: tally.reason(consistent.len()),
+            });
+        };
+        let loop_kf = map.keyframe(loop_keyframe)?;
+        let s_mw = Sim3::from_se3(loop_kf.pose(), 1.0);
+        let s_cw = s12 * s_mw;
+        let mut neighbourhood: Vec<KeyFrameId> = loop_kf.covisibles().collect();
+        neighbourhood.push(loop_keyframe);
+        let mut seen: BTreeSet<MapPointId> = BTreeSet::new();
+        let mut loop_map_points = Vec::new();
+        for id in neighbourhood {
+            let Ok(kf) = map.keyframe(id) else { continue };
+            for point in kf.map_point_matches().iter().flatten() {
+                if !map.is_point_bad(*point) && seen.insert(*point) {
+                    loop_map_points.push(*point);
+                }
+            }
+        }
+        search_by_projection_sim3(
+            map,
+            keyframe,
+            &s_cw,
+            &loop_map_points,
+            &mut current_matches,
+            LOOP_PROJECTION_RADIUS,
+        )?;
+        let matched_points = current_matches.iter().flatten().count();
+        if matched_points >= MIN_PROJECTION_MATCHES {
+            for candidate in consistent {
+                if *candidate != loop_keyframe {
+                    release(map, *candidate)?;
+                }
+            }
+            Ok(LoopDetection::Found {
+                candidates: candidate_count,
+                consistent: consistent.len(),
+                loop_match: LoopMatch {
+                    current: keyframe,
+                    loop_keyframe,
+                    s_cw,
+                    current_matches,
+                    loop_map_points,
+                    inliers,
+                    matched_points,
+                },
+            })
+        } else {
+            for candidate in consistent {
+                release(map, *candidate)?;
+            }
+            map.set_erase(keyframe)?;
+            Ok(LoopDetection::Rejected {
+                candidates: candidate_count,
+                consistent: consistent.len(),
+                verified_attempts: tally.task_attempts,
+                reason: format!(
+                    "keyframe {} verified with {inliers} sim3 inliers but only {matched_points} \
+                     matches after the search by projection (< {MIN_PROJECTION_MATCHES})",
+                    loop_keyframe.0
+                ),
+            })
+        }
     }
 
     /// Remembers that a loop was closed at `keyframe` (`mLastLoopKFid`).

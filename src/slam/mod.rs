@@ -36,6 +36,7 @@ pub mod keyframe;
 pub mod keyframe_database;
 pub mod local_mapping;
 pub mod loop_detection;
+pub mod loop_search;
 pub mod map;
 pub mod map_ba;
 pub mod map_point;
