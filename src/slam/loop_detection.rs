@@ -309,10 +309,7 @@ fn sim3_input(
 ) -> (Sim3Input, Vec<usize>) {
     let mut matches = Vec::new();
     let mut keypoints = Vec::new();
-    let levels = current
-        .pyramid
-        .levels()
-        .min(candidate.pyramid.levels());
+    let levels = current.pyramid.levels().min(candidate.pyramid.levels());
     for (i1, slot) in matches12.iter().enumerate() {
         let Some(id2) = slot else { continue };
         let Some(point1) = current.map_point(i1).and_then(|id| map.map_point(id).ok()) else {
@@ -420,8 +417,12 @@ impl LoopDetector {
         }
         let mut groups = Vec::with_capacity(candidates.len());
         for candidate in &candidates {
-            let mut group: BTreeSet<KeyFrameId> =
-                map.keyframe(*candidate)?.connections().keys().copied().collect();
+            let mut group: BTreeSet<KeyFrameId> = map
+                .keyframe(*candidate)?
+                .connections()
+                .keys()
+                .copied()
+                .collect();
             group.insert(*candidate);
             groups.push(group);
         }
@@ -480,8 +481,7 @@ impl LoopDetector {
             }
             let current = map.keyframe(keyframe)?;
             let other = map.keyframe(*candidate)?;
-            let (ransac_matches, ransac_keypoints) =
-                ransac_matches(map, current, other, &matches);
+            let (ransac_matches, ransac_keypoints) = ransac_matches(map, current, other, &matches);
             state.ransac = Some(Sim3Ransac::new(
                 &pinhole(current),
                 &pinhole(other),
@@ -528,19 +528,22 @@ impl LoopDetector {
                 let (input, keypoints) =
                     sim3_input(map, current, other, &matches, &s12, self.params.fix_scale);
                 tally.task_attempts += 1;
-                let (output, report) =
-                    match tasks.run::<Sim3Task>(&input, &TaskControl::default()) {
-                        Ok(solved) => solved,
-                        Err(TaskCallError::Task {
-                            source: source @ (TaskError::Solver(_) | TaskError::Config(_)),
-                            ..
-                        }) => {
-                            tally.task_failures.push(source.to_string());
-                            continue;
-                        }
-                        Err(e) => return Err(e.into()),
-                    };
-                if matches!(report.outcome, TaskOutcome::SolverFailed | TaskOutcome::Aborted) {
+                let (output, report) = match tasks.run::<Sim3Task>(&input, &TaskControl::default())
+                {
+                    Ok(solved) => solved,
+                    Err(TaskCallError::Task {
+                        source: source @ (TaskError::Solver(_) | TaskError::Config(_)),
+                        ..
+                    }) => {
+                        tally.task_failures.push(source.to_string());
+                        continue;
+                    }
+                    Err(e) => return Err(e.into()),
+                };
+                if matches!(
+                    report.outcome,
+                    TaskOutcome::SolverFailed | TaskOutcome::Aborted
+                ) {
                     tally
                         .task_failures
                         .push(format!("{:?} with {:?}", report.outcome, report.method));

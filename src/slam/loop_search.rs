@@ -16,10 +16,10 @@ use std::collections::BTreeSet;
 use nalgebra::Vector3;
 use thiserror::Error;
 
+use crate::features::hamming_distance;
 use crate::features::matcher::{
     search_by_bow, BowFeatures, BowSearchOptions, FeatureSet, MatcherError, TH_HIGH, TH_LOW,
 };
-use crate::features::hamming_distance;
 use crate::geometry::Sim3;
 use crate::slam::keyframe::{KeyFrame, KeyFrameId};
 use crate::slam::map::{Map, MapError};
@@ -182,7 +182,11 @@ pub fn search_by_sim3(
     for (i1, slot) in matches12.iter().enumerate() {
         if let Some(point) = slot {
             already1[i1] = true;
-            if let Some(i2) = map.map_point(*point).ok().and_then(|p| p.index_in(keyframe2)) {
+            if let Some(i2) = map
+                .map_point(*point)
+                .ok()
+                .and_then(|p| p.index_in(keyframe2))
+            {
                 if i2 < already2.len() {
                     already2[i2] = true;
                 }
@@ -294,4 +298,351 @@ pub fn search_by_projection_sim3(
         }
     }
     Ok(added)
+}
+
+/// A synthetic loop scene for the loop-closing unit tests: points on a cylinder wall, a camera
+/// turning on a small circle inside it looking outwards, keyframes added one by one as the
+/// system would (observations, connections, database) with their map in a drifted frame.
+#[cfg(test)]
+pub(crate) mod test_scene {
+    use nalgebra::Vector3;
+
+    use crate::features::vocabulary::{BowVector, FeatureVector};
+    use crate::features::{Descriptor, KeyPoint};
+    use crate::geometry::{Sim3, SE3, SO3};
+    use crate::rng::SeededRng;
+    use crate::slam::keyframe::{KeyFrameCamera, KeyFrameData, KeyFrameId, ScalePyramid};
+    use crate::slam::map::Map;
+    use crate::slam::map_point::MapPointId;
+
+    /// Radius of the wall.
+    const WALL_RADIUS: f64 = 4.0;
+    /// Radius of the camera's circle.
+    const CAMERA_RADIUS: f64 = 0.3;
+
+    /// World points with one random descriptor each.
+    pub struct Scene {
+        /// World positions.
+        pub points: Vec<Vector3<f64>>,
+        /// Descriptor of each point.
+        pub descriptors: Vec<Descriptor>,
+    }
+
+    /// `n` points evenly around the wall at random heights.
+    pub fn wall(n: usize, seed: u64) -> Scene {
+        let mut rng = SeededRng::new(seed);
+        let points = (0..n)
+            .map(|i| {
+                let phi = (i as f64 / n as f64) * std::f64::consts::TAU;
+                let h = rng.uniform_range(-1.5, 1.5);
+                Vector3::new(WALL_RADIUS * phi.sin(), h, WALL_RADIUS * phi.cos())
+            })
+            .collect();
+        let descriptors = (0..n)
+            .map(|_| {
+                let mut d = [0u8; 32];
+                d.iter_mut().for_each(|b| *b = rng.next_u64() as u8);
+                d
+            })
+            .collect();
+        Scene {
+            points,
+            descriptors,
+        }
+    }
+
+    /// The camera of the scene (640 × 480, f = 500).
+    pub fn camera() -> KeyFrameCamera {
+        KeyFrameCamera {
+            fx: 500.0,
+            fy: 500.0,
+            cx: 320.0,
+            cy: 240.0,
+            bf: 40.0,
+            min_x: 0.0,
+            max_x: 640.0,
+            min_y: 0.0,
+            max_y: 480.0,
+        }
+    }
+
+    /// True `T_cw` of the camera looking outwards at `yaw_deg` (degrees, may exceed 360).
+    pub fn pose_at_yaw(yaw_deg: f64) -> SE3 {
+        let yaw = yaw_deg.to_radians();
+        let r_wc = SO3::exp(&Vector3::new(0.0, yaw, 0.0));
+        let centre = Vector3::new(yaw.cos(), 0.0, -yaw.sin()) * CAMERA_RADIUS;
+        let r_cw = r_wc.inverse();
+        SE3::new(r_cw, -(r_cw.matrix() * centre))
+    }
+
+    /// The pose a keyframe has in a map drifted by `drift` (points at `drift·X`): camera
+    /// coordinates are those of the truth times the drift's scale, `R' = R·R_dᵀ`,
+    /// `t' = s·t − R'·t_d`.
+    pub fn drifted_pose(truth: &SE3, drift: &Sim3) -> SE3 {
+        let rotation = truth.rotation() * drift.rotation().inverse();
+        let translation =
+            truth.translation() * drift.scale() - rotation.matrix() * drift.translation();
+        SE3::new(rotation, translation)
+    }
+
+    /// Adds the keyframe seeing the scene from `truth` in the map drifted by `drift`: one
+    /// keypoint per visible point (projection + `noise_px` Gaussian noise, octave 0, angle 0,
+    /// the point's descriptor, word = point, vocabulary node = point / 8); observations of the
+    /// map point `copies[i]` (created at `drift·X` on first sight); then the connections and
+    /// the database, as local mapping does. Returns the keyframe.
+    pub fn add_view(
+        map: &mut Map,
+        scene: &Scene,
+        truth: &SE3,
+        drift: &Sim3,
+        copies: &mut [Option<MapPointId>],
+        noise_px: f64,
+        rng: &mut SeededRng,
+    ) -> KeyFrameId {
+        let cam = camera();
+        let mut keypoints = Vec::new();
+        let mut descriptors = Vec::new();
+        let mut features = FeatureVector::default();
+        let mut bow = BowVector::default();
+        let mut visible = Vec::new();
+        for (i, x) in scene.points.iter().enumerate() {
+            let c = truth.transform_point(x);
+            if c.z <= 0.1 {
+                continue;
+            }
+            let u = cam.fx * c.x / c.z + cam.cx + noise_px * rng.gaussian();
+            let v = cam.fy * c.y / c.z + cam.cy + noise_px * rng.gaussian();
+            if !((1.0..639.0).contains(&u) && (1.0..479.0).contains(&v)) {
+                continue;
+            }
+            features.add_feature((i / 8) as u32, keypoints.len());
+            bow.add_weight(i as u32, 1.0);
+            keypoints.push(KeyPoint {
+                x: u as f32,
+                y: v as f32,
+                size: 31.0,
+                angle: 0.0,
+                response: 1.0,
+                octave: 0,
+            });
+            descriptors.push(scene.descriptors[i]);
+            visible.push(i);
+        }
+        bow.normalize_l1();
+        let n = keypoints.len();
+        let keyframe = map
+            .add_keyframe(KeyFrameData {
+                frame_id: map.keyframe_count() as u64,
+                timestamp: 0.0,
+                pose: drifted_pose(truth, drift),
+                keypoints,
+                u_right: vec![-1.0; n],
+                depth: vec![-1.0; n],
+                descriptors,
+                bow,
+                features,
+                camera: cam,
+                pyramid: ScalePyramid::new(8, 1.2),
+            })
+            .expect("consistent keyframe data");
+        for (index, i) in visible.iter().enumerate() {
+            let point = match copies[*i] {
+                Some(p) => p,
+                None => {
+                    let p = map
+                        .add_map_point(drift.transform_point(&scene.points[*i]), keyframe)
+                        .expect("keyframe exists");
+                    copies[*i] = Some(p);
+                    p
+                }
+            };
+            map.add_observation(point, keyframe, index)
+                .expect("keypoint exists");
+        }
+        for i in &visible {
+            let point = copies[*i].expect("created above");
+            map.compute_distinctive_descriptor(point)
+                .expect("point exists");
+            map.update_normal_and_depth(point).expect("point exists");
+        }
+        map.update_connections(keyframe).expect("keyframe exists");
+        map.add_to_database(keyframe).expect("keyframe exists");
+        keyframe
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+
+    use super::test_scene::{add_view, pose_at_yaw, wall};
+    use super::*;
+    use crate::geometry::{Sim3, SO3};
+    use crate::rng::SeededRng;
+
+    /// Two keyframes seeing the same wall part, each with its own map points, the second's
+    /// map drifted by `drift`; returns the map, both keyframes and the true `S₁₂`.
+    fn two_views(drift: &Sim3) -> (Map, KeyFrameId, KeyFrameId, Sim3) {
+        let scene = wall(1080, 3);
+        let mut map = Map::new();
+        let mut rng = SeededRng::new(8);
+        let (truth1, truth2) = (pose_at_yaw(20.0), pose_at_yaw(26.0));
+        let mut copies1 = vec![None; scene.points.len()];
+        let mut copies2 = vec![None; scene.points.len()];
+        let kf1 = add_view(
+            &mut map,
+            &scene,
+            &truth1,
+            &Sim3::identity(),
+            &mut copies1,
+            0.3,
+            &mut rng,
+        );
+        let kf2 = add_view(
+            &mut map,
+            &scene,
+            &truth2,
+            drift,
+            &mut copies2,
+            0.3,
+            &mut rng,
+        );
+        // p₁ = T₁·X and p₂ = s·T₂·X, so S₁₂ = T₁·T₂⁻¹·(1/s).
+        let relative = truth1 * truth2.inverse();
+        let s12 = Sim3::from_se3(&relative, 1.0)
+            * Sim3::new(SO3::identity(), Vector3::zeros(), 1.0 / drift.scale());
+        (map, kf1, kf2, s12)
+    }
+
+    fn drift() -> Sim3 {
+        Sim3::new(
+            SO3::exp(&Vector3::new(0.01, 0.05, -0.02)),
+            Vector3::new(0.2, -0.05, 0.1),
+            0.9,
+        )
+    }
+
+    #[test]
+    fn search_by_bow_pairs_the_two_keyframes_points_of_the_same_world_point() {
+        let (map, kf1, kf2, _) = two_views(&drift());
+        let matches = search_by_bow_keyframes(&map, kf1, kf2, LOOP_BOW_RATIO).expect("in map");
+        let (k1, k2) = (
+            map.keyframe(kf1).expect("kf1"),
+            map.keyframe(kf2).expect("kf2"),
+        );
+        let matched: Vec<(usize, MapPointId)> = matches
+            .iter()
+            .enumerate()
+            .filter_map(|(i, m)| m.map(|m| (i, m)))
+            .collect();
+        assert!(matched.len() > 100, "{} BoW matches", matched.len());
+        for (i1, point) in matched {
+            let i2 = map
+                .map_point(point)
+                .expect("point")
+                .index_in(kf2)
+                .expect("observed");
+            assert_eq!(k1.descriptors[i1], k2.descriptors[i2]);
+        }
+        let wrong_size = search_by_sim3(&map, kf1, kf2, &mut [None], &Sim3::identity(), 7.5);
+        assert!(matches!(wrong_size, Err(LoopSearchError::SlotCount { .. })));
+    }
+
+    #[test]
+    fn search_by_sim3_recovers_the_matches_under_the_true_similarity_only() {
+        let (map, kf1, kf2, s12) = two_views(&drift());
+        let (k1, k2) = (
+            map.keyframe(kf1).expect("kf1"),
+            map.keyframe(kf2).expect("kf2"),
+        );
+        // Pairs expected: keypoints of both keyframes made from the same world point.
+        let truth: Vec<Option<usize>> = (0..k1.len())
+            .map(|i1| (0..k2.len()).find(|i2| k2.descriptors[*i2] == k1.descriptors[i1]))
+            .collect();
+        let expected = truth.iter().flatten().count();
+        assert!(expected > 100, "{expected} common points");
+        // Seed with the first 10 true pairs; the search must find (nearly) all others.
+        let mut matches = vec![None; k1.len()];
+        let mut seeded = 0;
+        for (i1, i2) in truth.iter().enumerate() {
+            if let Some(i2) = i2 {
+                if seeded < 10 {
+                    matches[i1] = k2.map_point(*i2);
+                    seeded += 1;
+                }
+            }
+        }
+        let added = search_by_sim3(&map, kf1, kf2, &mut matches, &s12, SIM3_SEARCH_RADIUS)
+            .expect("valid input");
+        assert!(
+            added + seeded >= expected * 9 / 10,
+            "{added} added + {seeded} seeded of {expected}"
+        );
+        for (i1, m) in matches.iter().enumerate() {
+            if let Some(point) = m {
+                let i2 = map.map_point(*point).expect("point").index_in(kf2);
+                assert_eq!(i2, truth[i1], "keypoint {i1} matched to the wrong point");
+            }
+        }
+        // A similarity off by 15° finds (almost) nothing.
+        let wrong = Sim3::from_se3(
+            &crate::geometry::SE3::new(SO3::exp(&Vector3::new(0.0, 0.26, 0.0)), Vector3::zeros()),
+            1.0,
+        ) * s12;
+        let mut none = vec![None; k1.len()];
+        let added = search_by_sim3(&map, kf1, kf2, &mut none, &wrong, SIM3_SEARCH_RADIUS)
+            .expect("valid input");
+        assert!(added < 5, "{added} matches under a wrong similarity");
+    }
+
+    #[test]
+    fn search_by_projection_with_the_corrected_pose_matches_the_other_map() {
+        let d = drift();
+        let (map, kf1, kf2, _) = two_views(&d);
+        // Points of keyframe 2's (drifted) map projected into keyframe 1 with the corrected
+        // S_1w' = T₁·D⁻¹ (keyframe 1 expressed in the drifted world).
+        let s_cw = Sim3::from_se3(map.keyframe(kf1).expect("kf1").pose(), 1.0) * d.inverse();
+        let points: Vec<MapPointId> = map
+            .keyframe(kf2)
+            .expect("kf2")
+            .map_point_matches()
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        let k1 = map.keyframe(kf1).expect("kf1");
+        let mut matched = vec![None; k1.len()];
+        let added = search_by_projection_sim3(
+            &map,
+            kf1,
+            &s_cw,
+            &points,
+            &mut matched,
+            LOOP_PROJECTION_RADIUS,
+        )
+        .expect("valid input");
+        assert!(added > 100, "{added} matches");
+        let k2 = map.keyframe(kf2).expect("kf2");
+        for (i1, m) in matched.iter().enumerate() {
+            if let Some(point) = m {
+                let i2 = map
+                    .map_point(*point)
+                    .expect("point")
+                    .index_in(kf2)
+                    .expect("seen");
+                assert_eq!(k1.descriptors[i1], k2.descriptors[i2]);
+            }
+        }
+        // Already matched points are not matched twice.
+        let again = search_by_projection_sim3(
+            &map,
+            kf1,
+            &s_cw,
+            &points,
+            &mut matched,
+            LOOP_PROJECTION_RADIUS,
+        )
+        .expect("valid input");
+        assert_eq!(again, 0);
+    }
 }
