@@ -440,7 +440,7 @@ impl LoopDetector {
                 consistent: 0,
                 verified_attempts: 0,
                 reason: format!(
-                    "{} candidate(s), none consistent over {} consecutive keyframes",
+                    "{} candidate(s), none with its covisibility group continued over {} consecutive keyframes",
                     candidates.len(),
                     self.params.covisibility_consistency
                 ),
@@ -647,5 +647,345 @@ impl LoopDetector {
     pub fn reset(&mut self) {
         self.consistent_groups.clear();
         self.last_loop_keyframe = KeyFrameId(0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+
+    use super::*;
+    use crate::geometry::SO3;
+    use crate::problems::task::{TaskConfigs, TaskKind, TaskSolverConfig};
+    use crate::slam::loop_search::test_scene::{add_view, pose_at_yaw, wall};
+    use crate::solver::{Method, Schedule};
+
+    fn group(ids: &[u32]) -> BTreeSet<KeyFrameId> {
+        ids.iter().map(|i| KeyFrameId(*i)).collect()
+    }
+
+    #[test]
+    fn a_candidate_needs_its_group_continued_over_consecutive_keyframes() {
+        // The same place seen again and again: counters 0, 1, 2, then 3 = the threshold.
+        let mut previous = Vec::new();
+        let candidate = [KeyFrameId(5)];
+        let mut accepted_at = None;
+        for (step, ids) in [[4u32, 5, 6], [5, 6, 7], [6, 7, 8], [7, 8, 9]]
+            .iter()
+            .enumerate()
+        {
+            let (groups, enough) =
+                update_consistent_groups(&previous, &candidate, &[group(ids)], 3);
+            assert_eq!(groups.len(), 1);
+            assert_eq!(groups[0].consistency, step);
+            if !enough.is_empty() {
+                assert_eq!(enough, candidate.to_vec());
+                accepted_at.get_or_insert(step);
+            }
+            previous = groups;
+        }
+        assert_eq!(accepted_at, Some(3));
+        // A group sharing nothing with the previous ones starts again at 0.
+        let (groups, enough) =
+            update_consistent_groups(&previous, &[KeyFrameId(30)], &[group(&[29, 30])], 3);
+        assert_eq!(groups[0].consistency, 0);
+        assert!(enough.is_empty());
+        // Each previous group is continued once; a candidate continuing two groups takes the
+        // first's counter for the new group and is accepted once.
+        let previous = vec![
+            ConsistentGroup {
+                keyframes: group(&[1, 2]),
+                consistency: 2,
+            },
+            ConsistentGroup {
+                keyframes: group(&[3]),
+                consistency: 4,
+            },
+        ];
+        let (groups, enough) = update_consistent_groups(
+            &previous,
+            &[KeyFrameId(2), KeyFrameId(3)],
+            &[group(&[2, 3]), group(&[3])],
+            3,
+        );
+        assert_eq!(enough, vec![KeyFrameId(2), KeyFrameId(3)]);
+        let counters: Vec<usize> = groups.iter().map(|g| g.consistency).collect();
+        assert_eq!(counters, vec![3, 5]);
+    }
+
+    /// What happened over a sequence of keyframes.
+    struct Run {
+        map: Map,
+        tasks: TaskRunner,
+        /// Per keyframe processed: the detection.
+        detections: Vec<(KeyFrameId, LoopDetection)>,
+        /// True `T_cw` per keyframe.
+        truth: Vec<crate::geometry::SE3>,
+    }
+
+    /// Keyframes every 10° of yaw from 0° to `first_lap_end`°, then (when `revisit`) eight
+    /// more from 365° with fresh map points in a map drifted by `drift`, each processed by
+    /// the detector right after it is added; stops at the first loop found.
+    fn run(first_lap_end: u32, revisit: bool, drift: &Sim3, params: LoopDetectorParams) -> Run {
+        run_with(
+            first_lap_end,
+            revisit,
+            drift,
+            params,
+            TaskConfigs::default(),
+        )
+    }
+
+    fn run_with(
+        first_lap_end: u32,
+        revisit: bool,
+        drift: &Sim3,
+        params: LoopDetectorParams,
+        configs: TaskConfigs,
+    ) -> Run {
+        let scene = wall(1080, 11);
+        let mut map = Map::new();
+        let mut tasks = TaskRunner::new(configs, false);
+        let mut detector = LoopDetector::new(params);
+        let mut rng = SeededRng::new(12);
+        let mut first = vec![None; scene.points.len()];
+        let mut second = vec![None; scene.points.len()];
+        let mut yaws: Vec<(f64, bool)> = (0..=first_lap_end / 10)
+            .map(|k| (f64::from(k * 10), false))
+            .collect();
+        if revisit {
+            yaws.extend((0..8).map(|k| (365.0 + 10.0 * f64::from(k), true)));
+        }
+        let mut detections = Vec::new();
+        let mut truth = Vec::new();
+        for (yaw, second_lap) in yaws {
+            let pose = pose_at_yaw(yaw);
+            let (map_drift, copies) = if second_lap {
+                (*drift, &mut second)
+            } else {
+                (Sim3::identity(), &mut first)
+            };
+            let kf = add_view(&mut map, &scene, &pose, &map_drift, copies, 0.5, &mut rng);
+            truth.push(pose);
+            let detection = detector.detect(&mut map, kf, &mut tasks).expect("no error");
+            let found = matches!(detection, LoopDetection::Found { .. });
+            detections.push((kf, detection));
+            if found {
+                break;
+            }
+        }
+        Run {
+            map,
+            tasks,
+            detections,
+            truth,
+        }
+    }
+
+    fn scale_drift() -> Sim3 {
+        Sim3::new(
+            SO3::exp(&Vector3::new(0.02, 0.08, -0.01)),
+            Vector3::new(0.25, 0.05, -0.15),
+            0.85,
+        )
+    }
+
+    fn rigid_drift() -> Sim3 {
+        let d = scale_drift();
+        Sim3::new(d.rotation(), d.translation(), 1.0)
+    }
+
+    fn params(fix_scale: bool) -> LoopDetectorParams {
+        LoopDetectorParams {
+            fix_scale,
+            seed: 7,
+            covisibility_consistency: COVISIBILITY_CONSISTENCY,
+        }
+    }
+
+    /// The found loop, checked against the truth: the corrected pose is the true pose of the
+    /// current keyframe in the first lap's frame, times the drift's scale.
+    fn assert_true_loop(run: &Run, drift: &Sim3) -> LoopMatch {
+        let Some((kf, LoopDetection::Found { loop_match, .. })) = run.detections.last() else {
+            panic!("no loop found: {:?}", run.detections.last());
+        };
+        assert_eq!(loop_match.current, *kf);
+        let truth = &run.truth[kf.0 as usize];
+        let expected = Sim3::new(
+            truth.rotation(),
+            truth.translation() * drift.scale(),
+            drift.scale(),
+        );
+        let s = &loop_match.s_cw;
+        let rotation_error = (s.rotation().inverse() * expected.rotation()).log().norm();
+        assert!(rotation_error < 2e-3, "rotation error {rotation_error} rad");
+        assert!(
+            (s.scale() - expected.scale()).abs() < 0.015,
+            "scale {} vs {}",
+            s.scale(),
+            expected.scale()
+        );
+        let centre = |x: &Sim3| x.to_se3().inverse().translation();
+        let centre_error = (centre(s) - centre(&expected)).norm();
+        eprintln!(
+            "loop {:?} -> {:?}: rotation error {rotation_error:.2e} rad, scale {:.4} (true {:.4}), \
+             centre error {centre_error:.4} m, {} sim3 inliers, {} matched points",
+            loop_match.current,
+            loop_match.loop_keyframe,
+            s.scale(),
+            expected.scale(),
+            loop_match.inliers,
+            loop_match.matched_points
+        );
+        assert!(centre_error < 0.02, "camera centre error {centre_error} m");
+        // The loop keyframe is a first-lap keyframe near the same yaw.
+        let loop_yaw = 10.0 * f64::from(loop_match.loop_keyframe.0);
+        let current_yaw = 365.0 + 10.0 * f64::from(kf.0 - 36) - 360.0;
+        assert!(
+            (loop_yaw - current_yaw).abs() <= 35.0,
+            "loop keyframe at {loop_yaw}° for a keyframe at {current_yaw}°"
+        );
+        assert!(loop_match.inliers >= MIN_SIM3_INLIERS);
+        assert!(loop_match.matched_points >= MIN_PROJECTION_MATCHES);
+        assert_eq!(
+            loop_match.matched_points,
+            loop_match.current_matches.iter().flatten().count()
+        );
+        // Matches pair a second-lap keypoint with the first-lap point of the same world point.
+        let current = run.map.keyframe(*kf).expect("current");
+        for (i, m) in loop_match.current_matches.iter().enumerate() {
+            if let Some(point) = m {
+                let p = run.map.map_point(*point).expect("loop point");
+                let (other, index) = p.observations().iter().next().expect("observed");
+                assert!(
+                    other.0 < 36,
+                    "loop point seen by second-lap keyframe {other:?}"
+                );
+                let other = run.map.keyframe(*other).expect("kf");
+                assert_eq!(other.descriptors[*index], current.descriptors[i]);
+            }
+        }
+        assert!(run.map.keyframe(*kf).expect("kf").is_not_erase());
+        assert!(run
+            .map
+            .keyframe(loop_match.loop_keyframe)
+            .expect("kf")
+            .is_not_erase());
+        loop_match.clone()
+    }
+
+    #[test]
+    fn the_revisit_is_found_with_the_true_similarity_monocular() {
+        let drift = scale_drift();
+        let run = run(350, true, &drift, params(false));
+        let found = assert_true_loop(&run, &drift);
+        // Four consecutive second-lap keyframes with consistent candidates, the first of
+        // which has no covisible keyframe yet.
+        assert_eq!(found.current, KeyFrameId(40));
+        for (kf, detection) in &run.detections[36..] {
+            eprintln!("{kf:?}: {detection:?}");
+        }
+        assert!(matches!(
+            run.detections[36].1,
+            LoopDetection::NoCandidates { .. }
+        ));
+        for (kf, detection) in &run.detections[37..40] {
+            assert!(
+                matches!(
+                    detection,
+                    LoopDetection::Rejected { candidates, consistent: 0, verified_attempts: 0, .. }
+                        if *candidates > 0
+                ),
+                "{kf:?}: {detection:?}"
+            );
+        }
+        let calls = run.tasks.calls();
+        assert!(calls.iter().all(|c| c.report.task == TaskKind::Sim3));
+        assert!(!calls.is_empty());
+        // Nothing in the first lap: no revisit there.
+        for (kf, detection) in &run.detections[..36] {
+            assert!(
+                !matches!(detection, LoopDetection::Found { .. }),
+                "{kf:?}: {detection:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_revisit_is_found_with_scale_fixed_for_rgbd_and_stereo() {
+        let drift = rigid_drift();
+        let run = run(350, true, &drift, params(true));
+        let found = assert_true_loop(&run, &drift);
+        assert_eq!(found.s_cw.scale(), 1.0);
+    }
+
+    #[test]
+    fn detection_is_deterministic() {
+        let drift = scale_drift();
+        let a = run(350, true, &drift, params(false));
+        let b = run(350, true, &drift, params(false));
+        assert_eq!(a.detections, b.detections);
+    }
+
+    #[test]
+    fn no_loop_without_a_revisit() {
+        let run = run(280, false, &Sim3::identity(), params(false));
+        assert_eq!(run.detections.len(), 29);
+        for (kf, detection) in &run.detections[10..] {
+            eprintln!("{kf:?}: {detection:?}");
+        }
+        for (kf, detection) in &run.detections {
+            assert!(
+                !matches!(detection, LoopDetection::Found { .. }),
+                "{kf:?}: {detection:?}"
+            );
+        }
+        // The first ten keyframes are never checked.
+        for (_, detection) in &run.detections[..10] {
+            assert!(matches!(
+                detection,
+                LoopDetection::NoCandidates { reason } if reason.contains("10 keyframes")
+            ));
+        }
+        assert!(run.tasks.calls().is_empty());
+    }
+
+    #[test]
+    fn sim3_runs_with_its_configured_method_and_a_failing_solver_rejects() {
+        let drift = rigid_drift();
+        let mut configs = TaskConfigs::default();
+        *configs.get_mut(TaskKind::Sim3) =
+            TaskSolverConfig::with_method(Method::Dogleg, Schedule::G2o);
+        let run = run_with(350, true, &drift, params(true), configs);
+        assert_true_loop(&run, &drift);
+        assert!(run
+            .tasks
+            .calls()
+            .iter()
+            .all(|c| c.report.method == Method::Dogleg));
+        // Gauss-Newton cannot solve the fixed-scale problem (singular normal matrix): every
+        // candidate is rejected, nothing is an error.
+        let mut configs = TaskConfigs::default();
+        *configs.get_mut(TaskKind::Sim3) =
+            TaskSolverConfig::with_method(Method::GaussNewton, Schedule::G2o);
+        let run = run_with(350, true, &drift, params(true), configs);
+        assert!(!run.tasks.calls().is_empty());
+        let rejected: Vec<&LoopDetection> = run
+            .detections
+            .iter()
+            .map(|(_, d)| d)
+            .filter(|d| matches!(d, LoopDetection::Rejected { verified_attempts, .. } if *verified_attempts > 0))
+            .collect();
+        assert!(!rejected.is_empty());
+        for (kf, detection) in &run.detections {
+            assert!(
+                !matches!(detection, LoopDetection::Found { .. }),
+                "{kf:?}: {detection:?}"
+            );
+        }
+        let LoopDetection::Rejected { reason, .. } = rejected[0] else {
+            unreachable!("filtered above");
+        };
+        assert!(reason.contains("sim3 failed"), "{reason}");
     }
 }

@@ -315,10 +315,10 @@ pub(crate) mod test_scene {
     use crate::slam::map::Map;
     use crate::slam::map_point::MapPointId;
 
-    /// Radius of the wall.
-    const WALL_RADIUS: f64 = 4.0;
-    /// Radius of the camera's circle.
-    const CAMERA_RADIUS: f64 = 0.3;
+    /// Nearest and farthest radius of the wall points (depth variety).
+    const WALL_RADII: (f64, f64) = (4.0, 5.5);
+    /// Radius of the camera's circle (the baseline makes a monocular scale observable).
+    const CAMERA_RADIUS: f64 = 1.0;
 
     /// World points with one random descriptor each.
     pub struct Scene {
@@ -328,14 +328,15 @@ pub(crate) mod test_scene {
         pub descriptors: Vec<Descriptor>,
     }
 
-    /// `n` points evenly around the wall at random heights.
+    /// `n` points evenly around the wall at random heights and distances from the axis.
     pub fn wall(n: usize, seed: u64) -> Scene {
         let mut rng = SeededRng::new(seed);
         let points = (0..n)
             .map(|i| {
                 let phi = (i as f64 / n as f64) * std::f64::consts::TAU;
                 let h = rng.uniform_range(-1.5, 1.5);
-                Vector3::new(WALL_RADIUS * phi.sin(), h, WALL_RADIUS * phi.cos())
+                let r = rng.uniform_range(WALL_RADII.0, WALL_RADII.1);
+                Vector3::new(r * phi.sin(), h, r * phi.cos())
             })
             .collect();
         let descriptors = (0..n)
