@@ -18,6 +18,7 @@ use slamopt::experiment::runner::{
 use slamopt::experiment::slam_engine::SystemEngine;
 use slamopt::experiment::worker::{run_worker, WorkerArgs};
 use slamopt::experiment::{ExperimentConfig, SensorChoice};
+use slamopt::slam::loop_closing::LoopOutcome;
 use slamopt::slam::system::ProgressEvent;
 use slamopt::slam::tracking::TrackingState;
 use slamopt::solver::CancelToken;
@@ -206,6 +207,20 @@ impl ProgressPrinter {
                 eprintln!("{}relocalised at frame {index}", self.prefix);
             }
             ProgressEvent::TaskCall(_) => {}
+            ProgressEvent::Loop(event) => {
+                if event.outcome == LoopOutcome::Closed {
+                    self.newline();
+                    eprintln!(
+                        "{}loop closed at keyframe {} with keyframe {} ({} inliers, correction {:.3} m / {:.2} deg)",
+                        self.prefix,
+                        event.keyframe,
+                        event.loop_keyframe.map_or_else(|| "?".to_string(), |k| k.to_string()),
+                        event.inliers,
+                        event.correction_translation,
+                        event.correction_rotation_deg
+                    );
+                }
+            }
             ProgressEvent::Finished { tracked, lost } => {
                 self.newline();
                 eprintln!(

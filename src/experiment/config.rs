@@ -58,7 +58,7 @@ pub struct SettingsOverrides {
 }
 
 /// The configuration of one run. Every field is optional in JSON; unknown fields are errors.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExperimentConfig {
     /// Dataset folder; `None`: the embedded synthetic sequence.
@@ -76,6 +76,38 @@ pub struct ExperimentConfig {
     pub capture: bool,
     /// Solver configuration per task.
     pub tasks: TaskConfigs,
+    /// Run loop closing (JSON `"loop_closing"`, default true; written only when false, so the
+    /// canonical form and hash of configurations from before the field are unchanged).
+    #[serde(skip_serializing_if = "is_true")]
+    pub loop_closing: bool,
+    /// Run the `rotation_graph` task as each loop's essential-graph initialiser (default
+    /// false; written only when true).
+    #[serde(skip_serializing_if = "is_false")]
+    pub rotation_graph: bool,
+}
+
+impl Default for ExperimentConfig {
+    fn default() -> Self {
+        ExperimentConfig {
+            dataset: None,
+            sensor: SensorChoice::default(),
+            settings: SettingsOverrides::default(),
+            mode: ExecutionMode::default(),
+            seed: 0,
+            capture: false,
+            tasks: TaskConfigs::default(),
+            loop_closing: true,
+            rotation_graph: false,
+        }
+    }
+}
+
+fn is_true(value: &bool) -> bool {
+    *value
+}
+
+fn is_false(value: &bool) -> bool {
+    !*value
 }
 
 /// An error reading or validating a configuration; names the file and the field.

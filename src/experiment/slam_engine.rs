@@ -26,6 +26,8 @@ pub fn system_config(input: &EngineInput<'_>) -> SystemConfig {
         tasks: input.config.tasks.clone(),
         capture: input.config.capture,
         seed: input.config.seed,
+        loop_closing: input.config.loop_closing,
+        rotation_graph: input.config.rotation_graph,
     }
 }
 
@@ -41,6 +43,7 @@ pub fn frame_timing(frame: &FrameResult) -> FrameTiming {
 
 /// The runner's view of a system run.
 pub fn run_results(outputs: RunOutputs) -> RunResults {
+    let loops = outputs.loops_closed();
     RunResults {
         frames: outputs.frames.iter().map(frame_timing).collect(),
         trajectory: outputs.trajectory,
@@ -49,9 +52,9 @@ pub fn run_results(outputs: RunOutputs) -> RunResults {
         captures: outputs.captures,
         keyframes: outputs.map.keyframes,
         map_points: outputs.map.map_points,
-        loops: None,
+        loops: Some(loops),
         mapping_ms: outputs.mapping_ms_total,
-        loop_ms: None,
+        loop_ms: Some(outputs.loop_ms_total),
         lost_events: outputs.lost_events.len(),
         notes: outputs
             .failures

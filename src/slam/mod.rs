@@ -35,6 +35,7 @@ pub mod frame;
 pub mod keyframe;
 pub mod keyframe_database;
 pub mod local_mapping;
+pub mod loop_closing;
 pub mod loop_detection;
 pub mod map;
 pub mod map_ba;

@@ -128,6 +128,16 @@ impl TaskRunner {
         Ok((output, report))
     }
 
+    /// Appends the calls (renumbered in order) and captures of `other`, a runner that solved
+    /// tasks on another thread (the concurrent loop global BA).
+    pub fn absorb(&mut self, other: TaskRunner) {
+        for mut call in other.calls {
+            call.sequence = self.calls.len();
+            self.calls.push(call);
+        }
+        self.captures.extend(other.captures);
+    }
+
     /// Every call so far, in order.
     pub fn calls(&self) -> &[TaskCall] {
         &self.calls

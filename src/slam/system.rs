@@ -33,13 +33,18 @@ use crate::dataset::{DatasetError, Sensor, Sequence, Settings};
 use crate::features::vocabulary::{Vocabulary, VocabularyError};
 use crate::features::{ImageError, ImageView, OrbError, OrbExtractor, OrbParams};
 use crate::geometry::SE3;
+use crate::problems::ba_types::GlobalBaOutput;
 use crate::problems::capture::Capture;
-use crate::problems::task::{ConfigError, TaskConfigs, TaskControl};
+use crate::problems::task::{ConfigError, TaskConfigs, TaskControl, TaskOutcome, TaskReport};
 use crate::slam::frame::{DepthMap, Frame, FrameCamera, FrameError};
 use crate::slam::keyframe::{KeyFrameId, NewKeyFrame};
 use crate::slam::local_mapping::{LocalMapping, LocalMappingError, LocalMappingParams};
+use crate::slam::loop_closing::{
+    apply_global_ba, GlobalBaJob, LoopCloser, LoopClosingParams, LoopEvent, LoopOutcome,
+};
+use crate::slam::loop_detection::LoopClosingError;
 use crate::slam::map::{Map, MapStatistics};
-use crate::slam::optimizer::{CallSite, TaskCall, TaskRunner};
+use crate::slam::optimizer::{CallSite, TaskCall, TaskCallError, TaskRunner};
 use crate::slam::tracking::{
     MappingStatus, TrackOutcome, Tracking, TrackingError, TrackingParams, TrackingState,
 };
@@ -85,10 +90,16 @@ pub struct SystemConfig {
     pub capture: bool,
     /// Seed of every RANSAC.
     pub seed: u64,
+    /// Run ORB-SLAM2's loop closing after local mapping (default on).
+    pub loop_closing: bool,
+    /// Run the `rotation_graph` task as the initialiser of each loop's `essential_graph`
+    /// (default off; see [`crate::slam::loop_closing`]).
+    pub rotation_graph: bool,
 }
 
 impl SystemConfig {
-    /// Deterministic mode, default task solvers, no capture, seed 0.
+    /// Deterministic mode, default task solvers, no capture, seed 0, loop closing on without
+    /// the rotation-graph initialiser.
     pub fn new(sensor: Sensor) -> Self {
         SystemConfig {
             sensor,
@@ -96,6 +107,17 @@ impl SystemConfig {
             tasks: TaskConfigs::default(),
             capture: false,
             seed: 0,
+            loop_closing: true,
+            rotation_graph: false,
+        }
+    }
+
+    /// The loop closer's parameters for this configuration.
+    pub fn loop_closing_params(&self) -> LoopClosingParams {
+        LoopClosingParams {
+            enabled: self.loop_closing,
+            rotation_graph: self.rotation_graph,
+            ..LoopClosingParams::for_sensor(self.sensor, self.seed)
         }
     }
 }
@@ -135,6 +157,10 @@ pub struct FrameResult {
     /// Wall time of local mapping run for this frame's keyframe in ms (deterministic mode;
     /// concurrent mode: the keyframes local mapping finished since the previous frame).
     pub mapping_ms: f64,
+    /// Wall time of loop closing for this frame's keyframe in ms (deterministic mode; 0 in
+    /// concurrent mode, where loop closing has its own thread).
+    #[serde(default)]
+    pub loop_ms: f64,
     /// Whether the frame became a keyframe.
     pub keyframe: bool,
     /// Keyframes in the map after the frame.
@@ -174,6 +200,8 @@ pub enum ProgressEvent {
     },
     /// An optimization task was called.
     TaskCall(TaskCall),
+    /// Loop closing processed a keyframe (candidates, verification, correction, task times).
+    Loop(LoopEvent),
     /// The run ended.
     Finished {
         /// Frames tracked.
@@ -209,9 +237,22 @@ pub struct RunOutputs {
     /// CPU time of the tracking step per frame in ms (the tracking thread's CPU time over the
     /// same span as [`FrameResult::tracking_ms`]; insensitive to other processes on the core).
     pub tracking_cpu_ms: Vec<f64>,
+    /// What loop closing did for every keyframe it processed, in order (empty with loop
+    /// closing off).
+    pub loops: Vec<LoopEvent>,
+    /// Total loop-closing wall time in ms (detection, correction and global BA).
+    pub loop_ms_total: f64,
 }
 
 impl RunOutputs {
+    /// Number of loops closed.
+    pub fn loops_closed(&self) -> usize {
+        self.loops
+            .iter()
+            .filter(|event| event.outcome == LoopOutcome::Closed)
+            .count()
+    }
+
     /// The trajectory as TUM text (`stamp tx ty tz qx qy qz qw`, one line per pose).
     pub fn trajectory_tum(&self) -> String {
         tum_text(&self.trajectory)
@@ -304,6 +345,14 @@ pub enum SlamError {
     /// The local-mapping thread stopped (concurrent mode).
     #[error("local mapping thread: {0}")]
     MappingThread(String),
+    /// Loop closing failed with an error (a failed task call is a status in the loop event).
+    #[error("frame {index}: loop closing: {source}")]
+    LoopClosing {
+        /// Frame index.
+        index: usize,
+        /// Why.
+        source: LoopClosingError,
+    },
     /// The dataset could not be read (the error names the file).
     #[error(transparent)]
     Dataset(#[from] DatasetError),
@@ -333,7 +382,9 @@ impl SlamError {
     pub fn is_pipeline_failure(&self) -> bool {
         matches!(
             self,
-            SlamError::Tracking { .. } | SlamError::LocalMapping { .. }
+            SlamError::Tracking { .. }
+                | SlamError::LocalMapping { .. }
+                | SlamError::LoopClosing { .. }
         )
     }
 }
@@ -359,6 +410,15 @@ struct Shared {
     mapping_ms_pending: f64,
     mapping_ms_total: f64,
     error: Option<String>,
+    /// Keyframes local mapping processed, for the loop-closing thread.
+    loop_queue: VecDeque<KeyFrameId>,
+    loop_reset_requested: bool,
+    /// Set by the local-mapping thread when it has ended.
+    mapping_finished: bool,
+    loop_events: Vec<LoopEvent>,
+    loop_ms_total: f64,
+    /// Loop-closing errors (the run goes on; reported as failures).
+    loop_failures: Vec<String>,
 }
 
 #[derive(Debug)]
@@ -387,15 +447,19 @@ enum Backend {
         tasks: TaskRunner,
         mapping: LocalMapping,
         mapping_ms_total: f64,
+        loop_closer: Option<LoopCloser>,
+        loop_ms_total: f64,
+        loop_events: Vec<LoopEvent>,
     },
-    /// Concurrent mode: local mapping on its own thread.
+    /// Concurrent mode: local mapping and loop closing on their own threads.
     Threaded {
         shared: Arc<SharedState>,
         worker: Option<JoinHandle<()>>,
+        loop_worker: Option<JoinHandle<()>>,
     },
 }
 
-/// The SLAM system (ORB-SLAM2's `System` without the viewer and loop closing).
+/// The SLAM system (ORB-SLAM2's `System` without the viewer).
 #[derive(Debug)]
 pub struct System {
     config: SystemConfig,
@@ -414,6 +478,7 @@ pub struct System {
     last_state: TrackingState,
     frames_built: u64,
     calls_reported: usize,
+    loops_reported: usize,
 }
 
 fn orb_params(settings: &Settings, features_factor: usize) -> Result<OrbParams, OrbError> {
@@ -458,12 +523,18 @@ impl System {
         ));
         let mapping = LocalMapping::new(LocalMappingParams::from_settings(settings, config.sensor));
         let tasks = TaskRunner::new(config.tasks.clone(), config.capture);
+        let loop_closer = config
+            .loop_closing
+            .then(|| LoopCloser::new(config.loop_closing_params()));
         let backend = match config.mode {
             ExecutionMode::Deterministic => Backend::Inline {
                 map: Map::new(),
                 tasks,
                 mapping,
                 mapping_ms_total: 0.0,
+                loop_closer,
+                loop_ms_total: 0.0,
+                loop_events: Vec::new(),
             },
             ExecutionMode::Concurrent => {
                 let shared = Arc::new(SharedState {
@@ -477,17 +548,45 @@ impl System {
                         mapping_ms_pending: 0.0,
                         mapping_ms_total: 0.0,
                         error: None,
+                        loop_queue: VecDeque::new(),
+                        loop_reset_requested: false,
+                        mapping_finished: false,
+                        loop_events: Vec::new(),
+                        loop_ms_total: 0.0,
+                        loop_failures: Vec::new(),
                     }),
                     wake: Condvar::new(),
                 });
+                let loops = loop_closer.is_some();
                 let thread_shared = Arc::clone(&shared);
                 let worker = std::thread::Builder::new()
                     .name("slamopt-local-mapping".to_string())
-                    .spawn(move || local_mapping_thread(&thread_shared, mapping))
+                    .spawn(move || local_mapping_thread(&thread_shared, mapping, loops))
                     .map_err(|e| SlamError::MappingThread(format!("cannot start: {e}")))?;
+                let loop_worker = match loop_closer {
+                    Some(closer) => {
+                        let thread_shared = Arc::clone(&shared);
+                        let runner = GlobalBaRunner {
+                            configs: config.tasks.clone(),
+                            capture: config.capture,
+                        };
+                        Some(
+                            std::thread::Builder::new()
+                                .name("slamopt-loop-closing".to_string())
+                                .spawn(move || loop_closing_thread(&thread_shared, closer, runner))
+                                .map_err(|e| {
+                                    SlamError::MappingThread(format!(
+                                        "cannot start the loop-closing thread: {e}"
+                                    ))
+                                })?,
+                        )
+                    }
+                    None => None,
+                };
                 Backend::Threaded {
                     shared,
                     worker: Some(worker),
+                    loop_worker,
                 }
             }
         };
@@ -508,6 +607,7 @@ impl System {
             last_state: TrackingState::NotInitialized,
             frames_built: 0,
             calls_reported: 0,
+            loops_reported: 0,
         })
     }
 
@@ -586,12 +686,15 @@ impl System {
             frame_index: index,
             keyframe: None,
         };
-        let (outcome, tracking_ms, mapping_ms, statistics) = match &mut self.backend {
+        let (outcome, tracking_ms, mapping_ms, loop_ms, statistics) = match &mut self.backend {
             Backend::Inline {
                 map,
                 tasks,
                 mapping,
                 mapping_ms_total,
+                loop_closer,
+                loop_ms_total,
+                loop_events,
             } => {
                 tasks.set_site(site);
                 let status = MappingStatus::idle();
@@ -604,8 +707,12 @@ impl System {
                     .push(cpu_ms_since(started_cpu.as_ref(), tracking_ms));
                 if outcome.map_reset {
                     mapping.reset();
+                    if let Some(closer) = loop_closer.as_mut() {
+                        closer.reset();
+                    }
                 }
                 let mut mapping_ms = 0.0;
+                let mut loop_ms = 0.0;
                 if let Some(keyframe) = &outcome.new_keyframe {
                     let mapping_started = Instant::now();
                     tasks.set_site(CallSite {
@@ -618,8 +725,27 @@ impl System {
                     tasks.set_site(site);
                     mapping_ms = mapping_started.elapsed().as_secs_f64() * 1e3;
                     *mapping_ms_total += mapping_ms;
+                    if let Some(closer) = loop_closer.as_mut() {
+                        let loop_started = Instant::now();
+                        tasks.set_site(CallSite {
+                            frame_index: index,
+                            keyframe: Some(keyframe.id.0),
+                        });
+                        let result = closer.process_keyframe(
+                            map,
+                            keyframe.id,
+                            tasks,
+                            &TaskControl::default(),
+                        );
+                        tasks.set_site(site);
+                        let event =
+                            result.map_err(|source| SlamError::LoopClosing { index, source })?;
+                        loop_ms = loop_started.elapsed().as_secs_f64() * 1e3;
+                        *loop_ms_total += loop_ms;
+                        loop_events.push(event);
+                    }
                 }
-                (outcome, tracking_ms, mapping_ms, map.statistics())
+                (outcome, tracking_ms, mapping_ms, loop_ms, map.statistics())
             }
             Backend::Threaded { shared, .. } => {
                 let mut guard = shared.lock();
@@ -645,6 +771,8 @@ impl System {
                 if outcome.map_reset {
                     state.queue.clear();
                     state.reset_requested = true;
+                    state.loop_queue.clear();
+                    state.loop_reset_requested = true;
                 }
                 if let Some(keyframe) = &outcome.new_keyframe {
                     state.queue.push_back(keyframe.clone());
@@ -658,15 +786,14 @@ impl System {
                 let tracking_ms = started.elapsed().as_secs_f64() * 1e3;
                 self.tracking_cpu_ms
                     .push(cpu_ms_since(started_cpu.as_ref(), tracking_ms));
-                (outcome, tracking_ms, mapping_ms, statistics)
+                (outcome, tracking_ms, mapping_ms, 0.0, statistics)
             }
         };
         Ok(self.record(
             index,
             timestamp,
             &outcome,
-            tracking_ms,
-            mapping_ms,
+            [tracking_ms, mapping_ms, loop_ms],
             statistics,
         ))
     }
@@ -676,8 +803,7 @@ impl System {
         index: usize,
         timestamp: f64,
         outcome: &TrackOutcome,
-        tracking_ms: f64,
-        mapping_ms: f64,
+        [tracking_ms, mapping_ms, loop_ms]: [f64; 3],
         statistics: MapStatistics,
     ) -> FrameResult {
         if outcome.map_reset {
@@ -704,6 +830,7 @@ impl System {
             state: outcome.state,
             tracking_ms,
             mapping_ms,
+            loop_ms,
             keyframe: outcome.new_keyframe.is_some(),
             keyframes: statistics.keyframes,
             map_points: statistics.map_points,
@@ -740,6 +867,7 @@ impl System {
             state: TrackingState::Lost,
             tracking_ms: 0.0,
             mapping_ms: 0.0,
+            loop_ms: 0.0,
             keyframe: false,
             keyframes: statistics.keyframes,
             map_points: statistics.map_points,
@@ -775,6 +903,22 @@ impl System {
         calls
     }
 
+    /// The loop events since the previous call of this method (for progress events).
+    pub fn new_loop_events(&mut self) -> Vec<LoopEvent> {
+        let from = self.loops_reported;
+        let events: Vec<LoopEvent> = match &self.backend {
+            Backend::Inline { loop_events, .. } => loop_events.get(from..).unwrap_or(&[]).to_vec(),
+            Backend::Threaded { shared, .. } => shared
+                .lock()
+                .loop_events
+                .get(from..)
+                .unwrap_or(&[])
+                .to_vec(),
+        };
+        self.loops_reported += events.len();
+        events
+    }
+
     /// Map statistics now.
     pub fn map_statistics(&self) -> MapStatistics {
         self.with_map(|map| map.statistics())
@@ -792,14 +936,20 @@ impl System {
             mut failures,
             ..
         } = self;
-        let (map, tasks, mapping_ms_total) = match backend {
+        let (map, tasks, mapping_ms_total, loops, loop_ms_total) = match backend {
             Backend::Inline {
                 map,
                 tasks,
                 mapping_ms_total,
+                loop_events,
+                loop_ms_total,
                 ..
-            } => (map, tasks, mapping_ms_total),
-            Backend::Threaded { shared, worker } => {
+            } => (map, tasks, mapping_ms_total, loop_events, loop_ms_total),
+            Backend::Threaded {
+                shared,
+                worker,
+                loop_worker,
+            } => {
                 shared.lock().finished = true;
                 shared.wake.notify_all();
                 if let Some(worker) = worker {
@@ -807,8 +957,20 @@ impl System {
                         failures.push((frames.len(), "local mapping thread panicked".to_string()));
                     }
                 }
+                {
+                    shared.lock().mapping_finished = true;
+                    shared.wake.notify_all();
+                }
+                if let Some(loop_worker) = loop_worker {
+                    if loop_worker.join().is_err() {
+                        failures.push((frames.len(), "loop closing thread panicked".to_string()));
+                    }
+                }
                 let mut guard = shared.lock();
                 if let Some(error) = guard.error.take() {
+                    failures.push((frames.len(), error));
+                }
+                for error in std::mem::take(&mut guard.loop_failures) {
                     failures.push((frames.len(), error));
                 }
                 let map = std::mem::take(&mut guard.map);
@@ -816,7 +978,14 @@ impl System {
                     &mut guard.tasks,
                     TaskRunner::new(TaskConfigs::default(), false),
                 );
-                (map, tasks, guard.mapping_ms_total)
+                let loops = std::mem::take(&mut guard.loop_events);
+                (
+                    map,
+                    tasks,
+                    guard.mapping_ms_total,
+                    loops,
+                    guard.loop_ms_total,
+                )
             }
         };
         let trajectory = final_trajectory(&map, &records);
@@ -840,6 +1009,8 @@ impl System {
             mapping_ms_total,
             failures,
             tracking_cpu_ms,
+            loops,
+            loop_ms_total,
         }
     }
 }
@@ -884,8 +1055,9 @@ fn final_trajectory(map: &Map, records: &[Option<FrameRecord>]) -> Vec<(f64, SE3
     trajectory
 }
 
-/// The local-mapping thread of concurrent mode: takes keyframes from the queue until finished.
-fn local_mapping_thread(shared: &SharedState, mut mapping: LocalMapping) {
+/// The local-mapping thread of concurrent mode: takes keyframes from the queue until finished;
+/// with `loops`, hands every processed keyframe to the loop-closing thread.
+fn local_mapping_thread(shared: &SharedState, mut mapping: LocalMapping, loops: bool) {
     let mut guard = shared.lock();
     loop {
         if guard.reset_requested {
@@ -923,13 +1095,195 @@ fn local_mapping_thread(shared: &SharedState, mut mapping: LocalMapping) {
         let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
         state.mapping_ms_pending += elapsed_ms;
         state.mapping_ms_total += elapsed_ms;
-        if let Err(error) = result {
-            state.error = Some(format!("keyframe {}: {error}", keyframe.id.0));
+        match result {
+            Err(error) => state.error = Some(format!("keyframe {}: {error}", keyframe.id.0)),
+            Ok(_) if loops => {
+                state.loop_queue.push_back(keyframe.id);
+                shared.wake.notify_all();
+            }
+            Ok(_) => {}
         }
         // Let tracking in between keyframes.
         drop(guard);
         std::thread::yield_now();
         guard = shared.lock();
+    }
+}
+
+/// What the concurrent loop global BA needs to solve on its own thread: a task runner of its
+/// own with the run's configurations (its calls join the run's log when the BA is collected).
+#[derive(Clone, Debug)]
+struct GlobalBaRunner {
+    configs: TaskConfigs,
+    capture: bool,
+}
+
+/// What a global BA thread hands back: the job, the runner holding its call, and the result.
+type GlobalBaResult = (
+    GlobalBaJob,
+    TaskRunner,
+    Result<(GlobalBaOutput, TaskReport), TaskCallError>,
+);
+
+/// A loop global BA running on its own thread over a copy of the map.
+struct RunningGlobalBa {
+    cancel: CancelToken,
+    handle: JoinHandle<GlobalBaResult>,
+}
+
+impl GlobalBaRunner {
+    /// Starts `job` on a new thread, its call logged at `site`.
+    fn start(&self, job: GlobalBaJob, site: CallSite) -> std::io::Result<RunningGlobalBa> {
+        let cancel = CancelToken::new();
+        let control = TaskControl {
+            cancel: Some(cancel.clone()),
+        };
+        let mut tasks = TaskRunner::new(self.configs.clone(), self.capture);
+        tasks.set_site(site);
+        let handle = std::thread::Builder::new()
+            .name("slamopt-global-ba".to_string())
+            .spawn(move || {
+                let result = job.run(&mut tasks, &control);
+                (job, tasks, result)
+            })?;
+        Ok(RunningGlobalBa { cancel, handle })
+    }
+}
+
+/// Collects a finished (or aborted) global BA into the shared state: its call joins the log,
+/// a completed result is applied with ORB-SLAM2's propagation to the keyframes and points
+/// created meanwhile ([`apply_global_ba`]), an aborted one is dropped.
+fn collect_global_ba(state: &mut Shared, joined: std::thread::Result<GlobalBaResult>) {
+    let Ok((job, runner, result)) = joined else {
+        state
+            .loop_failures
+            .push("global BA thread panicked".to_string());
+        return;
+    };
+    state.tasks.absorb(runner);
+    match result {
+        Ok((output, report)) => {
+            state.loop_ms_total += report.wall_time_s * 1e3;
+            if let Some(event) = state
+                .loop_events
+                .iter_mut()
+                .rev()
+                .find(|e| e.keyframe == job.loop_keyframe.0 && e.outcome == LoopOutcome::Closed)
+            {
+                let key = report.task.key().to_string();
+                *event.task_ms.entry(key.clone()).or_insert(0.0) += report.wall_time_s * 1e3;
+                event.task_outcomes.insert(key, report.outcome);
+            }
+            if report.outcome == TaskOutcome::Completed {
+                if let Err(error) = apply_global_ba(&mut state.map, &job, &output) {
+                    state.loop_failures.push(format!(
+                        "global BA of the loop at keyframe {}: {error}",
+                        job.loop_keyframe.0
+                    ));
+                }
+            }
+        }
+        Err(error) => state.loop_failures.push(error.to_string()),
+    }
+}
+
+/// The loop-closing thread of concurrent mode: takes the keyframes local mapping processed,
+/// detects and corrects loops under the map lock (local mapping, which needs the lock, is
+/// stopped meanwhile, as ORB-SLAM2's `RequestStop`), runs each loop's global BA on its own
+/// thread outside the lock (a new loop aborts the running one, as `mbStopGBA`), and collects
+/// the result when it is done. Ends when local mapping has ended and both queues are empty,
+/// after waiting for the last global BA.
+fn loop_closing_thread(shared: &SharedState, mut closer: LoopCloser, runner: GlobalBaRunner) {
+    let mut running: Option<RunningGlobalBa> = None;
+    let mut aborted: Vec<JoinHandle<GlobalBaResult>> = Vec::new();
+    let mut guard = shared.lock();
+    loop {
+        if guard.loop_reset_requested {
+            guard.loop_reset_requested = false;
+            closer.reset();
+            if let Some(previous) = running.take() {
+                previous.cancel.cancel();
+                aborted.push(previous.handle);
+            }
+        }
+        if running.as_ref().is_some_and(|r| r.handle.is_finished()) {
+            if let Some(finished) = running.take() {
+                let joined = finished.handle.join();
+                collect_global_ba(&mut guard, joined);
+            }
+        }
+        let Some(keyframe) = guard.loop_queue.pop_front() else {
+            if guard.mapping_finished {
+                let Some(last) = running.take() else {
+                    break;
+                };
+                drop(guard);
+                let joined = last.handle.join();
+                guard = shared.lock();
+                collect_global_ba(&mut guard, joined);
+                continue;
+            }
+            guard = if running.is_some() {
+                shared
+                    .wake
+                    .wait_timeout(guard, std::time::Duration::from_millis(5))
+                    .map(|(guard, _)| guard)
+                    .unwrap_or_else(|poisoned| poisoned.into_inner().0)
+            } else {
+                shared
+                    .wake
+                    .wait(guard)
+                    .unwrap_or_else(|poisoned| poisoned.into_inner())
+            };
+            continue;
+        };
+        let started = Instant::now();
+        let state = &mut *guard;
+        let frame_index = state.tasks.site().frame_index;
+        let site = CallSite {
+            frame_index,
+            keyframe: Some(keyframe.0),
+        };
+        state.tasks.set_site(site);
+        let result = closer.detect_and_correct(&mut state.map, keyframe, &mut state.tasks);
+        state.tasks.set_site(CallSite {
+            frame_index,
+            keyframe: None,
+        });
+        match result {
+            Ok(step) => {
+                if let Some(job) = step.global_ba {
+                    if let Some(previous) = running.take() {
+                        previous.cancel.cancel();
+                        aborted.push(previous.handle);
+                    }
+                    match runner.start(job, site) {
+                        Ok(started) => running = Some(started),
+                        Err(error) => state
+                            .loop_failures
+                            .push(format!("cannot start the global BA thread: {error}")),
+                    }
+                }
+                let mut event = step.event;
+                event.total_ms = started.elapsed().as_secs_f64() * 1e3;
+                state.loop_ms_total += event.total_ms;
+                state.loop_events.push(event);
+            }
+            Err(error) => state
+                .loop_failures
+                .push(format!("loop closing at keyframe {}: {error}", keyframe.0)),
+        }
+        drop(guard);
+        std::thread::yield_now();
+        guard = shared.lock();
+    }
+    for handle in aborted {
+        let joined = handle.join();
+        if let Ok((job, runner, _)) = joined {
+            // The aborted call is logged (outcome aborted); its result is dropped.
+            guard.tasks.absorb(runner);
+            drop(job);
+        }
     }
 }
 
@@ -1025,6 +1379,9 @@ pub fn run_sequence(
         };
         for call in system.new_task_calls() {
             observer(&ProgressEvent::TaskCall(call));
+        }
+        for event in system.new_loop_events() {
+            observer(&ProgressEvent::Loop(event));
         }
         observer(&ProgressEvent::Frame(result.clone()));
         if result.state == TrackingState::Lost && previous_state != TrackingState::Lost {
