@@ -203,6 +203,7 @@ struct Sim3Candidate {
 struct VerificationTally {
     bad_candidates: usize,
     few_bow_matches: usize,
+    best_bow_matches: usize,
     ransac_hypotheses: usize,
     task_attempts: usize,
     task_failures: Vec<String>,
@@ -221,6 +222,7 @@ impl VerificationTally {
                 self.few_bow_matches
             ));
         }
+        parts.push(format!("at most {} BoW matches", self.best_bow_matches));
         parts.push(format!(
             "{} RANSAC hypothesis(es), {} sim3 call(s), best {} inlier(s) (< {MIN_SIM3_INLIERS})",
             self.ransac_hypotheses, self.task_attempts, self.best_inliers
@@ -474,7 +476,9 @@ impl LoopDetector {
             }
             map.set_not_erase(*candidate)?;
             let matches = search_by_bow_keyframes(map, keyframe, *candidate, LOOP_BOW_RATIO)?;
-            if matches.iter().flatten().count() < MIN_BOW_MATCHES {
+            let bow_matches = matches.iter().flatten().count();
+            tally.best_bow_matches = tally.best_bow_matches.max(bow_matches);
+            if bow_matches < MIN_BOW_MATCHES {
                 tally.few_bow_matches += 1;
                 states.push(state);
                 continue;
