@@ -167,7 +167,13 @@ fn loop_room_run(key: &str, config: SystemConfig) -> Arc<Run> {
     };
     Arc::clone(cell.get_or_init(|| {
         let dir = loop_room();
-        let sequence = open_sequence(dir, None).expect("loop-room opens");
+        // The stereo pair is the EuRoC layout (`mav0/`) of the same rendering.
+        let sequence = if config.sensor == Sensor::Stereo {
+            open_sequence_as(dir, Some(DatasetKind::Euroc), None)
+        } else {
+            open_sequence(dir, None)
+        }
+        .expect("loop-room opens");
         let run = Arc::new(run(&sequence, &dir.join("groundtruth.txt"), &config));
         describe(&format!("loop-room {key}"), &run);
         run

@@ -826,6 +826,29 @@ mod tests {
     use super::*;
 
     #[test]
+    fn loop_closing_defaults_on_and_keeps_the_canonical_form_of_older_configurations() {
+        let old = ExperimentConfig::from_json_str(r#"{"seed": 3}"#, "old.json").expect("parses");
+        assert!(old.loop_closing);
+        assert!(!old.rotation_graph);
+        assert!(!old.canonical().json.contains("loop_closing"));
+        assert!(!old.canonical().json.contains("rotation_graph"));
+        let off = ExperimentConfig::from_json_str(
+            r#"{"loop_closing": false, "rotation_graph": true}"#,
+            "off.json",
+        )
+        .expect("parses");
+        assert!(!off.loop_closing);
+        assert!(off.rotation_graph);
+        assert_ne!(off.canonical().hash, old.canonical().hash);
+        let round_trip =
+            ExperimentConfig::from_json_str(&off.to_pretty_json(), "round.json").expect("parses");
+        assert_eq!(round_trip, off);
+        let error = ExperimentConfig::from_json_str(r#"{"loop_closing": "yes"}"#, "bad.json")
+            .expect_err("a string is not a switch");
+        assert!(error.to_string().contains("loop_closing"), "{error}");
+    }
+
+    #[test]
     fn empty_object_is_the_default_config() {
         let config = ExperimentConfig::from_json_str("{}", "c.json").expect("valid");
         assert_eq!(config, ExperimentConfig::default());

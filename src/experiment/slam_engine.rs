@@ -90,3 +90,36 @@ impl SlamEngine for SystemEngine {
         Ok(run_results(outputs))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::slam::keyframe::KeyFrameId;
+    use crate::slam::loop_closing::{LoopEvent, LoopOutcome};
+    use crate::slam::map::MapStatistics;
+
+    #[test]
+    fn run_results_count_the_closed_loops_and_total_the_loop_time() {
+        let mut closed = LoopEvent::new(KeyFrameId(9), 120);
+        closed.outcome = LoopOutcome::Closed;
+        let mut rejected = LoopEvent::new(KeyFrameId(7), 100);
+        rejected.outcome = LoopOutcome::Rejected;
+        let outputs = RunOutputs {
+            trajectory: Vec::new(),
+            keyframe_trajectory: Vec::new(),
+            frames: Vec::new(),
+            task_calls: Vec::new(),
+            captures: Vec::new(),
+            lost_events: Vec::new(),
+            map: MapStatistics::default(),
+            mapping_ms_total: 1.0,
+            failures: Vec::new(),
+            tracking_cpu_ms: Vec::new(),
+            loops: vec![rejected, closed],
+            loop_ms_total: 42.5,
+        };
+        let results = run_results(outputs);
+        assert_eq!(results.loops, Some(1));
+        assert_eq!(results.loop_ms, Some(42.5));
+    }
+}

@@ -167,7 +167,9 @@ pub struct LoopEvent {
 }
 
 impl LoopEvent {
-    fn new(keyframe: KeyFrameId, frame_index: usize) -> Self {
+    /// The event of `keyframe` processed during frame `frame_index` before anything was found
+    /// (`no-candidates`, no correction, no task).
+    pub fn new(keyframe: KeyFrameId, frame_index: usize) -> Self {
         LoopEvent {
             keyframe: keyframe.0,
             frame_index,

@@ -28,7 +28,10 @@
 //!   vocabulary, in deterministic or concurrent mode, and [`system::run_sequence`] over a
 //!   dataset.
 //!
-//! Loop closing comes with its issue.
+//! - loop closing: [`loop_detection`] (`DetectLoop`, `ComputeSim3`) with its matchers in
+//!   [`loop_search`], and [`loop_closing`] (`CorrectLoop`, `SearchAndFuse`, the essential
+//!   graph, optionally initialised by the rotation graph, and the loop global BA with its
+//!   propagation to keyframes created meanwhile), run by the system after local mapping.
 
 pub mod covisibility;
 pub mod frame;

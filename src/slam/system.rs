@@ -14,6 +14,15 @@
 //!   [`MappingStatus`] from the queue and, when it inserts a keyframe, raises the abort flag
 //!   of the local BA in progress ([`TaskControl::cancel`]).
 //!
+//! With [`SystemConfig::loop_closing`] (default on) every keyframe local mapping processed goes
+//! to the [`LoopCloser`]: in deterministic mode right after local mapping in the same thread
+//! (detection, correction and the loop global BA synchronously); in concurrent mode on a
+//! loop-closing thread that detects and corrects under the map lock (local mapping waits, as
+//! ORB-SLAM2's `RequestStop`) and runs each loop's global BA on a thread of its own over a copy
+//! of the map, outside the lock; a new loop aborts it (`mbStopGBA`), and a finished one is
+//! applied with ORB-SLAM2's propagation to the keyframes and points created meanwhile. Every
+//! [`LoopEvent`] is a [`ProgressEvent::Loop`] and part of [`RunOutputs::loops`].
+//!
 //! [`System::finish`] builds the final trajectory as ORB-SLAM2's `SaveTrajectoryTUM`: every
 //! tracked frame's pose is its reference keyframe's (final) pose composed with the relative
 //! pose recorded when it was tracked; a reference keyframe culled since is followed up the
