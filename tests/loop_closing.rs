@@ -155,9 +155,12 @@ fn describe(name: &str, run: &Run) {
     }
 }
 
+/// A run computed once and shared by the tests that need it.
+type SharedRun = Arc<OnceLock<Arc<Run>>>;
+
 /// Each configuration of `loop-room` runs once per test binary.
 fn loop_room_run(key: &str, config: SystemConfig) -> Arc<Run> {
-    static RUNS: OnceLock<Mutex<BTreeMap<String, Arc<OnceLock<Arc<Run>>>>>> = OnceLock::new();
+    static RUNS: OnceLock<Mutex<BTreeMap<String, SharedRun>>> = OnceLock::new();
     let cell = {
         let mut runs = RUNS
             .get_or_init(|| Mutex::new(BTreeMap::new()))
