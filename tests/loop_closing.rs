@@ -155,9 +155,12 @@ fn describe(name: &str, run: &Run) {
     }
 }
 
+/// A run computed once and shared by the tests that need it.
+type SharedRun = Arc<OnceLock<Arc<Run>>>;
+
 /// Each configuration of `loop-room` runs once per test binary.
 fn loop_room_run(key: &str, config: SystemConfig) -> Arc<Run> {
-    static RUNS: OnceLock<Mutex<BTreeMap<String, Arc<OnceLock<Arc<Run>>>>>> = OnceLock::new();
+    static RUNS: OnceLock<Mutex<BTreeMap<String, SharedRun>>> = OnceLock::new();
     let cell = {
         let mut runs = RUNS
             .get_or_init(|| Mutex::new(BTreeMap::new()))
@@ -167,7 +170,13 @@ fn loop_room_run(key: &str, config: SystemConfig) -> Arc<Run> {
     };
     Arc::clone(cell.get_or_init(|| {
         let dir = loop_room();
-        let sequence = open_sequence(dir, None).expect("loop-room opens");
+        // The stereo pair is the EuRoC layout (`mav0/`) of the same rendering.
+        let sequence = if config.sensor == Sensor::Stereo {
+            open_sequence_as(dir, Some(DatasetKind::Euroc), None)
+        } else {
+            open_sequence(dir, None)
+        }
+        .expect("loop-room opens");
         let run = Arc::new(run(&sequence, &dir.join("groundtruth.txt"), &config));
         describe(&format!("loop-room {key}"), &run);
         run
