@@ -431,6 +431,9 @@ fn config_check_and_expand_name_bad_fields_and_exit_2() {
         ),
     ];
     for (name, text, expected) in cases {
+        if name == "data.json" && slamopt::solver::ceres::AVAILABLE {
+            continue; // with the ceres feature a data.json ceres task is valid
+        }
         let path = dir.join(name);
         std::fs::write(&path, text).expect("write");
         let output = slamopt_plain(&["config", "check", path.to_str().expect("utf-8")]);

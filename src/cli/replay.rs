@@ -17,7 +17,7 @@ use slamopt::problems::local_ba::LocalBaTask;
 use slamopt::problems::pose_graph_tasks::{
     rotation_graph_to_g2o, to_g2o, EssentialGraphTask, RotationGraphTask,
 };
-use slamopt::problems::{TaskKind, TaskReport, TaskSolverConfig};
+use slamopt::problems::{Backend, TaskKind, TaskReport, TaskSolverConfig};
 use slamopt::solver::{LinearSolverKind, Method, Schedule};
 
 /// Prints a line on stdout, ignoring write errors (a closed pipe is not a failure).
@@ -60,6 +60,10 @@ pub struct ReplayArgs {
     /// Override the worker thread count.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Override the backend: native or ceres (real Ceres Solver, needs a build with
+    /// `--features ceres`); with `--all-methods` and ceres: lm, dl and sdl through Ceres.
+    #[arg(long)]
+    pub backend: Option<Backend>,
     /// Run every method × schedule (gn/g2o, lm/g2o, dl/g2o, gn/ceres, lm/ceres, dl/ceres,
     /// sdl/ceres) and print a comparison table (with `--json`: an array).
     #[arg(long, conflicts_with_all = ["method", "schedule"])]
@@ -82,6 +86,7 @@ pub struct ReplayArgs {
 #[derive(Debug, Serialize)]
 struct ReplayRow {
     task: TaskKind,
+    backend: Backend,
     method: Method,
     schedule: Schedule,
     linear_solver: LinearSolverKind,
@@ -104,6 +109,7 @@ impl ReplayRow {
     fn new(report: &TaskReport, captured: Option<&TaskReport>) -> Self {
         ReplayRow {
             task: report.task,
+            backend: report.backend,
             method: report.method,
             schedule: report.schedule,
             linear_solver: report.linear_solver,
@@ -155,6 +161,9 @@ fn configured(args: &ReplayArgs, base: &TaskSolverConfig) -> TaskSolverConfig {
     }
     if let Some(threads) = args.threads {
         config.threads = threads;
+    }
+    if let Some(backend) = args.backend {
+        config.backend = backend;
     }
     config
 }
@@ -251,8 +260,13 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     let file = args.file.display().to_string();
     let configs: Vec<TaskSolverConfig> = if args.all_methods {
+        let on_ceres = args.backend == Some(Backend::Ceres);
         ALL_METHODS
             .iter()
+            // Ceres has LM, dogleg and subspace dogleg, with its own rules only.
+            .filter(|&&(method, schedule)| {
+                !on_ceres || (schedule == Schedule::Ceres && method != Method::GaussNewton)
+            })
             .map(|&(method, schedule)| {
                 let mut config = configured(args, &capture.config);
                 config.method = method;
@@ -301,7 +315,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         captured.iterations
     );
     say!(
-        "{:<7} {:<8} {:<15} {:>6} {:>17} {:>17} {:>8} {:>9} {:>10}  {:<21} outcome",
+        "{:<7} {:<7} {:<8} {:<15} {:>6} {:>17} {:>17} {:>8} {:>9} {:>10}  {:<21} outcome",
+        "backend",
         "method",
         "schedule",
         "linear",
@@ -315,7 +330,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     );
     for row in &rows {
         say!(
-            "{:<7} {:<8} {:<15} {:>6} {:>17.9e} {:>17.9e} {:>8} {:>9} {:>10.2}  {:<21} {}{}",
+            "{:<7} {:<7} {:<8} {:<15} {:>6} {:>17.9e} {:>17.9e} {:>8} {:>9} {:>10.2}  {:<21} {}{}",
+            row.backend.name(),
             short_method(row.method),
             row.schedule.name(),
             row.linear_solver.name(),

@@ -10,6 +10,8 @@ use clap::{Args, Subcommand};
 use serde::Serialize;
 
 use slamopt::problems::posegraph::{read_g2o, write_g2o, ResidualConvention};
+use slamopt::problems::Backend;
+use slamopt::solver::ceres::{self as ceres_backend, CeresOptions};
 use slamopt::solver::{
     evaluate_cost, solve, IterationSummary, LinearSolverKind, Method, Schedule, SolveControl,
     SolveReport, SolverOptions,
@@ -40,9 +42,14 @@ pub struct G2oArgs {
     /// gauss-newton|gn, levenberg-marquardt|lm, dogleg|dl, subspace-dogleg|sdl.
     #[arg(long, default_value = "lm")]
     pub method: Method,
-    /// g2o or ceres (default g2o; ceres for subspace-dogleg, which only exists there).
+    /// g2o or ceres (default g2o; ceres for subspace-dogleg, which only exists there, and for
+    /// `--backend ceres`).
     #[arg(long)]
     pub schedule: Option<Schedule>,
+    /// native (slamopt's engine) or ceres (real Ceres Solver: LM, dogleg or subspace dogleg
+    /// with Ceres' own rules; needs a build with `--features ceres`).
+    #[arg(long, default_value = "native")]
+    pub backend: Backend,
     /// Residual convention: log (Lie log, GTSAM's BetweenFactor) or g2o (EdgeSE3 / EdgeSE2).
     #[arg(long, default_value = "log")]
     pub residual: ResidualConvention,
@@ -108,11 +115,13 @@ pub(super) struct ReportJson {
     pub(super) linear_solver: String,
     /// Worker threads of the solve.
     pub(super) threads: usize,
+    /// `native` or `ceres`.
+    pub(super) backend: String,
 }
 
 impl ReportJson {
-    /// The shared fields of `report`, solved with `threads` worker threads.
-    pub(super) fn new(report: &SolveReport, threads: usize) -> Self {
+    /// The shared fields of `report`, solved by `backend` with `threads` worker threads.
+    pub(super) fn new(report: &SolveReport, threads: usize, backend: Backend) -> Self {
         Self {
             initial_cost: report.initial_cost,
             final_cost: report.final_cost,
@@ -128,6 +137,42 @@ impl ReportJson {
             schedule: report.schedule.to_string(),
             linear_solver: report.linear_solver.to_string(),
             threads,
+            backend: backend.name().to_string(),
+        }
+    }
+}
+
+/// The schedule and Ceres options of a `solve` run on `backend`: backend `ceres` follows Ceres'
+/// own rules (schedule `ceres`; `--schedule g2o` is refused), needs a build with the feature,
+/// and gets the method and linear solver checked as Ceres would; backend `native` keeps
+/// `schedule`.
+pub(super) fn backend_setup(
+    backend: Backend,
+    method: Method,
+    schedule: Schedule,
+    linear: LinearSolverKind,
+    threads: usize,
+) -> Result<(Schedule, Option<CeresOptions>), super::BadInput> {
+    match backend {
+        Backend::Native => Ok((schedule, None)),
+        Backend::Ceres => {
+            if !ceres_backend::AVAILABLE {
+                return Err(super::BadInput(
+                    "--backend ceres: this build of slamopt has no Ceres (rebuild with \
+                     `cargo build --release --features ceres`)"
+                        .into(),
+                ));
+            }
+            if schedule == Schedule::G2o {
+                return Err(super::BadInput(
+                    "--backend ceres runs Ceres' own rules: --schedule g2o does not apply".into(),
+                ));
+            }
+            let options = CeresOptions::default();
+            options
+                .plan(method, linear, threads)
+                .map_err(|e| super::BadInput(format!("--backend ceres: {e}")))?;
+            Ok((Schedule::Ceres, Some(options)))
         }
     }
 }
@@ -142,13 +187,13 @@ pub fn run(cmd: SolveCommand) -> anyhow::Result<()> {
 
 fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
     let mut graph = read_g2o(&args.file)?;
-    let schedule = args
-        .schedule
-        .unwrap_or(if args.method == Method::SubspaceDogleg {
+    let schedule = args.schedule.unwrap_or(
+        if args.method == Method::SubspaceDogleg || args.backend == Backend::Ceres {
             Schedule::Ceres
         } else {
             Schedule::G2o
-        });
+        },
+    );
     if args.method == Method::SubspaceDogleg && schedule != Schedule::Ceres {
         return Err(super::BadInput(format!(
             "--method subspace-dogleg exists only with --schedule ceres (got {schedule})"
@@ -158,10 +203,18 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
     if args.threads == 0 {
         return Err(super::BadInput("--threads 0: at least 1 thread is needed".into()).into());
     }
+    let (schedule, ceres) = backend_setup(
+        args.backend,
+        args.method,
+        schedule,
+        args.linear,
+        args.threads,
+    )?;
     let mut options = SolverOptions::new(args.method, schedule)
         .with_linear_solver(args.linear)
         .with_max_iterations(args.max_iters)
         .with_threads(args.threads);
+    options.ceres = ceres;
     if let Some(ftol) = args.function_tolerance {
         options.function_tolerance = ftol;
     }
@@ -196,7 +249,7 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
     }
     let summary = SolveJson {
         file: args.file.display().to_string(),
-        report: ReportJson::new(&report, args.threads),
+        report: ReportJson::new(&report, args.threads, args.backend),
         initial_chi2: report.initial_chi2,
         final_chi2: report.final_chi2,
         chi2: report.final_chi2,

@@ -11,8 +11,9 @@ use std::time::Duration;
 use clap::Args;
 use serde::Serialize;
 
-use super::solve::{IterationTable, ReportJson};
+use super::solve::{backend_setup, IterationTable, ReportJson};
 use slamopt::problems::bal::BalProblem;
+use slamopt::problems::Backend;
 use slamopt::solver::{
     solve, IterationSummary, LinearSolverKind, Method, Schedule, SolveControl, SolverOptions,
 };
@@ -35,6 +36,10 @@ pub struct BalArgs {
     /// ceres (default) or g2o.
     #[arg(long, default_value = "ceres")]
     pub schedule: Schedule,
+    /// native (slamopt's engine) or ceres (real Ceres Solver with its own rules; needs a build
+    /// with `--features ceres`).
+    #[arg(long, default_value = "native")]
+    pub backend: Backend,
     /// dense-schur, sparse-schur, sparse-cholesky or dense-cholesky.
     #[arg(long, default_value = "sparse-schur")]
     pub linear: LinearSolverKind,
@@ -88,11 +93,19 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
+    let (schedule, ceres) = backend_setup(
+        args.backend,
+        args.method,
+        args.schedule,
+        args.linear,
+        args.threads,
+    )?;
     let mut bal = BalProblem::read(&args.file)?;
-    let mut options = SolverOptions::new(args.method, args.schedule)
+    let mut options = SolverOptions::new(args.method, schedule)
         .with_linear_solver(args.linear)
         .with_max_iterations(args.max_iters)
         .with_threads(args.threads);
+    options.ceres = ceres;
     options.g2o_pose_only_dogleg_model = args.g2o_pose_only_dogleg;
     if let Some(ftol) = args.function_tolerance {
         options.function_tolerance = ftol;
@@ -128,7 +141,7 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
         cameras: bal.cameras.len(),
         points: bal.points.len(),
         observations: bal.observations.len(),
-        report: ReportJson::new(&report, args.threads),
+        report: ReportJson::new(&report, args.threads, args.backend),
         behind_camera_initial: behind_initial,
         behind_camera_final: bal.behind_camera_count(),
     };
@@ -139,7 +152,8 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
     } else {
         say!();
         say!(
-            "method {} (schedule {}, linear solver {}), {} thread(s)",
+            "backend {}, method {} (schedule {}, linear solver {}), {} thread(s)",
+            summary.report.backend,
             summary.report.method,
             summary.report.schedule,
             summary.report.linear_solver,

@@ -884,11 +884,16 @@ mod tests {
         let text = r#"{"PoseOptimization": {"main": ["ceres", "Levenberg-Marquardt"],
             "advanced": {"minimizer_type": "TRUST_REGION", "trust_region_strategy_type": "DOGLEG",
             "gradient_tolerance": "1e-10", "max_num_iterations": 10}}}"#;
-        let message = ExperimentConfig::from_json_str(text, "data.json")
-            .expect_err("no ceres backend")
-            .to_string();
-        assert!(message.contains("tasks.pose.backend"), "{message}");
-        assert!(message.contains("ceres"), "{message}");
+        if crate::solver::ceres::AVAILABLE {
+            let config = ExperimentConfig::from_json_str(text, "data.json").expect("ceres built");
+            assert_eq!(config.tasks.pose.backend, Backend::Ceres);
+        } else {
+            let message = ExperimentConfig::from_json_str(text, "data.json")
+                .expect_err("no ceres backend")
+                .to_string();
+            assert!(message.contains("tasks.pose.backend"), "{message}");
+            assert!(message.contains("ceres"), "{message}");
+        }
 
         let bad = r#"{"LocalBundleAdjustment": {"main": ["g2o", "Newton"]}}"#;
         let message = ExperimentConfig::from_json_str(bad, "data.json")

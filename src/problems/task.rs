@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+use crate::solver::ceres::{self, CeresError, CeresOptions};
 use crate::solver::{
     solve, CancelToken, LinearSolverKind, Method, Problem, RobustKernel, Schedule, SolveControl,
     SolverError, SolverOptions, Termination,
@@ -162,6 +163,22 @@ impl Backend {
     }
 }
 
+impl FromStr for Backend {
+    type Err = crate::solver::ParseOptionError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "native" => Ok(Backend::Native),
+            "ceres" => Ok(Backend::Ceres),
+            _ => Err(crate::solver::ParseOptionError {
+                what: "backend",
+                given: s.to_string(),
+                expected: "native, ceres",
+            }),
+        }
+    }
+}
+
 impl fmt::Display for Backend {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
@@ -252,8 +269,13 @@ pub struct TaskSolverConfig {
     pub orbslam_stop_rule: bool,
     /// g2o dogleg with Schur: the H_pp-only Cauchy step and gain, as g2o computes them.
     pub g2o_pose_only_dogleg_model: bool,
-    /// Worker threads for linearisation and Schur accumulation (results identical for any N).
+    /// Worker threads for linearisation and Schur accumulation (results identical for any N);
+    /// Ceres' `num_threads` with backend `ceres` unless `ceres.num_threads` says otherwise.
     pub threads: usize,
+    /// Ceres-only options (minimizer, dogleg type, line search, Ceres linear solver type,
+    /// threads, non-monotonic steps); only with backend `ceres`.
+    #[serde(skip_serializing_if = "CeresOptions::is_default")]
+    pub ceres: CeresOptions,
 }
 
 impl Default for TaskSolverConfig {
@@ -278,6 +300,7 @@ impl Default for TaskSolverConfig {
             orbslam_stop_rule: false,
             g2o_pose_only_dogleg_model: false,
             threads: 1,
+            ceres: CeresOptions::default(),
         }
     }
 }
@@ -361,17 +384,22 @@ impl TaskSolverConfig {
             field: format!("{}.{field}", task.key()),
             reason,
         };
-        if self.method == Method::SubspaceDogleg && self.schedule != Schedule::Ceres {
-            return Err(err(
-                "method",
-                "subspace-dogleg exists only with schedule \"ceres\" (as in Ceres)".into(),
-            ));
-        }
-        if self.backend == Backend::Ceres {
-            return Err(err(
-                "backend",
-                "\"ceres\" is not available in this build of slamopt (only \"native\")".into(),
-            ));
+        match self.backend {
+            Backend::Native => {
+                if self.method == Method::SubspaceDogleg && self.schedule != Schedule::Ceres {
+                    return Err(err(
+                        "method",
+                        "subspace-dogleg exists only with schedule \"ceres\" (as in Ceres)".into(),
+                    ));
+                }
+                if !self.ceres.is_default() {
+                    return Err(err(
+                        "ceres",
+                        "the Ceres-only options apply with backend \"ceres\" only".into(),
+                    ));
+                }
+            }
+            Backend::Ceres => self.validate_ceres(task)?,
         }
         if let Some(iterations) = &self.iterations {
             let expected = task.default_iterations().len();
@@ -424,6 +452,59 @@ impl TaskSolverConfig {
         Ok(())
     }
 
+    /// The checks of backend `ceres`: the build has it, no g2o-only field is set, and the
+    /// Ceres options form a combination Ceres accepts ([`CeresOptions::plan`]).
+    fn validate_ceres(&self, task: TaskKind) -> Result<(), ConfigError> {
+        let err = |field: &str, reason: String| ConfigError {
+            field: format!("{}.{field}", task.key()),
+            reason,
+        };
+        if !ceres::AVAILABLE {
+            return Err(err(
+                "backend",
+                "\"ceres\" is not available in this build of slamopt (only \"native\"; \
+                 rebuild with `cargo build --release --features ceres`)"
+                    .into(),
+            ));
+        }
+        let g2o_only = [
+            ("lambda_init", self.lambda_init.is_some()),
+            ("tau", self.tau.is_some()),
+            ("max_trials", self.max_trials.is_some()),
+            ("orbslam_stop_rule", self.orbslam_stop_rule),
+            (
+                "g2o_pose_only_dogleg_model",
+                self.g2o_pose_only_dogleg_model,
+            ),
+        ];
+        if let Some((field, _)) = g2o_only.iter().find(|(_, set)| *set) {
+            return Err(err(
+                field,
+                "is an option of slamopt's g2o schedule; Ceres has no such setting".into(),
+            ));
+        }
+        let linear_solver = self
+            .linear_solver
+            .unwrap_or_else(|| task.default_linear_solver());
+        match self
+            .ceres
+            .plan(self.method, linear_solver, self.threads.max(1))
+        {
+            Ok(_) => Ok(()),
+            Err(CeresError::InvalidOption { field, reason }) => Err(err(field, reason)),
+            Err(other) => Err(err("ceres", other.to_string())),
+        }
+    }
+
+    /// The schedule a report names: Ceres' own rules for backend `ceres`, else the configured
+    /// one.
+    pub fn effective_schedule(&self) -> Schedule {
+        match self.backend {
+            Backend::Native => self.schedule,
+            Backend::Ceres => Schedule::Ceres,
+        }
+    }
+
     /// Iterations of each round: the configured list or ORB-SLAM2's.
     pub fn iterations_for(&self, task: TaskKind) -> Vec<usize> {
         self.iterations
@@ -435,12 +516,12 @@ impl TaskSolverConfig {
     /// schedule's defaults, then the task's ORB-SLAM2 values, then this configuration's
     /// overrides.
     pub fn solver_options(&self, task: TaskKind, max_iterations: usize) -> SolverOptions {
-        let mut options = SolverOptions::new(self.method, self.schedule);
+        let mut options = SolverOptions::new(self.method, self.effective_schedule());
         options.max_iterations = max_iterations;
         options.linear_solver = self
             .linear_solver
             .unwrap_or_else(|| task.default_linear_solver());
-        if self.schedule == Schedule::G2o {
+        if options.schedule == Schedule::G2o {
             options.initial_lambda = self.lambda_init.or(task.default_lambda_init());
         } else {
             options.initial_lambda = self.lambda_init;
@@ -467,6 +548,9 @@ impl TaskSolverConfig {
         options.orbslam_stop_rule = self.orbslam_stop_rule;
         options.g2o_pose_only_dogleg_model = self.g2o_pose_only_dogleg_model;
         options.threads = self.threads;
+        if self.backend == Backend::Ceres {
+            options.ceres = Some(self.ceres.clone());
+        }
         options
     }
 
@@ -722,7 +806,7 @@ impl TaskReport {
             task,
             backend: config.backend,
             method: config.method,
-            schedule: config.schedule,
+            schedule: config.effective_schedule(),
             linear_solver: config
                 .linear_solver
                 .unwrap_or_else(|| task.default_linear_solver()),
@@ -837,9 +921,66 @@ mod tests {
             backend: Backend::Ceres,
             ..TaskSolverConfig::default()
         };
+        if ceres::AVAILABLE {
+            config.validate(TaskKind::GlobalBa).unwrap();
+        } else {
+            assert_eq!(
+                config.validate(TaskKind::GlobalBa).unwrap_err().field,
+                "global_ba.backend"
+            );
+        }
+    }
+
+    #[test]
+    fn ceres_backend_configuration_is_validated() {
+        let native_with_ceres_options: TaskSolverConfig =
+            serde_json::from_str(r#"{"ceres": {"use_nonmonotonic_steps": true}}"#).unwrap();
         assert_eq!(
-            config.validate(TaskKind::GlobalBa).unwrap_err().field,
-            "global_ba.backend"
+            native_with_ceres_options
+                .validate(TaskKind::Pose)
+                .unwrap_err()
+                .field,
+            "pose.ceres"
+        );
+        let config: TaskSolverConfig = serde_json::from_str(
+            r#"{"backend": "ceres", "method": "sdl", "ceres": {"linear_solver_type": "dense-qr"}}"#,
+        )
+        .unwrap();
+        let options = config.solver_options(TaskKind::Sim3, 5);
+        assert_eq!(options.schedule, Schedule::Ceres);
+        assert_eq!(options.function_tolerance, 1e-6);
+        assert_eq!(options.ceres, Some(config.ceres.clone()));
+        assert_eq!(config.effective_schedule(), Schedule::Ceres);
+        if !ceres::AVAILABLE {
+            let err = config.validate(TaskKind::Sim3).unwrap_err();
+            assert_eq!(err.field, "sim3.backend");
+            assert!(err.reason.contains("--features ceres"), "{err}");
+            return;
+        }
+        config.validate(TaskKind::Sim3).unwrap();
+        let gauss_newton = TaskSolverConfig {
+            method: Method::GaussNewton,
+            ..config.clone()
+        };
+        assert_eq!(
+            gauss_newton.validate(TaskKind::Sim3).unwrap_err().field,
+            "sim3.method"
+        );
+        let tau = TaskSolverConfig {
+            tau: Some(1e-5),
+            ..config.clone()
+        };
+        assert_eq!(tau.validate(TaskKind::Sim3).unwrap_err().field, "sim3.tau");
+        let iterative_dogleg: TaskSolverConfig = serde_json::from_str(
+            r#"{"backend": "ceres", "method": "dl", "ceres": {"linear_solver_type": "cgnr"}}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            iterative_dogleg
+                .validate(TaskKind::LocalBa)
+                .unwrap_err()
+                .field,
+            "local_ba.ceres.linear_solver_type"
         );
     }
 

@@ -3,6 +3,7 @@
 //! the methods Gauss-Newton, Levenberg-Marquardt (g2o and Ceres schedules), dogleg and subspace
 //! dogleg, with per-iteration reporting, cancellation and time budgets.
 
+pub mod ceres;
 pub mod kernel;
 pub mod lie;
 pub mod linear;

@@ -239,6 +239,9 @@ pub struct SolverOptions {
     /// full H is used. It changes nothing on problems without marginalizable blocks or with a
     /// Cholesky linear solver.
     pub g2o_pose_only_dogleg_model: bool,
+    /// Solve with real Ceres (cargo feature `ceres`) with these Ceres-only options instead of
+    /// the native engine; `None` (the default): the native engine.
+    pub ceres: Option<super::ceres::CeresOptions>,
 }
 
 impl SolverOptions {
@@ -273,6 +276,7 @@ impl SolverOptions {
                 stop_on_cost_increase: false,
                 threads: 1,
                 g2o_pose_only_dogleg_model: false,
+                ceres: None,
             },
             Schedule::Ceres => SolverOptions {
                 method,
@@ -298,6 +302,7 @@ impl SolverOptions {
                 stop_on_cost_increase: false,
                 threads: 1,
                 g2o_pose_only_dogleg_model: false,
+                ceres: None,
             },
         }
     }

@@ -35,6 +35,9 @@ pub enum SolverError {
         /// The pool builder's error.
         reason: String,
     },
+    /// The Ceres backend could not run (not built, options Ceres rejects, no chart).
+    #[error(transparent)]
+    Ceres(#[from] super::ceres::CeresError),
     /// Some residual block fails or is not finite at the initial values.
     #[error("the problem cannot be evaluated at its initial values (a residual failed or is not finite)")]
     InitialEvaluation,
@@ -111,6 +114,9 @@ pub fn solve(
     options: &SolverOptions,
     control: &mut SolveControl<'_>,
 ) -> Result<SolveReport, SolverError> {
+    if let Some(ceres) = &options.ceres {
+        return super::ceres::solve(problem, options, ceres, control);
+    }
     let start = Instant::now();
     validate(options)?;
     let mut lin = Linearizer::new(problem);

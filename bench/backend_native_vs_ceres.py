@@ -1,0 +1,91 @@
+#!/usr/bin/env python3
+"""Native engine vs the real-Ceres backend on identical problems: the BAL files, the 3-D and
+2-D pose graphs of $SLAMOPT_DATA, and a captured synthetic local BA (examples/local_ba_bench.rs).
+
+Each row solves the same file twice with the same method, Ceres' rules and the same iteration
+limit: `--backend native --schedule ceres` (slamopt's engine) and `--backend ceres` (Ceres 2.2
+through the ceres-solver crate). Times are the minimum of --repeat runs of the solve's own
+report (native: total including structure analysis; ceres: the whole backend call, i.e. the
+translation into a Ceres problem, Ceres' preprocessor, minimizer and the read-back), one thread.
+
+Usage: SLAMOPT_DATA=/work/shared/data python3 bench/backend_native_vs_ceres.py [--repeat 3]
+(builds `slamopt` and the local BA example with `--features ceres` first).
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = ROOT / "target" / "release" / "slamopt"
+
+
+def run_json(args):
+    out = subprocess.run([str(BIN), *args, "--json"], check=True, capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def best(args, repeat, time_key):
+    runs = [run_json(args) for _ in range(repeat)]
+    fastest = min(runs, key=lambda r: r[time_key])
+    return fastest
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeat", type=int, default=3)
+    options = parser.parse_args()
+    data = Path(os.environ.get("SLAMOPT_DATA", ROOT.parent / "shared" / "data"))
+    subprocess.run(
+        ["cargo", "build", "--release", "--quiet", "--features", "ceres", "--bin", "slamopt",
+         "--example", "local_ba_bench"],
+        cwd=ROOT, check=True)
+    rows = []
+    for name in ["problem-21-11315-pre.txt", "problem-39-18060-pre.txt", "problem-49-7776-pre.txt"]:
+        path = data / "bal" / name
+        if not path.exists():
+            print(f"skipping {path}: not found", file=sys.stderr)
+            continue
+        for method in ["lm", "dl", "sdl"]:
+            common = ["solve", "bal", str(path), "--method", method, "--linear", "sparse-schur",
+                      "--threads", "1"]
+            native = best(common + ["--backend", "native"], options.repeat, "time_s")
+            ceres = best(common + ["--backend", "ceres"], options.repeat, "time_s")
+            rows.append((name, method, "sparse-schur", native["final_cost"], native["iterations"],
+                         native["time_s"], ceres["final_cost"], ceres["iterations"], ceres["time_s"]))
+    for name in ["sphere2500.g2o", "parking-garage.g2o", "torus3D.g2o", "intel.g2o", "M3500.g2o"]:
+        path = data / "posegraph" / name
+        if not path.exists():
+            print(f"skipping {path}: not found", file=sys.stderr)
+            continue
+        for method in ["lm", "dl"]:
+            common = ["solve", "g2o", str(path), "--method", method, "--schedule", "ceres",
+                      "--linear", "sparse-cholesky", "--max-iters", "100", "--threads", "1"]
+            native = best(common + ["--backend", "native"], options.repeat, "time_s")
+            ceres = best(common + ["--backend", "ceres"], options.repeat, "time_s")
+            rows.append((name, method, "sparse-cholesky", native["final_cost"], native["iterations"],
+                         native["time_s"], ceres["final_cost"], ceres["iterations"], ceres["time_s"]))
+    capture = ROOT / "target" / "local_ba_bench.json"
+    subprocess.run([str(ROOT / "target" / "release" / "examples" / "local_ba_bench"), str(capture)],
+                   check=True, capture_output=True)
+    for method in ["lm", "dl", "sdl"]:
+        common = ["replay", str(capture), "--method", method, "--schedule", "ceres",
+                  "--threads", "1"]
+        native = best(common + ["--backend", "native"], options.repeat, "time_ms")
+        ceres = best(common + ["--backend", "ceres"], options.repeat, "time_ms")
+        rows.append(("captured local_ba", method, native["linear_solver"], native["final_cost"],
+                     native["iterations"], native["time_ms"] / 1e3, ceres["final_cost"],
+                     ceres["iterations"], ceres["time_ms"] / 1e3))
+    header = (f"{'problem':<26} {'method':<6} {'linear':<16} {'native cost':>18} {'it':>4} "
+              f"{'native s':>9} {'ceres cost':>18} {'it':>4} {'ceres s':>9} {'ceres/native':>12}")
+    print(header)
+    for (name, method, linear, nc, ni, nt, cc, ci, ct) in rows:
+        print(f"{name:<26} {method:<6} {linear:<16} {nc:>18.6f} {ni:>4} {nt:>9.3f} "
+              f"{cc:>18.6f} {ci:>4} {ct:>9.3f} {ct / nt if nt > 0 else float('nan'):>12.2f}")
+
+
+if __name__ == "__main__":
+    main()
