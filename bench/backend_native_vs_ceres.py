@@ -23,15 +23,33 @@ ROOT = Path(__file__).resolve().parent.parent
 BIN = ROOT / "target" / "release" / "slamopt"
 
 
+TIMEOUT_S = 300
+
+
 def run_json(args):
-    out = subprocess.run([str(BIN), *args, "--json"], check=True, capture_output=True, text=True)
+    out = subprocess.run([str(BIN), *args, "--json"], check=True, capture_output=True, text=True,
+                         timeout=TIMEOUT_S)
     return json.loads(out.stdout)
 
 
 def best(args, repeat, time_key):
-    runs = [run_json(args) for _ in range(repeat)]
-    fastest = min(runs, key=lambda r: r[time_key])
-    return fastest
+    """The fastest of `repeat` runs, or None when a run exceeds TIMEOUT_S."""
+    try:
+        runs = [run_json(args) for _ in range(repeat)]
+    except subprocess.TimeoutExpired:
+        return None
+    return min(runs, key=lambda r: r[time_key])
+
+
+def show(row):
+    name, method, linear, native, ceres, scale = row
+    def cells(r):
+        if r is None:
+            return f"{'timeout':>18} {'':>4} {'>' + str(TIMEOUT_S):>9}"
+        return f"{r['final_cost']:>18.6f} {r['iterations']:>4} {r[scale[0]] * scale[1]:>9.3f}"
+    ratio = (ceres[scale[0]] / native[scale[0]]) if native and ceres else float("nan")
+    print(f"{name:<26} {method:<6} {linear:<16} {cells(native)} {cells(ceres)} {ratio:>12.2f}",
+          flush=True)
 
 
 def main():
@@ -43,31 +61,31 @@ def main():
         ["cargo", "build", "--release", "--quiet", "--features", "ceres", "--bin", "slamopt",
          "--example", "local_ba_bench"],
         cwd=ROOT, check=True)
-    rows = []
-    for name in ["problem-21-11315-pre.txt", "problem-39-18060-pre.txt", "problem-49-7776-pre.txt"]:
+    print(f"{'problem':<26} {'method':<6} {'linear':<16} {'native cost':>18} {'it':>4} "
+          f"{'native s':>9} {'ceres cost':>18} {'it':>4} {'ceres s':>9} {'ceres/native':>12}",
+          flush=True)
+    bal_runs = [("problem-21-11315-pre.txt", m) for m in ["lm", "dl", "sdl"]]
+    bal_runs += [("problem-39-18060-pre.txt", "lm"), ("problem-49-7776-pre.txt", "lm")]
+    for name, method in bal_runs:
         path = data / "bal" / name
         if not path.exists():
             print(f"skipping {path}: not found", file=sys.stderr)
             continue
-        for method in ["lm", "dl", "sdl"]:
-            common = ["solve", "bal", str(path), "--method", method, "--linear", "sparse-schur",
-                      "--threads", "1"]
-            native = best(common + ["--backend", "native"], options.repeat, "time_s")
-            ceres = best(common + ["--backend", "ceres"], options.repeat, "time_s")
-            rows.append((name, method, "sparse-schur", native["final_cost"], native["iterations"],
-                         native["time_s"], ceres["final_cost"], ceres["iterations"], ceres["time_s"]))
-    for name in ["sphere2500.g2o", "parking-garage.g2o", "torus3D.g2o", "intel.g2o", "M3500.g2o"]:
+        common = ["solve", "bal", str(path), "--method", method, "--linear", "sparse-schur",
+                  "--threads", "1"]
+        native = best(common + ["--backend", "native"], options.repeat, "time_s")
+        ceres = best(common + ["--backend", "ceres"], options.repeat, "time_s")
+        show((name, method, "sparse-schur", native, ceres, ("time_s", 1.0)))
+    for name in ["parking-garage.g2o", "sphere2500.g2o", "intel.g2o", "M3500.g2o"]:
         path = data / "posegraph" / name
         if not path.exists():
             print(f"skipping {path}: not found", file=sys.stderr)
             continue
-        for method in ["lm", "dl"]:
-            common = ["solve", "g2o", str(path), "--method", method, "--schedule", "ceres",
-                      "--linear", "sparse-cholesky", "--max-iters", "100", "--threads", "1"]
-            native = best(common + ["--backend", "native"], options.repeat, "time_s")
-            ceres = best(common + ["--backend", "ceres"], options.repeat, "time_s")
-            rows.append((name, method, "sparse-cholesky", native["final_cost"], native["iterations"],
-                         native["time_s"], ceres["final_cost"], ceres["iterations"], ceres["time_s"]))
+        common = ["solve", "g2o", str(path), "--method", "lm", "--schedule", "ceres",
+                  "--linear", "sparse-cholesky", "--max-iters", "100", "--threads", "1"]
+        native = best(common + ["--backend", "native"], options.repeat, "time_s")
+        ceres = best(common + ["--backend", "ceres"], options.repeat, "time_s")
+        show((name, "lm", "sparse-cholesky", native, ceres, ("time_s", 1.0)))
     capture = ROOT / "target" / "local_ba_bench.json"
     subprocess.run([str(ROOT / "target" / "release" / "examples" / "local_ba_bench"), str(capture)],
                    check=True, capture_output=True)
@@ -76,15 +94,7 @@ def main():
                   "--threads", "1"]
         native = best(common + ["--backend", "native"], options.repeat, "time_ms")
         ceres = best(common + ["--backend", "ceres"], options.repeat, "time_ms")
-        rows.append(("captured local_ba", method, native["linear_solver"], native["final_cost"],
-                     native["iterations"], native["time_ms"] / 1e3, ceres["final_cost"],
-                     ceres["iterations"], ceres["time_ms"] / 1e3))
-    header = (f"{'problem':<26} {'method':<6} {'linear':<16} {'native cost':>18} {'it':>4} "
-              f"{'native s':>9} {'ceres cost':>18} {'it':>4} {'ceres s':>9} {'ceres/native':>12}")
-    print(header)
-    for (name, method, linear, nc, ni, nt, cc, ci, ct) in rows:
-        print(f"{name:<26} {method:<6} {linear:<16} {nc:>18.6f} {ni:>4} {nt:>9.3f} "
-              f"{cc:>18.6f} {ci:>4} {ct:>9.3f} {ct / nt if nt > 0 else float('nan'):>12.2f}")
+        show(("captured local_ba", method, "sparse-schur", native, ceres, ("time_ms", 1e-3)))
 
 
 if __name__ == "__main__":
