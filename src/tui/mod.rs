@@ -2,3 +2,4 @@
 //! The only module that depends on ratatui and crossterm.
 
 pub mod keymap;
+pub mod plot;
