@@ -6,10 +6,9 @@ use std::collections::BTreeMap;
 
 use clap::Args;
 use serde_json::json;
-use slamopt::experiment::report::first_evaluation;
+use slamopt::experiment::report::compared_quantities;
 use slamopt::experiment::stats::{compare_samples, format_p, SampleComparison};
-use slamopt::problems::TaskKind;
-use slamopt::store::{Metric, RunFilter, RunRecord, Store};
+use slamopt::store::{RunFilter, RunRecord, Store};
 
 use super::history::{print_table, DbArg};
 use super::BadInput;
@@ -62,25 +61,7 @@ fn select(store: &Store, selector: &str) -> anyhow::Result<(String, Vec<RunRecor
 
 /// The compared quantities of one run: name → value.
 fn quantities(store: &Store, run: &RunRecord) -> anyhow::Result<BTreeMap<String, f64>> {
-    let mut out = BTreeMap::new();
-    if let Some(ape) = first_evaluation(store, run.id, Metric::Ape)? {
-        out.insert("ape_rmse_m".to_string(), ape.rmse);
-    }
-    if let Some(mean) = store.run_metrics(run.id)?.and_then(|m| m.tracking_ms_mean) {
-        out.insert("tracking_ms_mean".to_string(), mean);
-    }
-    let calls = store.task_calls(run.id)?;
-    for task in TaskKind::ALL {
-        let total: f64 = calls
-            .iter()
-            .filter(|c| c.task == task)
-            .map(|c| c.wall_time_s * 1e3)
-            .sum();
-        if calls.iter().any(|c| c.task == task) {
-            out.insert(format!("{}_time_ms", task.key()), total);
-        }
-    }
-    Ok(out)
+    Ok(compared_quantities(store, run)?)
 }
 
 /// Runs `compare`.

@@ -214,3 +214,31 @@ pub fn evo_res_row(store: &Store, run: &RunRecord) -> Result<Option<String>, Sto
         ape.sse
     )))
 }
+
+/// The quantities `slamopt compare` and the TUI's Compare tab compare, name → value:
+/// `ape_rmse_m` (first APE), `tracking_ms_mean`, and `<task>_time_ms` (total wall time of the
+/// task's calls) for every task the run called. Absent quantities are left out.
+pub fn compared_quantities(
+    store: &Store,
+    run: &RunRecord,
+) -> Result<std::collections::BTreeMap<String, f64>, StoreError> {
+    let mut out = std::collections::BTreeMap::new();
+    if let Some(ape) = first_evaluation(store, run.id, Metric::Ape)? {
+        out.insert("ape_rmse_m".to_string(), ape.rmse);
+    }
+    if let Some(mean) = store.run_metrics(run.id)?.and_then(|m| m.tracking_ms_mean) {
+        out.insert("tracking_ms_mean".to_string(), mean);
+    }
+    let calls = store.task_calls(run.id)?;
+    for task in TaskKind::ALL {
+        if calls.iter().any(|c| c.task == task) {
+            let total: f64 = calls
+                .iter()
+                .filter(|c| c.task == task)
+                .map(|c| c.wall_time_s * 1e3)
+                .sum();
+            out.insert(format!("{}_time_ms", task.key()), total);
+        }
+    }
+    Ok(out)
+}

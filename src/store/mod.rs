@@ -12,6 +12,7 @@
 
 mod queries;
 pub mod records;
+pub mod summaries;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
