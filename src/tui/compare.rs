@@ -544,22 +544,28 @@ pub struct CompareView<'a> {
     pub scroll: usize,
 }
 
-fn draw_table(view: &CompareView<'_>, frame: &mut Frame, area: Rect) {
-    let data = view.data;
+fn best_style(is_best: bool) -> Style {
+    if is_best {
+        Style::default()
+            .fg(Color::Green)
+            .add_modifier(Modifier::BOLD)
+    } else {
+        Style::default()
+    }
+}
+
+/// Metric and per-task time rows, the best value of each highlighted.
+fn metric_rows(data: &CompareData) -> Vec<Row<'static>> {
     let mut rows = Vec::new();
     for metric in METRIC_ROWS {
         let values: Vec<Option<f64>> = data.runs.iter().map(|run| (metric.value)(run)).collect();
         let best = best_index(&values, metric.lower_is_better);
         let mut cells = vec![Span::raw(metric.label)];
         for (index, value) in values.iter().enumerate() {
-            let style = if Some(index) == best {
-                Style::default()
-                    .fg(Color::Green)
-                    .add_modifier(Modifier::BOLD)
-            } else {
-                Style::default()
-            };
-            cells.push(Span::styled(format_value(*value, metric.decimals), style));
+            cells.push(Span::styled(
+                format_value(*value, metric.decimals),
+                best_style(Some(index) == best),
+            ));
         }
         rows.push(Row::new(cells));
     }
@@ -572,52 +578,62 @@ fn draw_table(view: &CompareView<'_>, frame: &mut Frame, area: Rect) {
         let best = best_index(&values, true);
         let mut cells = vec![Span::raw(format!("{} ms", task.key()))];
         for (index, value) in values.iter().enumerate() {
-            let style = if Some(index) == best {
-                Style::default()
-                    .fg(Color::Green)
-                    .add_modifier(Modifier::BOLD)
-            } else {
-                Style::default()
-            };
-            cells.push(Span::styled(format_value(*value, 1), style));
-        }
-        rows.push(Row::new(cells));
-    }
-    let fields = config_fields(&data.runs, view.show_all);
-    let diff_title = if view.show_all {
-        "config (all fields, D: differing only)"
-    } else {
-        "config (differing fields, D: all)"
-    };
-    rows.push(Row::new(vec![Span::styled(
-        diff_title,
-        Style::default().add_modifier(Modifier::BOLD),
-    )]));
-    if fields.is_empty() {
-        rows.push(Row::new(vec![Span::raw("  (identical)")]));
-    }
-    for field in fields {
-        let mut cells = vec![Span::raw(format!("  {field}"))];
-        for run in &data.runs {
             cells.push(Span::styled(
-                run.config
-                    .get(&field)
-                    .cloned()
-                    .unwrap_or_else(|| "—".into()),
-                Style::default().fg(Color::Yellow),
+                format_value(*value, 1),
+                best_style(Some(index) == best),
             ));
         }
         rows.push(Row::new(cells));
     }
-    let visible: Vec<Row> = rows.into_iter().skip(view.scroll).collect();
+    rows
+}
+
+/// Configuration rows: the differing fields (every field when `show_all`).
+fn config_rows(data: &CompareData, show_all: bool) -> Vec<Row<'static>> {
+    let fields = config_fields(&data.runs, show_all);
+    if fields.is_empty() {
+        return vec![Row::new(vec![Span::raw("(identical configurations)")])];
+    }
+    fields
+        .into_iter()
+        .map(|field| {
+            let mut cells = vec![Span::raw(field.clone())];
+            for run in &data.runs {
+                cells.push(Span::styled(
+                    run.config
+                        .get(&field)
+                        .cloned()
+                        .unwrap_or_else(|| "—".into()),
+                    Style::default().fg(Color::Yellow),
+                ));
+            }
+            Row::new(cells)
+        })
+        .collect()
+}
+
+fn config_title(show_all: bool) -> &'static str {
+    if show_all {
+        " config: all fields (D: differing only) "
+    } else {
+        " config: differing fields (D: all) "
+    }
+}
+
+/// A table of rows with one column per run, headed by the run labels in their colours.
+fn draw_rows(
+    data: &CompareData,
+    rows: Vec<Row<'static>>,
+    scroll: usize,
+    title: &str,
+    frame: &mut Frame,
+    area: Rect,
+) {
+    let visible: Vec<Row> = rows.into_iter().skip(scroll).collect();
     let run_count = u16::try_from(data.runs.len()).unwrap_or(u16::MAX).max(1);
     let label_width = (area.width / 3).clamp(12, 30);
-    let value_width = area
-        .width
-        .saturating_sub(label_width + 2)
-        .checked_div(run_count)
-        .unwrap_or(10)
-        .clamp(6, 24);
+    let value_width =
+        (area.width.saturating_sub(label_width + 2 + run_count) / run_count).clamp(6, 24);
     let mut widths = vec![Constraint::Length(label_width)];
     widths.extend(std::iter::repeat_n(
         Constraint::Length(value_width),
@@ -636,8 +652,55 @@ fn draw_table(view: &CompareView<'_>, frame: &mut Frame, area: Rect) {
     let table = Table::new(visible, widths)
         .header(header)
         .column_spacing(1)
-        .block(Block::default().borders(Borders::ALL).title(" metrics "));
+        .block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(title.to_string()),
+        );
     frame.render_widget(table, area);
+}
+
+/// The top of the Compare tab: metrics and configuration side by side when wide; one
+/// scrollable table (configuration first, as the diff is what a comparison is about) when
+/// narrow.
+fn draw_table(view: &CompareView<'_>, frame: &mut Frame, area: Rect) {
+    if area.width >= 100 {
+        let [left, right] = Layout::default()
+            .direction(Direction::Horizontal)
+            .constraints([Constraint::Percentage(50), Constraint::Percentage(50)])
+            .areas(area);
+        draw_rows(
+            view.data,
+            metric_rows(view.data),
+            0,
+            " metrics ",
+            frame,
+            left,
+        );
+        draw_rows(
+            view.data,
+            config_rows(view.data, view.show_all),
+            view.scroll,
+            config_title(view.show_all),
+            frame,
+            right,
+        );
+    } else {
+        let mut rows = config_rows(view.data, view.show_all);
+        rows.push(Row::new(vec![Span::styled(
+            "metrics",
+            Style::default().add_modifier(Modifier::BOLD),
+        )]));
+        rows.extend(metric_rows(view.data));
+        draw_rows(
+            view.data,
+            rows,
+            view.scroll,
+            config_title(view.show_all),
+            frame,
+            area,
+        );
+    }
 }
 
 fn draw_statistics(view: &CompareView<'_>, frame: &mut Frame, area: Rect) {
@@ -663,8 +726,8 @@ fn draw_statistics(view: &CompareView<'_>, frame: &mut Frame, area: Rect) {
                 Line::from(Span::styled(
                     format!(
                         "{} vs {} {}: B−A {:+.4} CI [{:+.4}, {:+.4}] {p}",
-                        stat.group_a,
-                        stat.group_b,
+                        stat.group_a.trim_start_matches("config "),
+                        stat.group_b.trim_start_matches("config "),
                         stat.quantity,
                         c.difference,
                         c.ci.low,

@@ -1219,7 +1219,7 @@ fn cells_of(state: &HistoryState, row: &HistoryRow, columns: &[&Column]) -> Vec<
                     .take(16)
                     .collect::<String>(),
             ),
-            "track/frame" => Span::styled(
+            "trk/frame" => Span::styled(
                 series.map_or_else(String::new, |s| sparkline_text(&s.tracking_ms, SPARK_WIDTH)),
                 Style::default().fg(Color::Cyan),
             ),
@@ -1400,7 +1400,7 @@ pub fn render_history(state: &HistoryState, frame: &mut Frame, area: Rect) {
         let spacing = 1;
         while columns.len() > 2
             && columns.iter().map(|c| c.width + spacing).sum::<u16>()
-                > table_area.width.saturating_sub(2)
+                > table_area.width.saturating_sub(3)
         {
             columns.pop();
         }
@@ -1450,6 +1450,7 @@ pub fn render_history(state: &HistoryState, frame: &mut Frame, area: Rect) {
             .header(header)
             .column_spacing(spacing)
             .row_highlight_style(Style::default().add_modifier(Modifier::REVERSED))
+            .highlight_symbol("▸")
             .block(Block::default().borders(Borders::ALL).title(title));
         let mut table_state = TableState::default().with_selected(Some(state.cursor - offset));
         frame.render_stateful_widget(table, table_area, &mut table_state);
@@ -1507,3 +1508,6 @@ pub fn render_compare(state: &HistoryState, frame: &mut Frame, area: Rect) {
         ),
     }
 }
+
+#[cfg(test)]
+mod tests;
