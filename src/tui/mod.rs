@@ -1,5 +1,7 @@
 //! The ratatui terminal interface: pure state + update, view, keymap, async effect executor.
 //! The only module that depends on ratatui and crossterm.
 
+pub mod configure;
 pub mod keymap;
 pub mod plot;
+pub mod runs;
