@@ -2,7 +2,9 @@
 //! The only module that depends on ratatui and crossterm.
 
 pub mod compare;
+pub mod configure;
 pub mod filter;
 pub mod history;
 pub mod keymap;
 pub mod plot;
+pub mod runs;
