@@ -501,7 +501,7 @@ pub fn load_compare(store: &Store, rows: Vec<HistoryRow>) -> Result<CompareData,
         } else if let Ok(value) = serde_json::to_value(store.task_configs(row.id)?) {
             flatten_json("tasks", &value, &mut config);
         }
-        config.insert("dataset".into(), row.dataset_path.clone());
+        config.insert("dataset".into(), row.dataset.clone());
         config.insert("sensor".into(), row.sensor.clone());
         let quantities = compared_quantities(store, &record)?;
         let mut task_time_ms = [0.0; 6];

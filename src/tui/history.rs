@@ -1166,7 +1166,7 @@ const COLUMNS: &[Column] = &[
         sort: Some(SortColumn::Date),
     },
     Column {
-        header: "track/frame",
+        header: "trk/frame",
         width: SPARK_WIDTH as u16,
         min_terminal_width: 0,
         sort: None,
@@ -1223,6 +1223,7 @@ fn cells_of(state: &HistoryState, row: &HistoryRow, columns: &[&Column]) -> Vec<
                 series.map_or_else(String::new, |s| sparkline_text(&s.tracking_ms, SPARK_WIDTH)),
                 Style::default().fg(Color::Cyan),
             ),
+            // "APE/pose", the last column.
             _ => Span::styled(
                 series.map_or_else(String::new, |s| sparkline_text(&s.ape, SPARK_WIDTH)),
                 Style::default().fg(Color::Yellow),
@@ -1264,12 +1265,18 @@ fn draw_input(state: &HistoryState, frame: &mut Frame, area: Rect) -> u16 {
             )));
         }
     }
-    let height = u16::try_from(lines.len()).unwrap_or(1);
+    // The error line wraps (up to three rows in all) so narrow terminals show all of it.
+    let width = usize::from(area.width.max(1));
+    let wrapped_rows: usize = lines
+        .iter()
+        .map(|line| line.width().max(1).div_ceil(width))
+        .sum();
+    let height = u16::try_from(wrapped_rows.min(3)).unwrap_or(1);
     let input_area = Rect {
         height: height.min(area.height),
         ..area
     };
-    frame.render_widget(Paragraph::new(lines), input_area);
+    frame.render_widget(Paragraph::new(lines).wrap(Wrap { trim: false }), input_area);
     if active {
         let x = area.x + u16::try_from(prompt.len() + state.input.cursor).unwrap_or(0);
         if x < area.x + area.width {

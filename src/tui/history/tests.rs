@@ -434,7 +434,7 @@ fn compare_fixture() -> CompareData {
         .enumerate()
         .map(|(index, row)| {
             let mut config = BTreeMap::new();
-            config.insert("dataset".into(), row.dataset_path.clone());
+            config.insert("dataset".into(), row.dataset.clone());
             config.insert("sensor".into(), "rgbd".into());
             config.insert("seed".into(), "0".into());
             config.insert("tasks.local_ba.method".into(), row.method_names[1].clone());
