@@ -25,7 +25,11 @@ use clap::{Parser, Subcommand};
 #[command(name = "slamopt", version, about, long_about = None)]
 pub struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// Database the terminal UI opens when no subcommand is given (default: $SLAMOPT_DB, else
+    /// db/slamopt.sqlite in a checkout, else the user data folder).
+    #[arg(long, value_name = "PATH")]
+    db: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -79,7 +83,12 @@ pub struct BadInput(pub String);
 
 /// Runs the parsed command.
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
+    let Some(command) = cli.command else {
+        // No subcommand: the terminal UI on the default database.
+        let db_path = cli.db.unwrap_or_else(slamopt::store::default_db_path);
+        return Ok(slamopt::tui::run(slamopt::tui::TuiOptions { db_path })?);
+    };
+    match command {
         Command::Eval(cmd) => eval::run(cmd),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Solve(cmd) => solve::run(cmd),

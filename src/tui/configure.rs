@@ -461,7 +461,7 @@ pub enum ConfigureMsg {
     /// `dataset info` text of a dataset (from the executor).
     DatasetInfo(Vec<String>),
     /// A configuration file was read (from the executor).
-    Loaded(PathBuf, Result<ExperimentConfig, String>),
+    Loaded(PathBuf, Result<Box<ExperimentConfig>, String>),
     /// A configuration file was written (from the executor).
     Saved(Result<PathBuf, String>),
     /// Datasets of earlier runs and presets (from the executor).
@@ -474,7 +474,7 @@ pub enum ConfigureMsg {
 #[derive(Clone, Debug, PartialEq)]
 pub enum ConfigureEffect {
     /// Queue the run(s).
-    Submit(Submission),
+    Submit(Box<Submission>),
     /// Complete a path prefix.
     CompletePath(String),
     /// Summarise a dataset (`None`: the embedded synthetic one).
@@ -868,7 +868,7 @@ impl ConfigureState {
             ConfigureMsg::Submit => match self.submission() {
                 Ok(submission) => {
                     self.message = Some(format!("queued {} run(s)", submission.run_count));
-                    return vec![ConfigureEffect::Submit(submission)];
+                    return vec![ConfigureEffect::Submit(Box::new(submission))];
                 }
                 Err(reason) => self.message = Some(format!("cannot submit: {reason}")),
             },
@@ -895,7 +895,7 @@ impl ConfigureState {
             ConfigureMsg::DatasetInfo(lines) => self.dataset_preview = lines,
             ConfigureMsg::Loaded(path, result) => match result {
                 Ok(config) => {
-                    self.config = config;
+                    self.config = *config;
                     self.parse_errors.clear();
                     self.permuted.clear();
                     self.field = 0;
@@ -916,7 +916,7 @@ impl ConfigureState {
                 let defaults = ConfigureState::default();
                 if let Ok(submission) = defaults.submission() {
                     self.message = Some("queued the default experiment".into());
-                    return vec![ConfigureEffect::Submit(submission)];
+                    return vec![ConfigureEffect::Submit(Box::new(submission))];
                 }
             }
             ConfigureMsg::KnownDatasets(dirs) => {
@@ -1055,7 +1055,7 @@ pub fn render_configure(state: &ConfigureState, frame: &mut Frame, area: Rect) {
         .split(area);
     let columns = Layout::default()
         .direction(Direction::Horizontal)
-        .constraints([Constraint::Length(18), Constraint::Min(20)])
+        .constraints([Constraint::Length(20), Constraint::Min(20)])
         .split(rows[0]);
     let focus = |pane: ConfigurePane| {
         if state.pane == pane {
@@ -1400,7 +1400,7 @@ mod tests {
         loaded.tasks.sim3.method = Method::Dogleg;
         state.update(ConfigureMsg::Loaded(
             PathBuf::from("d.json"),
-            Ok(loaded.clone()),
+            Ok(Box::new(loaded.clone())),
         ));
         assert_eq!(state.config, loaded);
         state.update(ConfigureMsg::Loaded(

@@ -466,15 +466,14 @@ impl RunsState {
                 let mut any_finished = false;
                 for attached in found {
                     match self.by_id(attached.run_id) {
-                        Some(run) => {
-                            if run.source == RunSource::Attached {
-                                any_finished |= attached.status.is_final() && run.is_live();
-                                run.status = attached.status;
-                                run.elapsed_s = attached.elapsed_s;
-                                run.heartbeat_age_s = attached.heartbeat_age_s;
-                                run.error = attached.error;
-                            }
+                        Some(run) if run.source == RunSource::Attached => {
+                            any_finished |= attached.status.is_final() && run.is_live();
+                            run.status = attached.status;
+                            run.elapsed_s = attached.elapsed_s;
+                            run.heartbeat_age_s = attached.heartbeat_age_s;
+                            run.error = attached.error;
                         }
+                        Some(_) => {}
                         None if !attached.status.is_final() => {
                             let mut run =
                                 LiveRun::queued(0, attached.label, attached.dataset.clone());

@@ -1,0 +1,200 @@
+//! Drawing the whole screen from [`AppState`]: the tab bar, the active tab, the status line and
+//! the footer generated from the keymaps, and the overlays (help generated from the same
+//! tables, quit confirmation, "terminal too small"). Only the 16 named ANSI colours.
+
+use ratatui::layout::{Constraint, Direction, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Block, Borders, Clear, Paragraph, Tabs, Wrap};
+use ratatui::Frame;
+
+use super::app::{all_help, footer_hints, AppState, Tab, MIN_SIZE};
+use super::configure::render_configure;
+use super::history::{render_compare, render_history};
+use super::runs::{centered, render_runs};
+
+/// Draws the screen.
+pub fn render(state: &AppState, frame: &mut Frame) {
+    let area = frame.area();
+    if state.too_small() {
+        render_too_small(area, frame);
+        return;
+    }
+    let rows = Layout::default()
+        .direction(Direction::Vertical)
+        .constraints([
+            Constraint::Length(1),
+            Constraint::Min(5),
+            Constraint::Length(1),
+            Constraint::Length(1),
+        ])
+        .split(area);
+    render_tab_bar(state, frame, rows[0]);
+    let mut body = rows[1];
+    if state.offer_default && state.tab == Tab::Configure {
+        let parts = Layout::default()
+            .direction(Direction::Vertical)
+            .constraints([Constraint::Length(1), Constraint::Min(4)])
+            .split(body);
+        frame.render_widget(
+            Paragraph::new(Line::from(Span::styled(
+                "No runs yet: press d to run the default experiment on the embedded synthetic desk sequence.",
+                Style::default().fg(Color::Black).bg(Color::Yellow),
+            ))),
+            parts[0],
+        );
+        body = parts[1];
+    }
+    match state.tab {
+        Tab::Configure => render_configure(&state.configure, frame, body),
+        Tab::Runs => render_runs(&state.runs, frame, body),
+        Tab::History => render_history(&state.history, frame, body),
+        Tab::Compare => render_compare(&state.history, frame, body),
+    }
+    let status = state.status_line().unwrap_or_default();
+    frame.render_widget(
+        Paragraph::new(Line::from(Span::styled(
+            status,
+            Style::default().fg(Color::Yellow),
+        ))),
+        rows[2],
+    );
+    render_footer(state, frame, rows[3]);
+    if state.help_open {
+        render_help(frame, area);
+    }
+    if state.quit_confirm {
+        render_quit_confirm(state, frame, area);
+    }
+}
+
+fn render_too_small(area: Rect, frame: &mut Frame) {
+    let text = vec![
+        Line::from(Span::styled(
+            "terminal too small",
+            Style::default().fg(Color::Red).add_modifier(Modifier::BOLD),
+        )),
+        Line::from(format!(
+            "{}×{}, need at least {}×{}",
+            area.width, area.height, MIN_SIZE.0, MIN_SIZE.1
+        )),
+        Line::from("resize, or press q to quit"),
+    ];
+    frame.render_widget(Paragraph::new(text).wrap(Wrap { trim: true }), area);
+}
+
+fn render_tab_bar(state: &AppState, frame: &mut Frame, area: Rect) {
+    let titles: Vec<Line> = Tab::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, tab)| Line::from(format!("{} {}", i + 1, tab.title())))
+        .collect();
+    let selected = Tab::ALL.iter().position(|t| *t == state.tab).unwrap_or(0);
+    let live = state.runs.runs.iter().filter(|r| r.is_live()).count();
+    let columns = Layout::default()
+        .direction(Direction::Horizontal)
+        .constraints([Constraint::Min(40), Constraint::Length(26)])
+        .split(area);
+    frame.render_widget(
+        Tabs::new(titles)
+            .select(selected)
+            .highlight_style(
+                Style::default()
+                    .fg(Color::Black)
+                    .bg(Color::Cyan)
+                    .add_modifier(Modifier::BOLD),
+            )
+            .divider("│"),
+        columns[0],
+    );
+    let right = if live > 0 {
+        format!("slamopt · {live} live run(s)")
+    } else {
+        "slamopt".to_string()
+    };
+    frame.render_widget(
+        Paragraph::new(Line::from(Span::styled(
+            right,
+            Style::default().fg(Color::DarkGray),
+        )))
+        .alignment(ratatui::layout::Alignment::Right),
+        columns[1],
+    );
+}
+
+fn render_footer(state: &AppState, frame: &mut Frame, area: Rect) {
+    let mut spans = Vec::new();
+    for (keys, description) in footer_hints(state) {
+        spans.push(Span::styled(
+            keys,
+            Style::default()
+                .fg(Color::Cyan)
+                .add_modifier(Modifier::BOLD),
+        ));
+        spans.push(Span::raw(format!(" {description}  ")));
+    }
+    frame.render_widget(Paragraph::new(Line::from(spans)), area);
+}
+
+fn render_help(frame: &mut Frame, area: Rect) {
+    let popup = centered(area, 90, 90);
+    frame.render_widget(Clear, popup);
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .title("keys (any key closes)");
+    let inner = block.inner(popup);
+    frame.render_widget(block, popup);
+    let mut lines: Vec<Line> = Vec::new();
+    for help in all_help() {
+        lines.push(Line::from(Span::styled(
+            help.context,
+            Style::default()
+                .fg(Color::Yellow)
+                .add_modifier(Modifier::BOLD),
+        )));
+        for (keys, description) in help.entries {
+            lines.push(Line::from(vec![
+                Span::styled(format!("  {keys:<18}"), Style::default().fg(Color::Cyan)),
+                Span::raw(description),
+            ]));
+        }
+    }
+    // Two columns when the lines do not fit in one.
+    let height = usize::from(inner.height);
+    if lines.len() > height && inner.width >= 60 {
+        let columns = Layout::default()
+            .direction(Direction::Horizontal)
+            .constraints([Constraint::Percentage(50), Constraint::Percentage(50)])
+            .split(inner);
+        let split = lines.len().div_ceil(2).min(height);
+        let right = lines.split_off(split);
+        frame.render_widget(Paragraph::new(lines), columns[0]);
+        frame.render_widget(Paragraph::new(right), columns[1]);
+    } else {
+        frame.render_widget(Paragraph::new(lines), inner);
+    }
+}
+
+fn render_quit_confirm(state: &AppState, frame: &mut Frame, area: Rect) {
+    let popup = centered(area, 60, 30);
+    frame.render_widget(Clear, popup);
+    let live = state.runs.runs.iter().filter(|r| r.is_live()).count();
+    let text = vec![
+        Line::from(format!("{live} run(s) are still live.")),
+        Line::from("They keep running after the UI quits; the next start re-attaches."),
+        Line::from(""),
+        Line::from(Span::styled(
+            "Quit? y / n",
+            Style::default().add_modifier(Modifier::BOLD),
+        )),
+    ];
+    frame.render_widget(
+        Paragraph::new(text).wrap(Wrap { trim: true }).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .border_style(Style::default().fg(Color::Yellow))
+                .title("quit"),
+        ),
+        popup,
+    );
+}
