@@ -6,8 +6,10 @@
 //! results. Tabs: [`configure`], [`runs`], and the History / Compare tabs of `history`.
 
 pub mod app;
+pub mod compare;
 pub mod configure;
 pub mod executor;
+pub mod filter;
 pub mod history;
 pub mod keymap;
 pub mod plot;
