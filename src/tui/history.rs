@@ -1354,7 +1354,7 @@ fn draw_detail(row: &HistoryRow, frame: &mut Frame, area: Rect) {
     }
     let log = row.out_dir.as_ref().map_or_else(
         || "—".to_string(),
-        |dir| format!("{}/run.log", dir.trim_end_matches('/')),
+        |dir| format!("{}/log.txt", dir.trim_end_matches('/')),
     );
     lines.push(Line::from(format!("log: {log}")));
     frame.render_widget(
