@@ -830,8 +830,10 @@ mod tests {
         let old = ExperimentConfig::from_json_str(r#"{"seed": 3}"#, "old.json").expect("parses");
         assert!(old.loop_closing);
         assert!(!old.rotation_graph);
-        assert!(!old.canonical().json.contains("loop_closing"));
-        assert!(!old.canonical().json.contains("rotation_graph"));
+        let canonical: Value = serde_json::from_str(&old.canonical().json).expect("JSON");
+        assert!(canonical.get("loop_closing").is_none());
+        assert!(canonical.get("rotation_graph").is_none());
+        assert!(canonical.get("tasks").is_some());
         let off = ExperimentConfig::from_json_str(
             r#"{"loop_closing": false, "rotation_graph": true}"#,
             "off.json",
