@@ -15,6 +15,7 @@ mod run;
 mod solve;
 mod solve_bal;
 mod sweep;
+mod sweep_member;
 mod vocab;
 
 use clap::{Parser, Subcommand};
@@ -45,6 +46,8 @@ enum Command {
     Run(run::RunArgs),
     /// Run a grid of configurations × datasets × repeats with N concurrent workers.
     Sweep(sweep::SweepArgs),
+    /// Internal (Slurm array task): run one member of a Slurm sweep into its own shard.
+    SweepMember(sweep_member::SweepMemberArgs),
     /// Import an external TUM trajectory as a run, with APE/RPE against the dataset's ground truth.
     ImportTrajectory(import::ImportArgs),
     /// List the runs of the history (table, --csv, --json; filters).
@@ -86,6 +89,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(args) => replay::run(&args),
         Command::Run(args) => run::run(args),
         Command::Sweep(args) => sweep::run(args),
+        Command::SweepMember(args) => sweep_member::run(&args),
         Command::ImportTrajectory(args) => import::run(args),
         Command::History(args) => history::history(args),
         Command::Show(args) => history::show(args),
@@ -105,6 +109,8 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
     use slamopt::dataset::{synth::SynthError, DatasetError};
     use slamopt::eval::EvalError;
     use slamopt::experiment::runner::RunnerError;
+    use slamopt::experiment::shard::ShardError;
+    use slamopt::experiment::slurm::SlurmError;
     use slamopt::experiment::worker::WorkerSetupError;
     use slamopt::experiment::ConfigFileError;
     use slamopt::features::vocabulary::VocabularyError;
@@ -125,6 +131,8 @@ pub fn exit_status(err: &anyhow::Error) -> u8 {
             || is_bad::<RunnerError>(cause, RunnerError::is_bad_input)
             || is_bad::<WorkerSetupError>(cause, WorkerSetupError::is_bad_input)
             || is_bad::<VocabularyError>(cause, VocabularyError::is_bad_input)
+            || is_bad::<SlurmError>(cause, SlurmError::is_bad_input)
+            || is_bad::<ShardError>(cause, ShardError::is_bad_input)
             || cause.is::<slamopt::features::ImageError>()
     });
     if bad_input {

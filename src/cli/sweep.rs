@@ -5,19 +5,28 @@
 //! reruns the members of an interrupted sweep that did not finish (`queued`, `stale`,
 //! `cancelled`; with `--retry-failed` also `failed`).
 //!
+//! With `--executor slurm` the members run as Slurm job arrays instead
+//! ([`slamopt::experiment::slurm`]): the expansion is stored as usual, the array scripts are
+//! submitted with `sbatch`, and the command returns; `--status ID` shows the members' states
+//! (database, shards, `squeue`/`scontrol`/`sacct`), `--collect ID` merges finished shards into
+//! the database, `--resume ID --retry-failed` resubmits failed members, `--cancel ID` calls
+//! `scancel`, `--wait` polls and collects until every member finished.
+//!
 //! Bad input (grid, config, datasets) exits 2 before the database is touched.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use clap::Args;
+use clap::{Args, ValueEnum};
 use serde_json::{json, Value};
 use slamopt::experiment::config::{expand_sweep, parse_grid, parse_permute_tasks};
 use slamopt::experiment::report::first_evaluation;
 use slamopt::experiment::runner::{
     member_config, run_sweep_members, CancelGroup, SweepJob, WorkerCommand, WorkerOutcome,
 };
+use slamopt::experiment::shard::{self, write_member_files, CollectReport};
+use slamopt::experiment::slurm::{self, MemberState, SlurmCommands};
 use slamopt::experiment::worker::{open_for_sensor, sensor_choice};
 use slamopt::experiment::ExperimentConfig;
 use slamopt::slam::system::ProgressEvent;
@@ -71,15 +80,54 @@ pub struct SweepArgs {
     /// Resume sweep ID: rerun its members that did not finish.
     #[arg(long, value_name = "ID", conflicts_with_all = ["grid", "permute_methods", "datasets", "repeats", "config", "sensor"])]
     resume: Option<i64>,
-    /// With --resume: also rerun failed members.
+    /// With --resume: also rerun failed members (Slurm sweeps: also cancelled ones and those
+    /// whose job vanished).
     #[arg(long, requires = "resume")]
     retry_failed: bool,
+    /// Where the members run: `local` worker processes (`--jobs N`), or Slurm job arrays.
+    #[arg(long, value_enum, default_value_t = Executor::Local)]
+    executor: Executor,
+    /// Slurm: the partition to submit to (default: the cluster's default partition).
+    #[arg(long, value_name = "P")]
+    partition: Option<String>,
+    /// Slurm: at most N array tasks of the sweep at a time (`--array=...%N`).
+    #[arg(long, value_name = "N")]
+    max_parallel: Option<usize>,
+    /// Slurm: one more sbatch option for the array scripts, e.g.
+    /// `--sbatch-arg=--time=02:00:00 --sbatch-arg=--mem=4G` (repeatable).
+    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
+    sbatch_args: Vec<String>,
+    /// Slurm sweep ID: merge its finished shards into the database (idempotent).
+    #[arg(long, value_name = "ID", conflicts_with_all = ["grid", "permute_methods", "datasets", "resume", "status", "cancel"])]
+    collect: Option<i64>,
+    /// Slurm sweep ID: show each member's state (queued, running, done, failed, cancelled).
+    #[arg(long, value_name = "ID", conflicts_with_all = ["grid", "permute_methods", "datasets", "resume", "cancel"])]
+    status: Option<i64>,
+    /// Slurm sweep ID: cancel its jobs (`scancel`).
+    #[arg(long, value_name = "ID", conflicts_with_all = ["grid", "permute_methods", "datasets", "resume"])]
+    cancel: Option<i64>,
+    /// Slurm: after submitting (or with --resume), poll until every member finished,
+    /// collecting as they finish, then print the summary.
+    #[arg(long)]
+    wait: bool,
     #[command(flatten)]
     db: DbArg,
     /// Print one JSON object (the sweep and its members) on stdout.
     #[arg(long)]
     json: bool,
 }
+
+/// Where a sweep's members run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Executor {
+    /// Worker processes on this machine (`--jobs N` at a time).
+    Local,
+    /// Slurm job arrays (`sbatch`); results come back with `--collect`.
+    Slurm,
+}
+
+/// How often `--wait` asks Slurm.
+const WAIT_POLL: std::time::Duration = std::time::Duration::from_secs(3);
 
 /// The stored specification of a sweep (what `--resume` needs to rebuild the members' runs).
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
@@ -99,6 +147,30 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
         return Err(BadInput("--jobs: must be at least 1".into()).into());
     }
     let db_path = args.db.path();
+    if let Some(id) = args.collect {
+        return collect_command(&db_path, id, args.json);
+    }
+    if let Some(id) = args.status {
+        return status_command(&db_path, id, args.json);
+    }
+    if let Some(id) = args.cancel {
+        let mut store = Store::open_existing(&db_path)?;
+        let jobs = slurm::cancel_sweep(&mut store, &SlurmCommands, id)?;
+        eprintln!("sweep {id}: scancel {}", jobs.join(" "));
+        return Ok(());
+    }
+    if let Some(id) = args.resume {
+        let is_slurm = Store::open_existing(&db_path)?.slurm_sweep(id)?.is_some();
+        if is_slurm {
+            let mut store = Store::open_existing(&db_path)?;
+            let submissions = slurm::resubmit(&mut store, &SlurmCommands, id, args.retry_failed)?;
+            report_submissions(id, &submissions);
+            return finish_slurm(&db_path, id, args.wait, args.json);
+        }
+    }
+    if args.executor == Executor::Slurm && args.resume.is_none() {
+        return submit_new(&args, &db_path);
+    }
     let (sweep_id, jobs, spec) = match args.resume {
         Some(id) => resume_jobs(&db_path, id, args.retry_failed)?,
         None => new_sweep(&args, &db_path)?,
@@ -150,6 +222,184 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
             "sweep {sweep_id} interrupted; continue it with `slamopt sweep --resume {sweep_id}`"
         ));
     }
+    Ok(())
+}
+
+/// `--executor slurm` for a new sweep: expands and stores it, writes the member files and
+/// the array scripts, submits them.
+fn submit_new(args: &SweepArgs, db_path: &Path) -> anyhow::Result<()> {
+    if args.max_parallel == Some(0) {
+        return Err(BadInput("--max-parallel: must be at least 1".into()).into());
+    }
+    slurm::check_sbatch_args(&args.sbatch_args)?;
+    let (sweep_id, jobs, spec) = new_sweep(args, db_path)?;
+    let program = std::env::current_exe()?;
+    let mut store = Store::open_existing(db_path)?;
+    let folder = slurm::register_sweep(
+        &mut store,
+        sweep_id,
+        &program,
+        args.partition.clone(),
+        args.max_parallel,
+        args.sbatch_args.clone(),
+    )?;
+    write_member_files(&folder, sweep_id, &jobs, &spec.tags)?;
+    let indices: Vec<usize> = jobs.iter().map(|job| job.member.member_index).collect();
+    let submissions = slurm::submit_members(&mut store, &SlurmCommands, sweep_id, &indices)?;
+    eprintln!(
+        "sweep {sweep_id}: {} member(s), folder {}",
+        indices.len(),
+        folder.root.display()
+    );
+    report_submissions(sweep_id, &submissions);
+    finish_slurm(db_path, sweep_id, args.wait, args.json)
+}
+
+fn report_submissions(sweep_id: i64, submissions: &[slamopt::store::slurm::SlurmSubmission]) {
+    if submissions.is_empty() {
+        eprintln!("sweep {sweep_id}: nothing to submit");
+    }
+    for submission in submissions {
+        eprintln!(
+            "  submitted job {} (attempt {}, --array={}, members {}..={}): {}",
+            submission.job_id,
+            submission.attempt,
+            submission.array_spec,
+            submission.member_indices.first().copied().unwrap_or(0),
+            submission.member_indices.last().copied().unwrap_or(0),
+            submission.script_path
+        );
+    }
+}
+
+/// After a submission: with `--wait`, polls until every member finished (collecting), then
+/// prints the summary; otherwise says how to follow the sweep.
+fn finish_slurm(db_path: &Path, sweep_id: i64, wait: bool, as_json: bool) -> anyhow::Result<()> {
+    if !wait {
+        eprintln!(
+            "follow with `slamopt sweep --status {sweep_id}`; bring results in with \
+             `slamopt sweep --collect {sweep_id}`"
+        );
+        if as_json {
+            let store = Store::open_existing(db_path)?;
+            let states = slurm::sweep_status(&store, &SlurmCommands, sweep_id)?;
+            print_status_json(&store, sweep_id, &states)?;
+        }
+        return Ok(());
+    }
+    let mut last_line = String::new();
+    loop {
+        let mut store = Store::open_existing(db_path)?;
+        let (_, states) = slurm::refresh(&mut store, &SlurmCommands, sweep_id)?;
+        let line = phase_counts(&states);
+        if line != last_line {
+            eprintln!("  sweep {sweep_id}: {line}");
+            last_line = line;
+        }
+        if states.iter().all(|s| s.phase.is_final()) {
+            break;
+        }
+        std::thread::sleep(WAIT_POLL);
+    }
+    let store = Store::open_existing(db_path)?;
+    summarize(&store, sweep_id, as_json)
+}
+
+/// `queued 3, running 2, done 5` of the members' states.
+fn phase_counts(states: &[MemberState]) -> String {
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for state in states {
+        *counts.entry(state.phase.as_str()).or_default() += 1;
+    }
+    counts
+        .iter()
+        .map(|(phase, n)| format!("{phase} {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `--collect ID`.
+fn collect_command(db_path: &Path, sweep_id: i64, as_json: bool) -> anyhow::Result<()> {
+    let mut store = Store::open_existing(db_path)?;
+    let started = std::time::Instant::now();
+    let report: CollectReport = shard::collect(&mut store, sweep_id)?;
+    eprintln!(
+        "sweep {sweep_id}: collected {} shard(s) in {:.2} s ({} already collected, {} unfinished)",
+        report.collected,
+        started.elapsed().as_secs_f64(),
+        report.already,
+        report.unfinished
+    );
+    if as_json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(());
+    }
+    summarize(&store, sweep_id, false)
+}
+
+/// `--status ID`.
+fn status_command(db_path: &Path, sweep_id: i64, as_json: bool) -> anyhow::Result<()> {
+    let store = Store::open_existing(db_path)?;
+    let states = slurm::sweep_status(&store, &SlurmCommands, sweep_id)?;
+    if as_json {
+        return print_status_json(&store, sweep_id, &states);
+    }
+    let sweep = store.get_sweep(sweep_id)?;
+    println!(
+        "sweep {} ({}): {}; members {}",
+        sweep.id,
+        sweep.name,
+        sweep.status.as_str(),
+        phase_counts(&states)
+    );
+    let header: Vec<String> = [
+        "member",
+        "state",
+        "attempt",
+        "job",
+        "node",
+        "run",
+        "collected",
+        "detail",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let rows: Vec<Vec<String>> = states
+        .iter()
+        .map(|s| {
+            vec![
+                s.member_index.to_string(),
+                s.phase.as_str().to_string(),
+                s.attempt.to_string(),
+                s.job.clone().unwrap_or_else(|| "-".into()),
+                s.node.clone().unwrap_or_else(|| "-".into()),
+                s.run_id.map_or_else(|| "-".into(), |r| r.to_string()),
+                if s.collected { "yes" } else { "no" }.to_string(),
+                s.detail
+                    .as_deref()
+                    .map_or_else(String::new, |d| first_line(d).to_string()),
+            ]
+        })
+        .collect();
+    print_table(&header, &rows);
+    Ok(())
+}
+
+fn print_status_json(store: &Store, sweep_id: i64, states: &[MemberState]) -> anyhow::Result<()> {
+    let sweep = store.get_sweep(sweep_id)?;
+    let submissions = store.slurm_submissions(sweep_id)?;
+    println!(
+        "{}",
+        json!({
+            "id": sweep.id,
+            "name": sweep.name,
+            "status": sweep.status.as_str(),
+            "executor": "slurm",
+            "submissions": submissions,
+            "members": states,
+        })
+    );
     Ok(())
 }
 

@@ -4,7 +4,8 @@
 //! Built: [`config`], [`metrics`], [`stats`], [`provenance`], [`report`], the [`runner`] (the
 //! parent side: one child process per run, progress events, cancellation, sweeps with N
 //! concurrent workers) and the [`worker`] (the child side: heartbeats, the SLAM run, storing
-//! results through [`crate::store`]).
+//! results through [`crate::store`]), and the Slurm executor of sweeps ([`slurm`]: job-array
+//! scripts, submission, member states; [`shard`]: one member per shard, collect).
 
 pub mod config;
 pub mod default_dataset;
@@ -12,7 +13,9 @@ pub mod metrics;
 pub mod provenance;
 pub mod report;
 pub mod runner;
+pub mod shard;
 pub mod slam_engine;
+pub mod slurm;
 pub mod stats;
 pub mod worker;
 

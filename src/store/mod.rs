@@ -12,6 +12,7 @@
 
 mod queries;
 pub mod records;
+pub mod slurm;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -32,11 +33,18 @@ pub const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
 pub const DEFAULT_STALE_AFTER_S: f64 = 60.0;
 
 /// The numbered migrations, in order: `(version, name, SQL)`.
-const MIGRATIONS: &[(i64, &str, &str)] = &[(
-    1,
-    "0001_initial",
-    include_str!("../../db/migrations/0001_initial.sql"),
-)];
+const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (
+        1,
+        "0001_initial",
+        include_str!("../../db/migrations/0001_initial.sql"),
+    ),
+    (
+        2,
+        "0002_slurm",
+        include_str!("../../db/migrations/0002_slurm.sql"),
+    ),
+];
 
 /// Errors of the store.
 #[derive(Debug, thiserror::Error)]

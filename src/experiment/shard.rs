@@ -1,0 +1,394 @@
+//! Shards of a sweep run on a cluster: the sweep's folder beside the database
+//! ([`SweepFolder`]: member configurations, scripts, logs, shards), what one array task does
+//! ([`run_member`]: runs one member into its own small SQLite shard with the same schema plus
+//! its files folder, then writes `result.json`), and [`collect`]: merges finished shards into
+//! the main database, idempotently (keyed by sweep, member index and attempt).
+//!
+//! Members never open the main database: many writers on a network file system would corrupt
+//! it. They read their configuration from `members/`, write only inside their shard folder.
+//!
+//! Layout of `<db folder>/sweeps/<sweep id>/`:
+//! `sweep.json` (sweep id, tags), `members/<index>.json` (each member's configuration),
+//! `slurm/*.sbatch`, `logs/<array job>_<task>.out`, and
+//! `shards/<index>-a<attempt>/{shard.sqlite, run/, result.json}`.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::config::{ConfigFileError, ExperimentConfig};
+use super::runner::{prepare_run, RunRequest, RunnerError, SweepJob};
+use super::worker::{run_worker, SlamEngine, WorkerArgs, WorkerError};
+use crate::solver::CancelToken;
+use crate::store::slurm::{ShardImport, ShardKey, SlurmPlacement};
+use crate::store::{unix_now, RunStatus, Store, StoreError, SweepStatus};
+
+/// Errors of shards and member files.
+#[derive(Debug, thiserror::Error)]
+pub enum ShardError {
+    /// A file or folder could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A JSON file of the sweep folder is malformed.
+    #[error("{path}: {reason}")]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// Why (with line and column).
+        reason: String,
+    },
+    /// A member's configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigFileError),
+    /// A store (main or shard) refused a read or write.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// The run could not be prepared in the shard.
+    #[error(transparent)]
+    Runner(#[from] RunnerError),
+    /// The worker could not store its results in the shard.
+    #[error(transparent)]
+    Worker(#[from] WorkerError),
+    /// The sweep has no Slurm folder.
+    #[error("sweep {0} was not run by the Slurm executor (no sweep folder recorded)")]
+    NotSlurm(i64),
+}
+
+impl ShardError {
+    /// Whether the error is caused by bad input (exit status 2).
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            ShardError::Malformed { .. } | ShardError::NotSlurm(_) => true,
+            ShardError::Config(e) => e.is_bad_input(),
+            ShardError::Store(e) => e.is_bad_input(),
+            ShardError::Runner(e) => e.is_bad_input(),
+            _ => false,
+        }
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ShardError + '_ {
+    move |source| ShardError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// The folder of a sweep run on a cluster.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SweepFolder {
+    /// `<db folder>/sweeps/<sweep id>`.
+    pub root: PathBuf,
+}
+
+impl SweepFolder {
+    /// The folder of sweep `sweep_id` beside the database `db_path`.
+    pub fn beside_db(db_path: &Path, sweep_id: i64) -> SweepFolder {
+        let base = db_path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        SweepFolder {
+            root: base.join("sweeps").join(sweep_id.to_string()),
+        }
+    }
+
+    /// `sweep.json`.
+    pub fn manifest_path(&self) -> PathBuf {
+        self.root.join("sweep.json")
+    }
+
+    /// The configuration file of member `index`.
+    pub fn member_config_path(&self, index: usize) -> PathBuf {
+        self.root.join("members").join(format!("{index:06}.json"))
+    }
+
+    /// `shards/`.
+    pub fn shards_dir(&self) -> PathBuf {
+        self.root.join("shards")
+    }
+
+    /// The shard folder of one attempt of a member.
+    pub fn shard_dir(&self, index: usize, attempt: usize) -> PathBuf {
+        self.shards_dir().join(format!("{index:06}-a{attempt}"))
+    }
+
+    /// `slurm/` (the array scripts).
+    pub fn scripts_dir(&self) -> PathBuf {
+        self.root.join("slurm")
+    }
+
+    /// `logs/` (each array task's stdout and stderr).
+    pub fn logs_dir(&self) -> PathBuf {
+        self.root.join("logs")
+    }
+}
+
+/// `(member index, attempt)` of a shard folder name `000012-a3`.
+pub fn parse_shard_name(name: &str) -> Option<(usize, usize)> {
+    let (index, attempt) = name.split_once("-a")?;
+    Some((index.parse().ok()?, attempt.parse().ok()?))
+}
+
+/// `sweep.json`: what every member of the sweep shares.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SweepManifest {
+    /// The sweep.
+    pub sweep_id: i64,
+    /// Tags given to every run.
+    pub tags: Vec<String>,
+    /// Number of members.
+    pub members: usize,
+}
+
+/// `result.json` of a shard, written last (atomically): the member's outcome and placement.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShardResult {
+    /// The sweep.
+    pub sweep_id: i64,
+    /// The member.
+    pub member_index: usize,
+    /// The attempt.
+    pub attempt: usize,
+    /// The run in `shard.sqlite` (`None` when the member failed before a run existed).
+    pub run_id: Option<i64>,
+    /// Final status.
+    pub status: RunStatus,
+    /// Error text of a failed member.
+    pub error: Option<String>,
+    /// Where it ran.
+    pub placement: SlurmPlacement,
+    /// End time (Unix s).
+    pub finished_at: f64,
+}
+
+fn write_json_atomically(path: &Path, value: &impl Serialize) -> Result<(), ShardError> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| ShardError::Malformed {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(io(parent))?;
+    }
+    let temporary = path.with_extension("json.tmp");
+    std::fs::write(&temporary, text + "\n").map_err(io(&temporary))?;
+    std::fs::rename(&temporary, path).map_err(io(path))
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, ShardError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    serde_json::from_str(&text).map_err(|e| ShardError::Malformed {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+/// The `result.json` of a shard folder; `None` while the member has not finished.
+pub fn read_shard_result(shard_dir: &Path) -> Result<Option<ShardResult>, ShardError> {
+    let path = shard_dir.join("result.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    read_json(&path).map(Some)
+}
+
+/// Writes `sweep.json` and every member's configuration (dataset and seed resolved) into the
+/// sweep folder, so members need nothing from the database.
+pub fn write_member_files(
+    folder: &SweepFolder,
+    sweep_id: i64,
+    jobs: &[SweepJob],
+    tags: &[String],
+) -> Result<(), ShardError> {
+    let members = folder.root.join("members");
+    std::fs::create_dir_all(&members).map_err(io(&members))?;
+    for job in jobs {
+        let path = folder.member_config_path(job.member.member_index);
+        std::fs::write(&path, job.config.to_pretty_json() + "\n").map_err(io(&path))?;
+    }
+    write_json_atomically(
+        &folder.manifest_path(),
+        &SweepManifest {
+            sweep_id,
+            tags: tags.to_vec(),
+            members: jobs.len(),
+        },
+    )
+}
+
+/// The placement of this process from Slurm's environment (`SLURM_JOB_ID`,
+/// `SLURM_ARRAY_JOB_ID`, `SLURM_ARRAY_TASK_ID`, `SLURMD_NODENAME`).
+pub fn placement_from_env() -> SlurmPlacement {
+    let var = |name: &str| std::env::var(name).ok().filter(|v| !v.is_empty());
+    SlurmPlacement {
+        job_id: var("SLURM_JOB_ID"),
+        array_job_id: var("SLURM_ARRAY_JOB_ID"),
+        array_task_id: var("SLURM_ARRAY_TASK_ID").and_then(|v| v.parse().ok()),
+        node: var("SLURMD_NODENAME").or_else(|| Some(crate::store::current_host())),
+    }
+}
+
+/// Runs one attempt of member `index` of the sweep in `folder` into its own shard: a fresh
+/// `shard.sqlite` with the run (configuration, provenance, results) and the run's files in
+/// `run/`, then `result.json`. A failure of the run itself (bad dataset, SLAM error) is a
+/// `failed` result with its text, not an error; an error means even that could not be written.
+/// A shard that already has a result (a requeued task) is returned as it is.
+pub fn run_member(
+    folder: &SweepFolder,
+    index: usize,
+    attempt: usize,
+    placement: &SlurmPlacement,
+    engine: &dyn SlamEngine,
+    cancel: &CancelToken,
+) -> Result<ShardResult, ShardError> {
+    let manifest: SweepManifest = read_json(&folder.manifest_path())?;
+    let dir = folder.shard_dir(index, attempt);
+    if let Some(result) = read_shard_result(&dir)? {
+        return Ok(result);
+    }
+    // A half-written shard of an earlier start of this very attempt is replaced.
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
+    }
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let finish = |run_id, status, error| -> Result<ShardResult, ShardError> {
+        let result = ShardResult {
+            sweep_id: manifest.sweep_id,
+            member_index: index,
+            attempt,
+            run_id,
+            status,
+            error,
+            placement: placement.clone(),
+            finished_at: unix_now(),
+        };
+        write_json_atomically(&dir.join("result.json"), &result)?;
+        Ok(result)
+    };
+    let config_path = folder.member_config_path(index);
+    let config = match ExperimentConfig::from_file(&config_path) {
+        Ok(config) => config,
+        Err(error) => return finish(None, RunStatus::Failed, Some(error.to_string())),
+    };
+    let shard_db = dir.join("shard.sqlite");
+    let mut store = Store::open(&shard_db)?;
+    let prepared = prepare_run(
+        &mut store,
+        &config,
+        &RunRequest {
+            out_dir: Some(dir.join("run")),
+            tags: manifest.tags.clone(),
+            ..RunRequest::default()
+        },
+    )?;
+    let status = run_worker(
+        &WorkerArgs {
+            run_id: prepared.run_id,
+            db_path: shard_db,
+            config_path: prepared.config_path,
+            out_dir: prepared.out_dir,
+            sweep_member: None,
+        },
+        engine,
+        cancel,
+    )?;
+    let error = store.get_run(prepared.run_id)?.error;
+    // Close the shard database (and fold its WAL in) before announcing the result.
+    drop(store);
+    finish(Some(prepared.run_id), status, error)
+}
+
+/// What [`collect`] did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct CollectReport {
+    /// Shards merged now.
+    pub collected: usize,
+    /// Shards merged before (skipped).
+    pub already: usize,
+    /// Shard folders without a result yet (running, or died mid-way).
+    pub unfinished: usize,
+    /// The runs added now.
+    pub runs: Vec<i64>,
+}
+
+/// Merges every finished, not yet collected shard of sweep `sweep_id` into `store` (one
+/// transaction per shard), in member then attempt order. Collecting twice adds nothing. When
+/// every member then has a final status, the sweep is `done`.
+pub fn collect(store: &mut Store, sweep_id: i64) -> Result<CollectReport, ShardError> {
+    let record = store
+        .slurm_sweep(sweep_id)?
+        .ok_or(ShardError::NotSlurm(sweep_id))?;
+    let folder = SweepFolder {
+        root: PathBuf::from(&record.folder),
+    };
+    let collected = store.collected_shard_keys(sweep_id)?;
+    let mut report = CollectReport::default();
+    let shards_dir = folder.shards_dir();
+    let mut found: Vec<(usize, usize, PathBuf)> = Vec::new();
+    if shards_dir.is_dir() {
+        for entry in std::fs::read_dir(&shards_dir).map_err(io(&shards_dir))? {
+            let entry = entry.map_err(io(&shards_dir))?;
+            let name = entry.file_name();
+            if let Some((index, attempt)) = name.to_str().and_then(parse_shard_name) {
+                found.push((index, attempt, entry.path()));
+            }
+        }
+    }
+    found.sort();
+    for (member_index, attempt, dir) in found {
+        let key = ShardKey {
+            sweep_id,
+            member_index,
+            attempt,
+        };
+        if collected.contains(&key) {
+            report.already += 1;
+            continue;
+        }
+        let Some(result) = read_shard_result(&dir)? else {
+            report.unfinished += 1;
+            continue;
+        };
+        if result.sweep_id != sweep_id
+            || result.member_index != member_index
+            || result.attempt != attempt
+        {
+            return Err(ShardError::Malformed {
+                path: dir.join("result.json"),
+                reason: format!(
+                    "names sweep {} member {} attempt {}, but lies in the folder of sweep \
+                     {sweep_id} member {member_index} attempt {attempt}",
+                    result.sweep_id, result.member_index, result.attempt
+                ),
+            });
+        }
+        let shard_db = dir.join("shard.sqlite");
+        let shard_path = dir.display().to_string();
+        let imported = store.import_shard_run(&ShardImport {
+            key,
+            run: result.run_id.map(|run| (shard_db.as_path(), run)),
+            status: result.status,
+            error: result.error.as_deref(),
+            placement: &result.placement,
+            shard_path: &shard_path,
+        })?;
+        match imported {
+            Some(run) => {
+                report.collected += 1;
+                report.runs.extend(run);
+            }
+            None => report.already += 1,
+        }
+    }
+    let members = store.sweep_members(sweep_id)?;
+    if !members.is_empty() && members.iter().all(|m| m.status.is_final()) {
+        store.set_sweep_status(sweep_id, SweepStatus::Done)?;
+    }
+    Ok(report)
+}
