@@ -217,7 +217,10 @@ pub fn print_table(header: &[String], rows: &[Vec<String>]) {
 pub fn show(args: ShowArgs) -> anyhow::Result<()> {
     let store = args.db.open_existing()?;
     let run = store.get_run(args.id)?;
-    let value = run_json(&store, &run)?;
+    let mut value = run_json(&store, &run)?;
+    if let Some(placement) = store.slurm_placement(run.id)? {
+        value["slurm"] = serde_json::to_value(&placement)?;
+    }
     if args.json {
         println!("{value}");
         return Ok(());
@@ -266,6 +269,16 @@ fn print_run(v: &serde_json::Value) {
         text(&p["cpu_model"]),
         text(&p["os"])
     );
+    let slurm = &v["slurm"];
+    if !slurm.is_null() {
+        println!(
+            "  slurm       job {} (array task {}_{}) on node {}",
+            text(&slurm["job_id"]),
+            text(&slurm["array_job_id"]),
+            text(&slurm["array_task_id"]),
+            text(&slurm["node"])
+        );
+    }
     if !v["frames"].is_null() {
         println!(
             "  frames      {} ({} tracked, {} lost), {} keyframes, {} map points, {} loops",

@@ -392,3 +392,236 @@ pub fn collect(store: &mut Store, sweep_id: i64) -> Result<CollectReport, ShardE
     }
     Ok(report)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::synth::{SceneKind, SynthOptions};
+    use crate::eval;
+    use crate::experiment::config::SensorChoice;
+    use crate::experiment::default_dataset::ensure_synthetic;
+    use crate::experiment::runner::member_config;
+    use crate::experiment::slurm::register_sweep;
+    use crate::experiment::worker::{EngineInput, RunResults};
+    use crate::geometry::SE3;
+    use crate::store::{FrameTiming, Metric, NewSweepMember, TrajectoryKind};
+
+    /// Replays the ground truth as the estimate (a perfect, instant "SLAM").
+    struct GroundTruthEngine;
+
+    impl SlamEngine for GroundTruthEngine {
+        fn run(
+            &self,
+            input: &EngineInput<'_>,
+            _emit: &mut dyn FnMut(serde_json::Value),
+            _cancel: &CancelToken,
+        ) -> Result<RunResults, String> {
+            let gt = input
+                .sequence
+                .ground_truth
+                .as_ref()
+                .ok_or("no ground truth")?;
+            let reference =
+                eval::read_trajectory(&gt.path, gt.format).map_err(|e| e.to_string())?;
+            let stamps = reference.stamps.clone().unwrap_or_default();
+            let mut results = RunResults::default();
+            for (index, (pose, stamp)) in reference.poses.iter().zip(&stamps).enumerate() {
+                results.frames.push(FrameTiming {
+                    frame_index: index,
+                    stamp: *stamp,
+                    tracking_ms: 1.0,
+                    tracked: true,
+                });
+                results
+                    .trajectory
+                    .push((*stamp, SE3::from_matrix(&pose.to_matrix())));
+            }
+            results.keyframe_trajectory = results.trajectory[..2].to_vec();
+            Ok(results)
+        }
+    }
+
+    /// A Slurm sweep of two members in a fresh folder: member 0 on a real (6-frame) dataset,
+    /// member 1 on a folder that does not exist.
+    fn two_member_sweep(name: &str) -> (PathBuf, Store, i64, SweepFolder) {
+        let root =
+            std::env::temp_dir().join(format!("slamopt-shard-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let options = SynthOptions {
+            scene: SceneKind::Desk,
+            frames: Some(6),
+            stereo: false,
+            ..SynthOptions::default()
+        };
+        let data = ensure_synthetic(&root.join("desk6"), &options, &|_, _| {}).expect("synth");
+        let mut store = Store::open(&root.join("db.sqlite")).expect("db");
+        let config = ExperimentConfig {
+            sensor: SensorChoice::Rgbd,
+            ..ExperimentConfig::default()
+        };
+        let canonical = config.canonical();
+        let config_id = store
+            .insert_config(&canonical.hash, &canonical.json)
+            .expect("config");
+        let members = [data.clone(), root.join("missing")]
+            .iter()
+            .map(|dir| NewSweepMember {
+                config_id,
+                dataset_path: Some(dir.display().to_string()),
+                repeat_index: 0,
+            })
+            .collect::<Vec<_>>();
+        let sweep_id = store.insert_sweep("two", "{}", &members).expect("sweep");
+        let folder = register_sweep(
+            &mut store,
+            sweep_id,
+            Path::new("/usr/bin/slamopt"),
+            None,
+            None,
+            Vec::new(),
+        )
+        .expect("register");
+        let jobs: Vec<SweepJob> = store
+            .sweep_members(sweep_id)
+            .expect("members")
+            .into_iter()
+            .map(|member| {
+                let config = member_config(&store, &member, 0, false).expect("config");
+                SweepJob { member, config }
+            })
+            .collect();
+        write_member_files(&folder, sweep_id, &jobs, &["cluster".to_string()]).expect("files");
+        (root, store, sweep_id, folder)
+    }
+
+    #[test]
+    fn members_write_shards_and_collect_merges_them_once() {
+        let (root, mut store, sweep_id, folder) = two_member_sweep("collect");
+        let placement = SlurmPlacement {
+            job_id: Some("101".into()),
+            array_job_id: Some("100".into()),
+            array_task_id: Some(0),
+            node: Some("node7".into()),
+        };
+        let cancel = CancelToken::new();
+        let done =
+            run_member(&folder, 0, 1, &placement, &GroundTruthEngine, &cancel).expect("member 0");
+        assert_eq!(done.status, RunStatus::Done);
+        let failed =
+            run_member(&folder, 1, 1, &placement, &GroundTruthEngine, &cancel).expect("member 1");
+        assert_eq!(failed.status, RunStatus::Failed);
+        let error = failed.error.clone().expect("error text");
+        assert!(error.contains("missing"), "{error}");
+        // A requeued task finds its result and does not run again.
+        assert_eq!(
+            run_member(&folder, 0, 1, &placement, &GroundTruthEngine, &cancel).expect("again"),
+            done
+        );
+        // The main database was never written by the members.
+        assert_eq!(store.count_rows("runs").expect("runs"), 0);
+
+        let report = collect(&mut store, sweep_id).expect("collect");
+        assert_eq!((report.collected, report.already), (2, 0));
+        assert_eq!(report.runs.len(), 2);
+        let again = collect(&mut store, sweep_id).expect("collect again");
+        assert_eq!((again.collected, again.already), (0, 2));
+        assert_eq!(store.count_rows("runs").expect("runs"), 2);
+
+        let members = store.sweep_members(sweep_id).expect("members");
+        assert_eq!(members[0].status, RunStatus::Done);
+        assert_eq!(members[1].status, RunStatus::Failed);
+        assert_eq!(members[0].attempts, 1);
+        let run = members[0].run_id.expect("run");
+        assert_eq!(store.tags(run).expect("tags"), vec!["cluster".to_string()]);
+        let evaluations = store.evaluations(run).expect("evaluations");
+        assert_eq!(evaluations[0].metric, Metric::Ape);
+        assert!(evaluations[0].rmse < 1e-6);
+        let trajectory = store
+            .trajectory(run, TrajectoryKind::Camera)
+            .expect("trajectory")
+            .expect("stored");
+        assert_eq!(trajectory.rows.len(), 6);
+        assert_eq!(store.frame_timings(run).expect("timings").len(), 6);
+        assert_eq!(
+            store
+                .run_metrics(run)
+                .expect("metrics")
+                .and_then(|m| m.frames),
+            Some(6)
+        );
+        let placement_back = store.slurm_placement(run).expect("placement");
+        assert_eq!(placement_back, Some(placement));
+        let failed_run = store.get_run(members[1].run_id.expect("run")).expect("run");
+        assert_eq!(failed_run.error, Some(error));
+        // The run's files stay in the shard folder on the shared file system.
+        let files = store.get_run(run).expect("run").out_dir.expect("out dir");
+        assert!(Path::new(&files).join("trajectory.txt").is_file());
+        assert_eq!(
+            store.get_sweep(sweep_id).expect("sweep").status,
+            SweepStatus::Done
+        );
+        let _ = std::fs::remove_dir_all(root);
+    }
+
+    #[test]
+    fn a_later_attempt_replaces_the_members_state_and_an_unfinished_shard_waits() {
+        let (root, mut store, sweep_id, folder) = two_member_sweep("attempts");
+        let cancel = CancelToken::new();
+        let placement = SlurmPlacement::default();
+        // Attempt 2 of member 1 "ran" after its dataset was fixed: its shard is a copy of
+        // member 0's successful one.
+        run_member(&folder, 0, 1, &placement, &GroundTruthEngine, &cancel).expect("member 0");
+        let fixed = folder.shard_dir(1, 2);
+        std::fs::create_dir_all(&fixed).expect("dir");
+        std::fs::copy(
+            folder.shard_dir(0, 1).join("shard.sqlite"),
+            fixed.join("shard.sqlite"),
+        )
+        .expect("copy");
+        let mut result = read_shard_result(&folder.shard_dir(0, 1))
+            .expect("read")
+            .expect("result");
+        result.member_index = 1;
+        result.attempt = 2;
+        write_json_atomically(&fixed.join("result.json"), &result).expect("write");
+        // An attempt still running has a folder but no result yet.
+        std::fs::create_dir_all(folder.shard_dir(1, 3)).expect("unfinished");
+        let report = collect(&mut store, sweep_id).expect("collect");
+        assert_eq!((report.collected, report.unfinished), (2, 1));
+        // Attempt 1 (failed) finishes and is collected after attempt 2: it must not hide it.
+        run_member(&folder, 1, 1, &placement, &GroundTruthEngine, &cancel).expect("attempt 1");
+        let report = collect(&mut store, sweep_id).expect("collect");
+        assert_eq!((report.collected, report.already), (1, 2));
+        let members = store.sweep_members(sweep_id).expect("members");
+        assert_eq!(members[1].status, RunStatus::Done);
+        assert_eq!(members[1].attempts, 2);
+        let collected = store.collected_shards(sweep_id).expect("shards");
+        assert_eq!(collected.len(), 3);
+        assert_eq!(
+            (collected[1].key.attempt, collected[1].status),
+            (1, RunStatus::Failed)
+        );
+        // A result.json claiming another member is refused, naming the file.
+        let bad = folder.shard_dir(0, 9);
+        std::fs::create_dir_all(&bad).expect("dir");
+        write_json_atomically(&bad.join("result.json"), &result).expect("write");
+        let message = collect(&mut store, sweep_id)
+            .expect_err("mismatch")
+            .to_string();
+        assert!(message.contains("000000-a9/result.json"), "{message}");
+        let _ = std::fs::remove_dir_all(root);
+    }
+
+    #[test]
+    fn shard_names_parse() {
+        assert_eq!(parse_shard_name("000012-a3"), Some((12, 3)));
+        assert_eq!(parse_shard_name("12-a"), None);
+        assert_eq!(parse_shard_name("notes"), None);
+        let folder = SweepFolder::beside_db(Path::new("/x/db/slamopt.sqlite"), 4);
+        assert_eq!(folder.root, PathBuf::from("/x/db/sweeps/4"));
+        assert_eq!(
+            folder.shard_dir(12, 3),
+            PathBuf::from("/x/db/sweeps/4/shards/000012-a3")
+        );
+    }
+}

@@ -1039,4 +1039,188 @@ mod tests {
         assert_eq!(expand_task_ids("0-6:3"), vec![0, 3, 6]);
         assert_eq!(SchedulerState::from_slurm("BOGUS"), None);
     }
+
+    /// A cluster that records submissions and reports the task states it is given.
+    #[derive(Default)]
+    struct FakeCluster {
+        max_array_size: usize,
+        submitted: std::cell::RefCell<Vec<(PathBuf, Vec<String>)>>,
+        tasks: std::cell::RefCell<Vec<TaskState>>,
+        cancelled: std::cell::RefCell<Vec<String>>,
+    }
+
+    impl Cluster for FakeCluster {
+        fn max_array_size(&self) -> Result<usize, SlurmError> {
+            Ok(self.max_array_size)
+        }
+        fn submit(&self, script: &Path, extra_args: &[String]) -> Result<String, SlurmError> {
+            let mut submitted = self.submitted.borrow_mut();
+            submitted.push((script.to_path_buf(), extra_args.to_vec()));
+            Ok((100 + submitted.len()).to_string())
+        }
+        fn task_states(&self, job_ids: &[String]) -> Result<Vec<TaskState>, SlurmError> {
+            Ok(self
+                .tasks
+                .borrow()
+                .iter()
+                .filter(|t| job_ids.contains(&t.array_job_id))
+                .cloned()
+                .collect())
+        }
+        fn cancel(&self, job_ids: &[String]) -> Result<(), SlurmError> {
+            self.cancelled.borrow_mut().extend(job_ids.iter().cloned());
+            Ok(())
+        }
+    }
+
+    fn task(job: &str, task_id: usize, state: &str) -> TaskState {
+        TaskState {
+            array_job_id: job.into(),
+            task_id,
+            state: SchedulerState::from_slurm(state).expect("state"),
+            slurm_state: state.into(),
+            node: Some("n1".into()),
+        }
+    }
+
+    #[test]
+    fn states_join_the_database_shards_and_slurm_and_retry_resubmits_failures() {
+        use crate::store::NewSweepMember;
+        let root =
+            std::env::temp_dir().join(format!("slamopt-slurm-states-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let mut store = Store::open(&root.join("db.sqlite")).expect("db");
+        let config_id = store.insert_config("h", "{}").expect("config");
+        let members: Vec<NewSweepMember> = (0..5)
+            .map(|repeat_index| NewSweepMember {
+                config_id,
+                dataset_path: None,
+                repeat_index,
+            })
+            .collect();
+        let sweep_id = store.insert_sweep("s", "{}", &members).expect("sweep");
+        let cluster = FakeCluster {
+            max_array_size: 3,
+            ..FakeCluster::default()
+        };
+        assert!(matches!(
+            submit_members(&mut store, &cluster, sweep_id, &[0]),
+            Err(SlurmError::NotSlurm(_))
+        ));
+        let folder = register_sweep(
+            &mut store,
+            sweep_id,
+            Path::new("/opt/slamopt"),
+            Some("debug".into()),
+            Some(2),
+            vec!["--time=00:10:00".into()],
+        )
+        .expect("register");
+        let submissions =
+            submit_members(&mut store, &cluster, sweep_id, &[0, 1, 2, 3, 4]).expect("submit");
+        // MaxArraySize 3: two arrays; the second waits for the first (throttle across arrays).
+        assert_eq!(submissions.len(), 2);
+        assert_eq!(
+            (
+                submissions[0].job_id.as_str(),
+                submissions[0].array_spec.as_str()
+            ),
+            ("101", "0-2%2")
+        );
+        assert_eq!(
+            (
+                submissions[1].index_offset,
+                submissions[1].array_spec.as_str()
+            ),
+            (3, "0-1%2")
+        );
+        let submitted = cluster.submitted.borrow().clone();
+        assert!(submitted[0].1.is_empty());
+        assert_eq!(
+            submitted[1].1,
+            vec!["--dependency=afterany:101".to_string()]
+        );
+        let script = std::fs::read_to_string(&submitted[1].0).expect("script");
+        assert!(
+            script.contains("--index \"$(( 3 + SLURM_ARRAY_TASK_ID ))\""),
+            "{script}"
+        );
+        assert!(script.contains("#SBATCH --partition=debug"));
+
+        // Member 0 finished (shard result, not collected), 1 runs, 2 ended without a shard,
+        // 3 was cancelled, 4 is unknown to Slurm.
+        let shard = folder.shard_dir(0, 1);
+        std::fs::create_dir_all(&shard).expect("shard");
+        let result = super::shard::ShardResult {
+            sweep_id,
+            member_index: 0,
+            attempt: 1,
+            run_id: None,
+            status: RunStatus::Done,
+            error: None,
+            placement: crate::store::slurm::SlurmPlacement::default(),
+            finished_at: 0.0,
+        };
+        std::fs::write(
+            shard.join("result.json"),
+            serde_json::to_string(&result).expect("json"),
+        )
+        .expect("write");
+        cluster.tasks.borrow_mut().extend([
+            task("101", 0, "COMPLETED"),
+            task("101", 1, "RUNNING"),
+            task("101", 2, "OUT_OF_MEMORY"),
+            task("102", 0, "CANCELLED by 0"),
+        ]);
+        let states = sweep_status(&store, &cluster, sweep_id).expect("status");
+        let phases: Vec<MemberPhase> = states.iter().map(|s| s.phase).collect();
+        assert_eq!(
+            phases,
+            vec![
+                MemberPhase::Done,
+                MemberPhase::Running,
+                MemberPhase::Failed,
+                MemberPhase::Cancelled,
+                MemberPhase::Unknown
+            ]
+        );
+        assert_eq!(states[1].job.as_deref(), Some("101_1"));
+        assert_eq!(states[3].job.as_deref(), Some("102_0"));
+        let detail = states[2].detail.clone().unwrap_or_default();
+        assert!(
+            detail.contains("OUT_OF_MEMORY") && detail.contains("logs/101_2.out"),
+            "{detail}"
+        );
+        assert!(!states[0].collected);
+
+        // Without --retry-failed nothing is resubmitted; with it, members 2, 3 and 4 are, as
+        // attempt 2, in one array starting at member 2.
+        assert!(resubmit(&mut store, &cluster, sweep_id, false)
+            .expect("resume")
+            .is_empty());
+        let retry = resubmit(&mut store, &cluster, sweep_id, true).expect("retry");
+        assert_eq!(retry.len(), 1);
+        assert_eq!(retry[0].attempt, 2);
+        assert_eq!(retry[0].member_indices, vec![2, 3, 4]);
+        assert_eq!(
+            (retry[0].index_offset, retry[0].array_spec.as_str()),
+            (2, "0-2%2")
+        );
+        let states = sweep_status(&store, &cluster, sweep_id).expect("status");
+        assert_eq!(states[2].attempt, 2);
+        assert_eq!(
+            states[2].phase,
+            MemberPhase::Unknown,
+            "job 103 not known yet"
+        );
+        assert_eq!(states[1].attempt, 1);
+
+        let cancelled = cancel_sweep(&mut store, &cluster, sweep_id).expect("cancel");
+        assert_eq!(cancelled, vec!["101", "102", "103"]);
+        assert_eq!(
+            store.get_sweep(sweep_id).expect("sweep").status,
+            SweepStatus::Interrupted
+        );
+        let _ = std::fs::remove_dir_all(root);
+    }
 }
