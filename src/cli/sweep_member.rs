@@ -27,7 +27,8 @@ pub struct SweepMemberArgs {
     /// The attempt (1 for the first submission).
     #[arg(long, default_value_t = 1)]
     attempt: usize,
-    /// Use this sweep folder instead of `sweeps/ID` beside the database.
+    /// The sweep folder (the array scripts pass it; default: `<db stem>.sweeps/ID` beside
+    /// the database).
     #[arg(long, value_name = "DIR")]
     folder: Option<PathBuf>,
     #[command(flatten)]

@@ -7,7 +7,7 @@
 //! Members never open the main database: many writers on a network file system would corrupt
 //! it. They read their configuration from `members/`, write only inside their shard folder.
 //!
-//! Layout of `<db folder>/sweeps/<sweep id>/`:
+//! Layout of `<db folder>/<db file stem>.sweeps/<sweep id>/`:
 //! `sweep.json` (sweep id, tags), `members/<index>.json` (each member's configuration),
 //! `slurm/*.sbatch`, `logs/<array job>_<task>.out`, and
 //! `shards/<index>-a<attempt>/{shard.sqlite, run/, result.json}`.
@@ -88,15 +88,36 @@ pub struct SweepFolder {
 }
 
 impl SweepFolder {
-    /// The folder of sweep `sweep_id` beside the database `db_path`.
+    /// The folder of sweep `sweep_id` beside the database `db_path`:
+    /// `<db folder>/<db file stem>.sweeps/<sweep id>` (several databases may share a folder).
     pub fn beside_db(db_path: &Path, sweep_id: i64) -> SweepFolder {
         let base = db_path
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        let stem = db_path
+            .file_stem()
+            .map_or_else(|| "slamopt".into(), |s| s.to_string_lossy().into_owned());
         SweepFolder {
-            root: base.join("sweeps").join(sweep_id.to_string()),
+            root: base
+                .join(format!("{stem}.sweeps"))
+                .join(sweep_id.to_string()),
         }
+    }
+
+    /// A fresh folder for sweep `sweep_id` beside `db_path`: [`SweepFolder::beside_db`], or
+    /// with a suffix (`7-2`, `7-3`, ...) when that exists already (left by a deleted database
+    /// whose sweep had the same id: its shards must not be collected into this one). Created.
+    pub fn create_beside_db(db_path: &Path, sweep_id: i64) -> Result<SweepFolder, ShardError> {
+        let first = SweepFolder::beside_db(db_path, sweep_id);
+        let mut folder = first.clone();
+        let mut suffix = 1;
+        while folder.root.exists() {
+            suffix += 1;
+            folder.root = first.root.with_file_name(format!("{sweep_id}-{suffix}"));
+        }
+        std::fs::create_dir_all(&folder.root).map_err(io(&folder.root))?;
+        Ok(folder)
     }
 
     /// `sweep.json`.
@@ -299,8 +320,8 @@ pub fn run_member(
         cancel,
     )?;
     let error = store.get_run(prepared.run_id)?.error;
-    // Close the shard database (and fold its WAL in) before announcing the result.
-    drop(store);
+    // The shard becomes one self-contained file before the result announces it.
+    store.close_as_single_file()?;
     finish(Some(prepared.run_id), status, error)
 }
 
@@ -507,6 +528,11 @@ mod tests {
         let done =
             run_member(&folder, 0, 1, &placement, &GroundTruthEngine, &cancel).expect("member 0");
         assert_eq!(done.status, RunStatus::Done);
+        // The shard is one self-contained file (no WAL) once its result is written.
+        let shard = folder.shard_dir(0, 1);
+        assert!(shard.join("shard.sqlite").is_file());
+        assert!(!shard.join("shard.sqlite-wal").exists());
+        assert!(shard.join("run").join("trajectory.txt").is_file());
         let failed =
             run_member(&folder, 1, 1, &placement, &GroundTruthEngine, &cancel).expect("member 1");
         assert_eq!(failed.status, RunStatus::Failed);
@@ -618,10 +644,19 @@ mod tests {
         assert_eq!(parse_shard_name("12-a"), None);
         assert_eq!(parse_shard_name("notes"), None);
         let folder = SweepFolder::beside_db(Path::new("/x/db/slamopt.sqlite"), 4);
-        assert_eq!(folder.root, PathBuf::from("/x/db/sweeps/4"));
+        assert_eq!(folder.root, PathBuf::from("/x/db/slamopt.sweeps/4"));
         assert_eq!(
             folder.shard_dir(12, 3),
-            PathBuf::from("/x/db/sweeps/4/shards/000012-a3")
+            PathBuf::from("/x/db/slamopt.sweeps/4/shards/000012-a3")
         );
+        // A folder left by an earlier database gets a fresh sibling.
+        let root = std::env::temp_dir().join(format!("slamopt-shard-fresh-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let db = root.join("h.sqlite");
+        let first = SweepFolder::create_beside_db(&db, 3).expect("first");
+        assert_eq!(first.root, root.join("h.sweeps/3"));
+        let second = SweepFolder::create_beside_db(&db, 3).expect("second");
+        assert_eq!(second.root, root.join("h.sweeps/3-2"));
+        let _ = std::fs::remove_dir_all(root);
     }
 }

@@ -4,9 +4,9 @@
 //! the cluster's `MaxArraySize`), submits them with `sbatch`, records the job ids, and reads
 //! member states back from `squeue`, `scontrol` and `sacct`; `scancel` cancels.
 //!
-//! Each array task runs `slamopt sweep-member --db DB --sweep ID --attempt A --index I`, which
-//! writes its result into its own shard ([`super::shard`]); [`super::shard::collect`] merges
-//! finished shards into the database.
+//! Each array task runs `slamopt sweep-member --db DB --folder DIR --sweep ID --attempt A
+//! --index I`, which writes its result into its own shard ([`super::shard`]);
+//! [`super::shard::collect`] merges finished shards into the database.
 //!
 //! The Slurm commands sit behind the [`Cluster`] trait ([`SlurmCommands`] runs the real ones),
 //! so chunking, scripts, parsing and member states are unit-tested without a cluster.
@@ -503,9 +503,10 @@ pub fn array_script(spec: &ScriptSpec<'_>) -> String {
         spec.sweep_id, spec.attempt, spec.chunk.offset
     ));
     text.push_str(&format!(
-        "exec {} sweep-member --db {} --sweep {} --attempt {} --index \"$(( {} + SLURM_ARRAY_TASK_ID ))\"\n",
+        "exec {} sweep-member --db {} --folder {} --sweep {} --attempt {} --index \"$(( {} + SLURM_ARRAY_TASK_ID ))\"\n",
         shell_quote(&spec.program.display().to_string()),
         shell_quote(&spec.db_path.display().to_string()),
+        shell_quote(&spec.folder.root.display().to_string()),
         spec.sweep_id,
         spec.attempt,
         spec.chunk.offset
@@ -624,7 +625,7 @@ pub fn register_sweep(
         });
     }
     let db_path = std::fs::canonicalize(store.path()).unwrap_or_else(|_| store.path().into());
-    let folder = SweepFolder::beside_db(&db_path, sweep_id);
+    let folder = SweepFolder::create_beside_db(&db_path, sweep_id)?;
     store.set_slurm_sweep(&SlurmSweepRecord {
         sweep_id,
         folder: folder.root.display().to_string(),
@@ -979,7 +980,7 @@ mod tests {
         assert_eq!(
             last,
             "exec '/opt/slam opt/slamopt' sweep-member --db '/shared/db/it'\\''s.sqlite' \
-             --sweep 7 --attempt 2 --index \"$(( 1001 + SLURM_ARRAY_TASK_ID ))\""
+             --folder '/shared/db/sweeps/7' --sweep 7 --attempt 2 --index \"$(( 1001 + SLURM_ARRAY_TASK_ID ))\""
         );
         // Every #SBATCH line comes before the first command (sbatch stops reading there).
         let first_command = lines

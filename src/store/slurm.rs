@@ -149,6 +149,24 @@ fn to_usize(value: i64) -> usize {
 }
 
 impl Store {
+    /// Folds the write-ahead log into the database file and leaves WAL mode
+    /// (`journal_mode = DELETE`), then closes: the file is then complete on its own, as a shard
+    /// on a network file system must be before another host reads it (WAL needs shared memory
+    /// on one host). Needs to be the only connection.
+    pub fn close_as_single_file(self) -> Result<(), StoreError> {
+        let mode: String = self
+            .conn
+            .query_row("PRAGMA journal_mode = DELETE", [], |row| row.get(0))
+            .map_err(sql_error(&self.path, "leaving WAL mode"))?;
+        if !mode.eq_ignore_ascii_case("delete") {
+            return Err(StoreError::Open {
+                path: self.path.clone(),
+                reason: format!("cannot leave WAL mode (journal mode stays {mode})"),
+            });
+        }
+        Ok(())
+    }
+
     /// Records the Slurm options of sweep `record.sweep_id` (replacing earlier ones).
     pub fn set_slurm_sweep(&mut self, record: &SlurmSweepRecord) -> Result<(), StoreError> {
         let args = serde_json::to_string(&record.sbatch_args).map_err(|e| StoreError::Invalid {
