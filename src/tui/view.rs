@@ -198,3 +198,169 @@ fn render_quit_confirm(state: &AppState, frame: &mut Frame, area: Rect) {
         popup,
     );
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problems::TaskKind;
+    use crate::slam::system::{FrameResult, ProgressEvent};
+    use crate::slam::tracking::TrackingState;
+    use crate::tui::app::{update, Action, GlobalMsg};
+    use crate::tui::configure::{ConfigureMsg, FieldId, Section};
+    use crate::tui::runs::RunsMsg;
+    use ratatui::backend::TestBackend;
+    use std::path::PathBuf;
+
+    const SIZES: [(u16, u16); 2] = [(80, 24), (120, 40)];
+
+    /// The screen as text, one line per row.
+    fn screen(state: &AppState, width: u16, height: u16) -> String {
+        let mut terminal =
+            ratatui::Terminal::new(TestBackend::new(width, height)).expect("test terminal");
+        terminal.draw(|frame| render(state, frame)).expect("draws");
+        let buffer = terminal.backend().buffer();
+        let mut text = String::new();
+        for y in 0..height {
+            for x in 0..width {
+                text.push_str(buffer.cell((x, y)).map_or(" ", |c| c.symbol()));
+            }
+            text.push('\n');
+        }
+        text
+    }
+
+    fn configure_state(size: (u16, u16)) -> AppState {
+        let mut state = AppState::new(size);
+        state.offer_default = true;
+        // Local BA with dogleg: its advanced fields, a validation message on tau of pose.
+        state.configure.section = Section::all()
+            .iter()
+            .position(|s| *s == Section::Task(TaskKind::LocalBa))
+            .expect("section");
+        state.configure.field = 1;
+        update(&mut state, Action::Configure(ConfigureMsg::NextChoice));
+        update(&mut state, Action::Configure(ConfigureMsg::TogglePermute));
+        state.configure.config.tasks.local_ba.initial_radius = Some(-2.0);
+        state.configure.dataset_preview = vec![
+            "/data/desk · synthetic · 40 frames at 30.0 Hz · 640×480".into(),
+            "ground truth 40 poses (tum), 100 % of frames covered".into(),
+        ];
+        let _ = FieldId::Method;
+        state
+    }
+
+    fn runs_state(size: (u16, u16)) -> AppState {
+        let mut state = AppState::new(size);
+        state.tab = crate::tui::app::Tab::Runs;
+        let post = |state: &mut AppState, msg: RunsMsg| {
+            update(state, Action::Runs(msg));
+        };
+        post(
+            &mut state,
+            RunsMsg::Queued {
+                ticket: 1,
+                labels: vec!["pose=dl/g2o".into(), "local_ba=gn/g2o".into()],
+                dataset: "desk".into(),
+            },
+        );
+        post(
+            &mut state,
+            RunsMsg::Started {
+                ticket: 1,
+                run_id: 12,
+                out_dir: PathBuf::from("/runs/12"),
+            },
+        );
+        post(
+            &mut state,
+            RunsMsg::Event {
+                run_id: 12,
+                elapsed_s: 0.0,
+                event: Box::new(ProgressEvent::Started { frames: 40 }),
+            },
+        );
+        for index in 0..16 {
+            let angle = index as f64 * 0.1;
+            post(
+                &mut state,
+                RunsMsg::Event {
+                    run_id: 12,
+                    elapsed_s: 0.25 * (index + 1) as f64,
+                    event: Box::new(ProgressEvent::Frame(FrameResult {
+                        index,
+                        timestamp: index as f64 / 30.0,
+                        state: TrackingState::Ok,
+                        tracking_ms: 10.0 + (index % 5) as f64,
+                        mapping_ms: 2.0,
+                        keyframe: index % 4 == 0,
+                        keyframes: 1 + index / 4,
+                        map_points: 400 + 10 * index,
+                        tracked_points: 200,
+                        pose_twc: Some([angle.cos(), 0.0, angle.sin(), 0.0, 0.0, 0.0, 1.0]),
+                        relocalised: false,
+                    })),
+                },
+            );
+        }
+        post(
+            &mut state,
+            RunsMsg::GroundTruth {
+                run_id: 12,
+                points: (0..40)
+                    .map(|i| {
+                        let a = i as f64 * 0.1;
+                        [a.cos() * 1.05, 0.0, a.sin() * 1.05]
+                    })
+                    .collect(),
+            },
+        );
+        state
+    }
+
+    #[test]
+    fn snapshots_of_configure_runs_help_too_small_and_quit_confirm() {
+        for (width, height) in SIZES {
+            let suffix = format!("{width}x{height}");
+            let state = configure_state((width, height));
+            insta::assert_snapshot!(format!("configure_{suffix}"), screen(&state, width, height));
+
+            let state = runs_state((width, height));
+            insta::assert_snapshot!(format!("runs_{suffix}"), screen(&state, width, height));
+
+            let mut state = runs_state((width, height));
+            update(&mut state, Action::Runs(RunsMsg::ToggleFrame));
+            update(
+                &mut state,
+                Action::Runs(RunsMsg::Thumbnail {
+                    run_id: 12,
+                    thumbnail: crate::tui::runs::Thumbnail {
+                        width: 16,
+                        height: 12,
+                        pixels: (0..16 * 12).map(|i| ((i * 37) % 256) as u8).collect(),
+                        keypoints: vec![(3.0, 3.0), (10.0, 8.0)],
+                    },
+                }),
+            );
+            insta::assert_snapshot!(
+                format!("runs_frame_{suffix}"),
+                screen(&state, width, height)
+            );
+
+            let mut state = AppState::new((width, height));
+            update(&mut state, Action::Global(GlobalMsg::Help));
+            insta::assert_snapshot!(format!("help_{suffix}"), screen(&state, width, height));
+
+            let mut state = runs_state((width, height));
+            update(&mut state, Action::Global(GlobalMsg::Quit));
+            assert!(state.quit_confirm);
+            insta::assert_snapshot!(
+                format!("quit_confirm_{suffix}"),
+                screen(&state, width, height)
+            );
+        }
+        let state = AppState::new((60, 20));
+        insta::assert_snapshot!("too_small_60x20", screen(&state, 60, 20));
+        let state = AppState::new((79, 24));
+        insta::assert_snapshot!("too_small_79x24", screen(&state, 79, 24));
+    }
+}
