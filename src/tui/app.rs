@@ -852,3 +852,36 @@ mod tests {
         assert!(markdown.contains("| runs | `x` | cancel run |"));
     }
 }
+
+#[cfg(test)]
+mod readme_tests {
+    use super::keys_markdown;
+
+    const BEGIN: &str = "<!-- tui-keys:begin (generated from the keymap; SLAMOPT_UPDATE_README=1 cargo test readme_keys rewrites it) -->\n";
+    const END: &str = "<!-- tui-keys:end -->";
+
+    /// The README's keys table is the one generated from the keymap tables.
+    #[test]
+    fn readme_keys_table_matches_the_keymap() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md");
+        let readme = std::fs::read_to_string(&path).expect("README.md readable");
+        let generated = keys_markdown();
+        let (Some(begin), Some(end)) = (readme.find(BEGIN), readme.find(END)) else {
+            panic!("README.md has no `{}` … `{END}` section", BEGIN.trim());
+        };
+        let current = &readme[begin + BEGIN.len()..end];
+        if current != generated && std::env::var_os("SLAMOPT_UPDATE_README").is_some() {
+            let updated = format!(
+                "{}{generated}{}",
+                &readme[..begin + BEGIN.len()],
+                &readme[end..]
+            );
+            std::fs::write(&path, updated).expect("README.md writable");
+            return;
+        }
+        assert_eq!(
+            current, generated,
+            "README.md keys table differs from the keymap; rerun with SLAMOPT_UPDATE_README=1"
+        );
+    }
+}
