@@ -19,6 +19,7 @@ use ratatui::Frame;
 use super::keymap::KeyBinding;
 use super::plot::{sparkline_text, PlotPlane, PlotSeries, TrajectoryPlot};
 use crate::problems::TaskKind;
+use crate::slam::loop_closing::LoopOutcome;
 use crate::slam::system::ProgressEvent;
 use crate::slam::tracking::TrackingState;
 use crate::store::RunStatus;
@@ -166,7 +167,9 @@ impl LiveRun {
                 let entry = self.task_ms.entry(call.report.task).or_insert((0.0, 0));
                 entry.0 += call.report.wall_time_s * 1000.0;
                 entry.1 += 1;
-                if call.report.task == TaskKind::EssentialGraph {
+            }
+            ProgressEvent::Loop(event) => {
+                if event.outcome == LoopOutcome::Closed {
                     self.loops += 1;
                 }
             }
@@ -805,6 +808,7 @@ fn render_thumbnail(thumbnail: Option<&Thumbnail>, frame: &mut Frame, area: Rect
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::slam::loop_closing::LoopEvent;
     use crate::slam::system::FrameResult;
 
     fn frame_event(index: usize, pose: Option<[f64; 7]>) -> ProgressEvent {
@@ -820,6 +824,7 @@ mod tests {
             tracked_points: 80,
             pose_twc: pose,
             relocalised: false,
+            loop_ms: 0.0,
         })
     }
 
@@ -936,7 +941,36 @@ mod tests {
             elapsed_s: 1.0,
             event: Box::new(ProgressEvent::TaskCall(call)),
         });
-        assert_eq!(state.runs[0].loops, 1);
+        assert_eq!(state.runs[0].loops, 0, "a task call alone is not a loop");
+        for outcome in [LoopOutcome::Rejected, LoopOutcome::Closed] {
+            let event = LoopEvent {
+                keyframe: 12,
+                frame_index: 300,
+                candidates: 2,
+                consistent: 1,
+                verified_attempts: 1,
+                outcome,
+                reason: None,
+                loop_keyframe: Some(1),
+                inliers: 40,
+                matched_points: 80,
+                correction_translation: 0.1,
+                correction_rotation_deg: 1.0,
+                correction_scale: 1.0,
+                fused_points: 10,
+                essential_graph_edges: 30,
+                task_ms: BTreeMap::new(),
+                task_outcomes: BTreeMap::new(),
+                failures: Vec::new(),
+                total_ms: 5.0,
+            };
+            state.update(RunsMsg::Event {
+                run_id: 7,
+                elapsed_s: 1.0,
+                event: Box::new(ProgressEvent::Loop(event)),
+            });
+        }
+        assert_eq!(state.runs[0].loops, 1, "only a closed loop counts");
         assert_eq!(
             state.runs[0].task_ms.get(&TaskKind::EssentialGraph),
             Some(&(500.0, 1))

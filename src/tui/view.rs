@@ -298,6 +298,7 @@ mod tests {
                         tracked_points: 200,
                         pose_twc: Some([angle.cos(), 0.0, angle.sin(), 0.0, 0.0, 0.0, 1.0]),
                         relocalised: false,
+                        loop_ms: 0.0,
                     })),
                 },
             );
