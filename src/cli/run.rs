@@ -206,7 +206,7 @@ impl ProgressPrinter {
                 self.newline();
                 eprintln!("{}relocalised at frame {index}", self.prefix);
             }
-            ProgressEvent::TaskCall(_) => {}
+            ProgressEvent::TaskCall(_) | ProgressEvent::Thumbnail(_) => {}
             ProgressEvent::Loop(event) => {
                 if event.outcome == LoopOutcome::Closed {
                     self.newline();

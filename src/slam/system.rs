@@ -211,6 +211,9 @@ pub enum ProgressEvent {
     TaskCall(TaskCall),
     /// Loop closing processed a keyframe (candidates, verification, correction, task times).
     Loop(LoopEvent),
+    /// A downscaled copy of a frame with its tracked keypoints, every
+    /// [`THUMBNAIL_EVERY`]-th frame (for the terminal UI's frame view).
+    Thumbnail(FrameThumbnail),
     /// The run ended.
     Finished {
         /// Frames tracked.
@@ -218,6 +221,81 @@ pub enum ProgressEvent {
         /// Frames not tracked (lost or not initialised).
         lost: usize,
     },
+}
+
+/// Every how many frames [`run_sequence`] sends a [`ProgressEvent::Thumbnail`].
+pub const THUMBNAIL_EVERY: usize = 5;
+
+/// The largest thumbnail: 80 × 48 grey pixels (an 80-column terminal in half blocks).
+pub const THUMBNAIL_MAX: (usize, usize) = (80, 48);
+
+/// A frame downscaled by box filtering, with the tracked keypoints in thumbnail pixels.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameThumbnail {
+    /// Frame index.
+    pub index: usize,
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Row-major grey values.
+    pub pixels: Vec<u8>,
+    /// Tracked keypoints (x, y) in thumbnail pixels.
+    pub keypoints: Vec<(f32, f32)>,
+}
+
+impl FrameThumbnail {
+    /// Downscales `image` (keeping its aspect ratio) to fit `max_size`, averaging the source
+    /// pixels of each thumbnail pixel; `keypoints` are in full-image pixels.
+    pub fn from_image(
+        index: usize,
+        image: &ImageView<'_>,
+        keypoints: &[(f32, f32)],
+        max_size: (usize, usize),
+    ) -> FrameThumbnail {
+        let (source_width, source_height) = (image.width(), image.height());
+        if source_width == 0 || source_height == 0 || max_size.0 == 0 || max_size.1 == 0 {
+            return FrameThumbnail {
+                index,
+                width: 0,
+                height: 0,
+                pixels: Vec::new(),
+                keypoints: Vec::new(),
+            };
+        }
+        let scale = (max_size.0 as f64 / source_width as f64)
+            .min(max_size.1 as f64 / source_height as f64)
+            .min(1.0);
+        let width = ((source_width as f64 * scale).round() as usize).clamp(1, max_size.0);
+        let height = ((source_height as f64 * scale).round() as usize).clamp(1, max_size.1);
+        let source = image.pixels();
+        let mut pixels = Vec::with_capacity(width * height);
+        for y in 0..height {
+            let (y0, y1) = (y * source_height / height, (y + 1) * source_height / height);
+            for x in 0..width {
+                let (x0, x1) = (x * source_width / width, (x + 1) * source_width / width);
+                let mut sum = 0u64;
+                for row in y0..y1.max(y0 + 1) {
+                    for column in x0..x1.max(x0 + 1) {
+                        sum += u64::from(source[row * source_width + column]);
+                    }
+                }
+                let count = ((y1.max(y0 + 1) - y0) * (x1.max(x0 + 1) - x0)) as u64;
+                pixels.push((sum / count) as u8);
+            }
+        }
+        let (sx, sy) = (
+            width as f32 / source_width as f32,
+            height as f32 / source_height as f32,
+        );
+        FrameThumbnail {
+            index,
+            width,
+            height,
+            pixels,
+            keypoints: keypoints.iter().map(|&(x, y)| (x * sx, y * sy)).collect(),
+        }
+    }
 }
 
 /// Everything a run produced.
@@ -1393,6 +1471,14 @@ pub fn run_sequence(
             observer(&ProgressEvent::Loop(event));
         }
         observer(&ProgressEvent::Frame(result.clone()));
+        if index % THUMBNAIL_EVERY == 0 {
+            observer(&ProgressEvent::Thumbnail(FrameThumbnail::from_image(
+                index,
+                &left,
+                &system.tracking.tracked_keypoints(),
+                THUMBNAIL_MAX,
+            )));
+        }
         if result.state == TrackingState::Lost && previous_state != TrackingState::Lost {
             observer(&ProgressEvent::Lost {
                 index,
@@ -1514,6 +1600,30 @@ mod tests {
             relative_pose: SE3::identity(),
         })];
         assert!(final_trajectory(&map, &records).is_empty());
+    }
+
+    #[test]
+    fn thumbnails_average_pixels_and_scale_keypoints() {
+        // 160 × 96 image: left half 0, right half 200 → 80 × 48 thumbnail, same split.
+        let pixels: Vec<u8> = (0..160 * 96)
+            .map(|i| if i % 160 < 80 { 0 } else { 200 })
+            .collect();
+        let image = ImageView::new(160, 96, &pixels).expect("valid image");
+        let thumbnail =
+            FrameThumbnail::from_image(7, &image, &[(80.0, 48.0), (0.0, 0.0)], THUMBNAIL_MAX);
+        assert_eq!((thumbnail.width, thumbnail.height), (80, 48));
+        assert_eq!(thumbnail.pixels.len(), 80 * 48);
+        assert_eq!(thumbnail.pixels[0], 0);
+        assert_eq!(thumbnail.pixels[79], 200);
+        assert_eq!(thumbnail.keypoints, vec![(40.0, 24.0), (0.0, 0.0)]);
+        // A 640 × 480 frame keeps its aspect ratio: 64 × 48.
+        let big = vec![9u8; 640 * 480];
+        let image = ImageView::new(640, 480, &big).expect("valid image");
+        let thumbnail = FrameThumbnail::from_image(0, &image, &[], THUMBNAIL_MAX);
+        assert_eq!((thumbnail.width, thumbnail.height), (64, 48));
+        assert!(thumbnail.pixels.iter().all(|&p| p == 9));
+        let json = serde_json::to_string(&ProgressEvent::Thumbnail(thumbnail)).expect("json");
+        assert!(json.starts_with(r#"{"event":"thumbnail""#), "{json}");
     }
 
     #[test]

@@ -294,6 +294,22 @@ impl Tracking {
     }
 
     /// Forgets everything but the parameters, the RNG stream and the last pose-task failure
+    /// Keypoints (raw image pixels) of the last tracked frame matched to a map point and not
+    /// rejected as outliers: what ORB-SLAM2's frame viewer marks as tracked.
+    pub fn tracked_keypoints(&self) -> Vec<(f32, f32)> {
+        let Some(last) = &self.last else {
+            return Vec::new();
+        };
+        let keypoints = last.frame.keypoints();
+        last.slots
+            .iter()
+            .zip(&last.outliers)
+            .zip(keypoints)
+            .filter(|((slot, outlier), _)| matches!(slot, Some(FramePoint::Map(_))) && !**outlier)
+            .map(|(_, keypoint)| (keypoint.x, keypoint.y))
+            .collect()
+    }
+
     /// (ORB-SLAM2's `Reset` of the tracker; the caller clears the map).
     pub fn reset(&mut self) {
         let params = self.params.clone();

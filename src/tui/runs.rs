@@ -168,6 +168,14 @@ impl LiveRun {
                 entry.0 += call.report.wall_time_s * 1000.0;
                 entry.1 += 1;
             }
+            ProgressEvent::Thumbnail(thumbnail) => {
+                self.thumbnail = Some(Thumbnail {
+                    width: thumbnail.width,
+                    height: thumbnail.height,
+                    pixels: thumbnail.pixels.clone(),
+                    keypoints: thumbnail.keypoints.clone(),
+                });
+            }
             ProgressEvent::Loop(event) => {
                 if event.outcome == LoopOutcome::Closed {
                     self.loops += 1;
