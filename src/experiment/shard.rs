@@ -418,49 +418,12 @@ pub fn collect(store: &mut Store, sweep_id: i64) -> Result<CollectReport, ShardE
 mod tests {
     use super::*;
     use crate::dataset::synth::{SceneKind, SynthOptions};
-    use crate::eval;
     use crate::experiment::config::SensorChoice;
     use crate::experiment::default_dataset::ensure_synthetic;
     use crate::experiment::runner::member_config;
     use crate::experiment::slurm::register_sweep;
-    use crate::experiment::worker::{EngineInput, RunResults};
-    use crate::geometry::SE3;
-    use crate::store::{FrameTiming, Metric, NewSweepMember, TrajectoryKind};
-
-    /// Replays the ground truth as the estimate (a perfect, instant "SLAM").
-    struct GroundTruthEngine;
-
-    impl SlamEngine for GroundTruthEngine {
-        fn run(
-            &self,
-            input: &EngineInput<'_>,
-            _emit: &mut dyn FnMut(serde_json::Value),
-            _cancel: &CancelToken,
-        ) -> Result<RunResults, String> {
-            let gt = input
-                .sequence
-                .ground_truth
-                .as_ref()
-                .ok_or("no ground truth")?;
-            let reference =
-                eval::read_trajectory(&gt.path, gt.format).map_err(|e| e.to_string())?;
-            let stamps = reference.stamps.clone().unwrap_or_default();
-            let mut results = RunResults::default();
-            for (index, (pose, stamp)) in reference.poses.iter().zip(&stamps).enumerate() {
-                results.frames.push(FrameTiming {
-                    frame_index: index,
-                    stamp: *stamp,
-                    tracking_ms: 1.0,
-                    tracked: true,
-                });
-                results
-                    .trajectory
-                    .push((*stamp, SE3::from_matrix(&pose.to_matrix())));
-            }
-            results.keyframe_trajectory = results.trajectory[..2].to_vec();
-            Ok(results)
-        }
-    }
+    use crate::experiment::worker::test_engine::GroundTruthEngine;
+    use crate::store::{Metric, NewSweepMember, TrajectoryKind};
 
     /// A Slurm sweep of two members in a fresh folder: member 0 on a real (6-frame) dataset,
     /// member 1 on a folder that does not exist.
@@ -525,22 +488,44 @@ mod tests {
             node: Some("node7".into()),
         };
         let cancel = CancelToken::new();
-        let done =
-            run_member(&folder, 0, 1, &placement, &GroundTruthEngine, &cancel).expect("member 0");
+        let done = run_member(
+            &folder,
+            0,
+            1,
+            &placement,
+            &GroundTruthEngine { untracked: 0 },
+            &cancel,
+        )
+        .expect("member 0");
         assert_eq!(done.status, RunStatus::Done);
         // The shard is one self-contained file (no WAL) once its result is written.
         let shard = folder.shard_dir(0, 1);
         assert!(shard.join("shard.sqlite").is_file());
         assert!(!shard.join("shard.sqlite-wal").exists());
         assert!(shard.join("run").join("trajectory.txt").is_file());
-        let failed =
-            run_member(&folder, 1, 1, &placement, &GroundTruthEngine, &cancel).expect("member 1");
+        let failed = run_member(
+            &folder,
+            1,
+            1,
+            &placement,
+            &GroundTruthEngine { untracked: 0 },
+            &cancel,
+        )
+        .expect("member 1");
         assert_eq!(failed.status, RunStatus::Failed);
         let error = failed.error.clone().expect("error text");
         assert!(error.contains("missing"), "{error}");
         // A requeued task finds its result and does not run again.
         assert_eq!(
-            run_member(&folder, 0, 1, &placement, &GroundTruthEngine, &cancel).expect("again"),
+            run_member(
+                &folder,
+                0,
+                1,
+                &placement,
+                &GroundTruthEngine { untracked: 0 },
+                &cancel
+            )
+            .expect("again"),
             done
         );
         // The main database was never written by the members.
@@ -596,7 +581,15 @@ mod tests {
         let placement = SlurmPlacement::default();
         // Attempt 2 of member 1 "ran" after its dataset was fixed: its shard is a copy of
         // member 0's successful one.
-        run_member(&folder, 0, 1, &placement, &GroundTruthEngine, &cancel).expect("member 0");
+        run_member(
+            &folder,
+            0,
+            1,
+            &placement,
+            &GroundTruthEngine { untracked: 0 },
+            &cancel,
+        )
+        .expect("member 0");
         let fixed = folder.shard_dir(1, 2);
         std::fs::create_dir_all(&fixed).expect("dir");
         std::fs::copy(
@@ -615,7 +608,15 @@ mod tests {
         let report = collect(&mut store, sweep_id).expect("collect");
         assert_eq!((report.collected, report.unfinished), (2, 1));
         // Attempt 1 (failed) finishes and is collected after attempt 2: it must not hide it.
-        run_member(&folder, 1, 1, &placement, &GroundTruthEngine, &cancel).expect("attempt 1");
+        run_member(
+            &folder,
+            1,
+            1,
+            &placement,
+            &GroundTruthEngine { untracked: 0 },
+            &cancel,
+        )
+        .expect("attempt 1");
         let report = collect(&mut store, sweep_id).expect("collect");
         assert_eq!((report.collected, report.already), (1, 2));
         let members = store.sweep_members(sweep_id).expect("members");

@@ -600,16 +600,15 @@ fn execute(
     .map_err(|e| format!("storing the results: {e}"))
 }
 
+/// A test engine for the worker and the Slurm shards: no SLAM, the ground truth replayed.
 #[cfg(test)]
-mod tests {
+pub(crate) mod test_engine {
     use super::*;
-    use crate::dataset::synth::{SceneKind, SynthOptions};
-    use crate::experiment::default_dataset::ensure_synthetic;
-    use crate::experiment::runner::{prepare_run, RunRequest};
 
     /// Replays the sequence's ground truth as the "estimate", the last `untracked` frames lost.
-    struct GroundTruthEngine {
-        untracked: usize,
+    pub(crate) struct GroundTruthEngine {
+        /// Frames at the end reported lost.
+        pub untracked: usize,
     }
 
     impl SlamEngine for GroundTruthEngine {
@@ -649,6 +648,15 @@ mod tests {
             Ok(results)
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_engine::GroundTruthEngine;
+    use super::*;
+    use crate::dataset::synth::{SceneKind, SynthOptions};
+    use crate::experiment::default_dataset::ensure_synthetic;
+    use crate::experiment::runner::{prepare_run, RunRequest};
 
     fn setup(name: &str) -> (PathBuf, Store, WorkerArgs) {
         let root =

@@ -9,52 +9,17 @@ use nalgebra::Vector3;
 
 use super::*;
 use crate::features::vocabulary::{BowVector, FeatureVector};
-use crate::features::{Descriptor, KeyPoint};
+use crate::features::KeyPoint;
 use crate::geometry::SO3;
 use crate::problems::task::{TaskConfigs, TaskSolverConfig};
-use crate::rng::SeededRng;
-use crate::slam::keyframe::{KeyFrameCamera, KeyFrameData, ScalePyramid};
+use crate::slam::keyframe::{KeyFrameData, ScalePyramid};
 use crate::solver::{Method, Schedule};
 
-const BF: f64 = 40.0;
+use crate::slam::test_support::{box_world, test_camera as camera, World, TEST_BF as BF};
 
-fn camera() -> KeyFrameCamera {
-    KeyFrameCamera {
-        fx: 500.0,
-        fy: 500.0,
-        cx: 320.0,
-        cy: 240.0,
-        bf: BF,
-        min_x: 0.0,
-        max_x: 640.0,
-        min_y: 0.0,
-        max_y: 480.0,
-    }
-}
-
-struct World {
-    points: Vec<Vector3<f64>>,
-    descriptors: Vec<Descriptor>,
-}
-
+/// The loop-closing test world: points in ±2.0 × ±1.5 × [3, 6] m.
 fn world(n: usize, seed: u64) -> World {
-    let mut rng = SeededRng::new(seed);
-    let mut uniform = |lo: f64, hi: f64| lo + (hi - lo) * (rng.next_u64() as f64 / u64::MAX as f64);
-    let points = (0..n)
-        .map(|_| Vector3::new(uniform(-2.0, 2.0), uniform(-1.5, 1.5), uniform(3.0, 6.0)))
-        .collect();
-    let mut rng = SeededRng::new(seed ^ 0x5eed);
-    let descriptors = (0..n)
-        .map(|_| {
-            let mut d = [0u8; 32];
-            d.iter_mut().for_each(|b| *b = rng.next_u64() as u8);
-            d
-        })
-        .collect();
-    World {
-        points,
-        descriptors,
-    }
+    box_world(n, seed, 2.0, 1.5, seed ^ 0x5eed)
 }
 
 /// `T_cw` of a camera at `centre` with yaw `yaw`.

@@ -314,6 +314,7 @@ pub(crate) mod test_scene {
     use crate::slam::keyframe::{KeyFrameCamera, KeyFrameData, KeyFrameId, ScalePyramid};
     use crate::slam::map::Map;
     use crate::slam::map_point::MapPointId;
+    use crate::slam::test_support::{random_descriptors, test_camera};
 
     /// Nearest and farthest radius of the wall points (depth variety).
     const WALL_RADII: (f64, f64) = (4.0, 5.5);
@@ -339,13 +340,7 @@ pub(crate) mod test_scene {
                 Vector3::new(r * phi.sin(), h, r * phi.cos())
             })
             .collect();
-        let descriptors = (0..n)
-            .map(|_| {
-                let mut d = [0u8; 32];
-                d.iter_mut().for_each(|b| *b = rng.next_u64() as u8);
-                d
-            })
-            .collect();
+        let descriptors = random_descriptors(n, &mut rng);
         Scene {
             points,
             descriptors,
@@ -354,17 +349,7 @@ pub(crate) mod test_scene {
 
     /// The camera of the scene (640 × 480, f = 500).
     pub fn camera() -> KeyFrameCamera {
-        KeyFrameCamera {
-            fx: 500.0,
-            fy: 500.0,
-            cx: 320.0,
-            cy: 240.0,
-            bf: 40.0,
-            min_x: 0.0,
-            max_x: 640.0,
-            min_y: 0.0,
-            max_y: 480.0,
-        }
+        test_camera()
     }
 
     /// True `T_cw` of the camera looking outwards at `yaw_deg` (degrees, may exceed 360).

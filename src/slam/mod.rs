@@ -57,3 +57,5 @@ pub mod two_view;
 
 #[cfg(test)]
 mod map_tests;
+#[cfg(test)]
+pub(crate) mod test_support;
