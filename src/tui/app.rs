@@ -133,6 +133,8 @@ pub struct AppState {
     pub pending: Vec<Chord>,
     /// Help overlay open.
     pub help_open: bool,
+    /// Lines the help overlay is scrolled down by (`j`/`k` while it is open).
+    pub help_scroll: usize,
     /// Quit confirmation open.
     pub quit_confirm: bool,
     /// The UI is to quit.
@@ -247,6 +249,45 @@ pub fn all_help() -> Vec<KeyHelp> {
         help_rows("history", HistoryState::table_bindings()),
         help_rows("compare", HistoryState::compare_bindings()),
     ]
+}
+
+/// The help sections in the order the overlay shows them: the global keys, then the active
+/// tab's, then the others.
+pub fn help_for_tab(tab: Tab) -> Vec<KeyHelp> {
+    let active = match tab {
+        Tab::Configure => "configure",
+        Tab::Runs => "runs",
+        Tab::History => "history",
+        Tab::Compare => "compare",
+    };
+    let (mut first, rest): (Vec<KeyHelp>, Vec<KeyHelp>) = all_help()
+        .into_iter()
+        .partition(|help| help.context == "global" || help.context == active);
+    first.extend(rest);
+    first
+}
+
+/// While the help overlay is open, `j`/`k` (arrows, `Ctrl-d`/`Ctrl-u`, page keys) scroll it and
+/// any other key closes it. The view clamps the offset to the text.
+fn scroll_or_close_help(state: &mut AppState, chord: &Chord) {
+    const HALF_PAGE: usize = 10;
+    let control = chord.ctrl;
+    match chord.code {
+        KeyCode::Char('j') | KeyCode::Down if !control => state.help_scroll += 1,
+        KeyCode::Char('k') | KeyCode::Up if !control => {
+            state.help_scroll = state.help_scroll.saturating_sub(1);
+        }
+        KeyCode::Char('d') if control => state.help_scroll += HALF_PAGE,
+        KeyCode::PageDown => state.help_scroll += HALF_PAGE,
+        KeyCode::Char('u') if control => {
+            state.help_scroll = state.help_scroll.saturating_sub(HALF_PAGE);
+        }
+        KeyCode::PageUp => state.help_scroll = state.help_scroll.saturating_sub(HALF_PAGE),
+        _ => {
+            state.help_open = false;
+            state.help_scroll = 0;
+        }
+    }
 }
 
 /// The keys as a Markdown table (the README's keys section is this text).
@@ -373,6 +414,7 @@ fn global(state: &mut AppState, msg: GlobalMsg) -> Vec<Effect> {
         }
         GlobalMsg::Help => {
             state.help_open = !state.help_open;
+            state.help_scroll = 0;
             Vec::new()
         }
         GlobalMsg::Tab(tab) => {
@@ -428,7 +470,7 @@ fn handle_key(state: &mut AppState, event: &KeyEvent) -> Vec<Effect> {
         };
     }
     if state.help_open {
-        state.help_open = false;
+        scroll_or_close_help(state, &chord);
         return Vec::new();
     }
     if state.text_input_active() {

@@ -8,7 +8,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Clear, Paragraph, Tabs, Wrap};
 use ratatui::Frame;
 
-use super::app::{all_help, footer_hints, AppState, Tab, MIN_SIZE};
+use super::app::{footer_hints, help_for_tab, AppState, Tab, MIN_SIZE};
 use super::configure::render_configure;
 use super::history::{render_compare, render_history};
 use super::runs::{centered, render_runs};
@@ -61,7 +61,7 @@ pub fn render(state: &AppState, frame: &mut Frame) {
     );
     render_footer(state, frame, rows[3]);
     if state.help_open {
-        render_help(frame, area);
+        render_help(state, frame, area);
     }
     if state.quit_confirm {
         render_quit_confirm(state, frame, area);
@@ -136,16 +136,11 @@ fn render_footer(state: &AppState, frame: &mut Frame, area: Rect) {
     frame.render_widget(Paragraph::new(Line::from(spans)), area);
 }
 
-fn render_help(frame: &mut Frame, area: Rect) {
+fn render_help(state: &AppState, frame: &mut Frame, area: Rect) {
     let popup = centered(area, 90, 90);
     frame.render_widget(Clear, popup);
-    let block = Block::default()
-        .borders(Borders::ALL)
-        .title("keys (any key closes)");
-    let inner = block.inner(popup);
-    frame.render_widget(block, popup);
     let mut lines: Vec<Line> = Vec::new();
-    for help in all_help() {
+    for help in help_for_tab(state.tab) {
         lines.push(Line::from(Span::styled(
             help.context,
             Style::default()
@@ -159,17 +154,39 @@ fn render_help(frame: &mut Frame, area: Rect) {
             ]));
         }
     }
-    // Two columns when the lines do not fit in one.
-    let height = usize::from(inner.height);
-    if lines.len() > height && inner.width >= 60 {
-        let columns = Layout::default()
+    // Two columns when the lines do not fit in one and each column keeps its descriptions
+    // readable; scrolled (j/k) when they still do not fit.
+    let inner_height = usize::from(popup.height.saturating_sub(2));
+    let columns = if lines.len() > inner_height && popup.width >= 100 {
+        2
+    } else {
+        1
+    };
+    let capacity = inner_height * columns;
+    let max_scroll = lines.len().saturating_sub(capacity);
+    let scroll = state.help_scroll.min(max_scroll);
+    let mut title = String::from("keys");
+    if max_scroll > 0 {
+        title.push_str(&format!(
+            " {}-{} of {} · j/k scroll",
+            scroll + 1,
+            (scroll + capacity).min(lines.len()),
+            lines.len()
+        ));
+    }
+    title.push_str(" · any other key closes");
+    let block = Block::default().borders(Borders::ALL).title(title);
+    let inner = block.inner(popup);
+    frame.render_widget(block, popup);
+    let mut lines: Vec<Line> = lines.into_iter().skip(scroll).take(capacity).collect();
+    if columns == 2 {
+        let halves = Layout::default()
             .direction(Direction::Horizontal)
             .constraints([Constraint::Percentage(50), Constraint::Percentage(50)])
             .split(inner);
-        let split = lines.len().div_ceil(2).min(height);
-        let right = lines.split_off(split);
-        frame.render_widget(Paragraph::new(lines), columns[0]);
-        frame.render_widget(Paragraph::new(right), columns[1]);
+        let right = lines.split_off(lines.len().min(inner_height));
+        frame.render_widget(Paragraph::new(lines), halves[0]);
+        frame.render_widget(Paragraph::new(right), halves[1]);
     } else {
         frame.render_widget(Paragraph::new(lines), inner);
     }
@@ -316,6 +333,59 @@ mod tests {
             },
         );
         state
+    }
+
+    #[test]
+    fn help_overlay_at_the_minimum_size_scrolls_to_every_binding() {
+        use crate::tui::app::{all_help, help_for_tab};
+        use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+        let down = || Action::Key(KeyEvent::new(KeyCode::Char('j'), KeyModifiers::NONE));
+        let mut state = AppState::new((80, 24));
+        state.tab = Tab::History;
+        // The active tab's keys come right after the global ones.
+        let order: Vec<&str> = help_for_tab(Tab::History)
+            .iter()
+            .map(|h| h.context)
+            .collect();
+        assert_eq!(order[..2], ["global", "history"]);
+        update(&mut state, Action::Global(GlobalMsg::Help));
+        let mut seen = String::new();
+        for _ in 0..80 {
+            seen.push_str(&screen(&state, 80, 24));
+            update(&mut state, down());
+            assert!(state.help_open, "j scrolls, it does not close the help");
+        }
+        let last_screen = screen(&state, 80, 24);
+        assert!(
+            last_screen.contains("of "),
+            "the title shows the scroll position"
+        );
+        let sections = all_help();
+        for help in &sections {
+            assert!(
+                seen.contains(help.context),
+                "section {} never shown",
+                help.context
+            );
+        }
+        // The very last binding of the last section is reachable.
+        let (last_keys, last_description) = sections
+            .last()
+            .and_then(|h| h.entries.last())
+            .expect("some binding")
+            .clone();
+        let prefix: String = last_description.chars().take(12).collect();
+        assert!(
+            last_screen.contains(&last_keys) && last_screen.contains(&prefix),
+            "last binding {last_keys} ({last_description}) not on the scrolled screen:\n{last_screen}"
+        );
+        // Any other key closes it and resets the scroll.
+        update(
+            &mut state,
+            Action::Key(KeyEvent::new(KeyCode::Char('x'), KeyModifiers::NONE)),
+        );
+        assert!(!state.help_open);
+        assert_eq!(state.help_scroll, 0);
     }
 
     #[test]
