@@ -155,6 +155,35 @@ impl RunLog {
     }
 }
 
+/// The progress copy in a run's output folder: every progress event except frame thumbnails,
+/// one JSON object per line as on the worker's stdout, so that a UI attaching to a running run
+/// later (its parent's pipe is gone) can replay the progress so far.
+pub const PROGRESS_FILE: &str = "progress.jsonl";
+
+/// Writes the [`PROGRESS_FILE`]; best effort like the log (the results go to the database).
+struct ProgressCopy {
+    file: Option<std::fs::File>,
+}
+
+impl ProgressCopy {
+    fn create(out_dir: &Path) -> ProgressCopy {
+        ProgressCopy {
+            file: std::fs::File::create(out_dir.join(PROGRESS_FILE)).ok(),
+        }
+    }
+
+    fn write(&mut self, event: &serde_json::Value) {
+        // Thumbnails are large and only the current one is ever shown.
+        if event.get("event").and_then(serde_json::Value::as_str) == Some("thumbnail") {
+            return;
+        }
+        if let Some(file) = self.file.as_mut() {
+            // One write per line, so a reader never sees half an event followed by another.
+            let _ = file.write_all(format!("{event}\n").as_bytes());
+        }
+    }
+}
+
 /// Writes a heartbeat for `run_id` every [`HEARTBEAT_INTERVAL`] on its own connection until
 /// dropped.
 #[derive(Debug)]
@@ -565,6 +594,7 @@ fn execute(
         config.seed
     ));
     let stdout = Mutex::new(std::io::stdout());
+    let mut progress_copy = ProgressCopy::create(&args.out_dir);
     let started = Instant::now();
     let results = engine.run(
         &EngineInput {
@@ -573,7 +603,10 @@ fn execute(
             settings: &settings,
             sensor,
         },
-        &mut |event| emit_line(&stdout, &event),
+        &mut |event| {
+            emit_line(&stdout, &event);
+            progress_copy.write(&event);
+        },
         cancel,
     )?;
     for note in &results.notes {
@@ -728,6 +761,27 @@ mod tests {
             .expect("stored");
         assert_eq!(keyframes.rows.len(), 2);
         assert_eq!(store.frame_timings(args.run_id).expect("timings").len(), 6);
+        // The progress copy holds the same events as stdout, for a UI attaching later.
+        let progress = std::fs::read_to_string(args.out_dir.join(PROGRESS_FILE)).expect("file");
+        let first: serde_json::Value =
+            serde_json::from_str(progress.lines().next().expect("a line")).expect("json");
+        assert_eq!(first["event"], "started");
+    }
+
+    #[test]
+    fn the_progress_copy_skips_thumbnails() {
+        let dir =
+            std::env::temp_dir().join(format!("slamopt-progress-copy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let mut copy = ProgressCopy::create(dir.as_path());
+        copy.write(&serde_json::json!({"event": "started", "frames": 3}));
+        copy.write(&serde_json::json!({"event": "thumbnail", "width": 1}));
+        copy.write(&serde_json::json!({"event": "lost", "frame": 2}));
+        let text = std::fs::read_to_string(dir.as_path().join(PROGRESS_FILE)).expect("file");
+        let events: Vec<&str> = text.lines().collect();
+        assert_eq!(events.len(), 2, "{text}");
+        assert!(events[1].contains("lost"));
+        std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 
     #[test]

@@ -9,7 +9,7 @@ use crossterm::event::{KeyCode, KeyEvent};
 use super::configure::{ConfigureEffect, ConfigureMsg, ConfigureState};
 use super::history::{HistoryEffect, HistoryMsg, HistoryState};
 use super::keymap::{help_rows, lookup, Chord, KeyBinding, KeyHelp, KeyMatch, TextKey};
-use super::runs::{AttachedRun, RunsEffect, RunsMsg, RunsState};
+use super::runs::{AttachedPoll, AttachedRun, RunsEffect, RunsMsg, RunsState};
 use std::path::PathBuf;
 
 /// The smallest terminal the layout supports.
@@ -105,8 +105,8 @@ pub enum Effect {
     Quit,
     /// Read the database on start: run count, datasets, running runs.
     Startup,
-    /// Poll the database for these re-attached runs.
-    PollAttached(Vec<i64>),
+    /// Poll the database and the progress files of these re-attached runs.
+    PollAttached(Vec<AttachedPoll>),
     /// Queue the runs of a submission under `ticket`.
     Submit {
         /// The session's ticket of the submission.
@@ -335,11 +335,11 @@ pub fn update(state: &mut AppState, action: Action) -> Vec<Effect> {
             Vec::new()
         }
         Action::Tick => {
-            let ids = state.runs.attached_live_ids();
-            if ids.is_empty() {
+            let polls = state.runs.attached_live_polls();
+            if polls.is_empty() {
                 Vec::new()
             } else {
-                vec![Effect::PollAttached(ids)]
+                vec![Effect::PollAttached(polls)]
             }
         }
         Action::Startup(info) => {
@@ -788,11 +788,16 @@ mod tests {
                 heartbeat_age_s: Some(0.5),
                 out_dir: None,
                 error: None,
+                events: Vec::new(),
+                progress_offset: 0,
             }])),
         );
         assert_eq!(
             update(&mut state, Action::Tick),
-            vec![Effect::PollAttached(vec![9])]
+            vec![Effect::PollAttached(vec![AttachedPoll {
+                run_id: 9,
+                progress_offset: 0
+            }])]
         );
     }
 

@@ -23,14 +23,14 @@ use tokio::sync::mpsc::{unbounded_channel, UnboundedReceiver, UnboundedSender};
 
 use super::app::{update, Action, AppState, Effect, StartupInfo};
 use super::configure::{ConfigureEffect, ConfigureMsg, Submission};
-use super::runs::{AttachedRun, RunsEffect, RunsMsg};
+use super::runs::{AttachedPoll, AttachedRun, RunsEffect, RunsMsg};
 use super::{TuiError, TuiOptions};
 use crate::experiment::config::{expand_sweep, permute_methods};
 use crate::experiment::runner::{
     self, default_out_dir, execute_run, member_config, run_sweep_members, CancelGroup, RunRequest,
     SweepJob, WorkerCommand,
 };
-use crate::experiment::worker::{open_for_sensor, sensor_choice};
+use crate::experiment::worker::{open_for_sensor, sensor_choice, PROGRESS_FILE};
 use crate::experiment::ExperimentConfig;
 use crate::slam::system::ProgressEvent;
 use crate::store::{unix_now, NewSweepMember, RunFilter, RunStatus, Store, DEFAULT_STALE_AFTER_S};
@@ -192,8 +192,8 @@ impl Context {
         match effect {
             Effect::Quit => {}
             Effect::Startup => self.blocking(|db| Action::Startup(Box::new(startup(db)))),
-            Effect::PollAttached(ids) => {
-                self.blocking(move |db| Action::Runs(RunsMsg::Attached(poll(db, &ids))))
+            Effect::PollAttached(polls) => {
+                self.blocking(move |db| Action::Runs(RunsMsg::Attached(poll(db, &polls))))
             }
             Effect::Submit { ticket, submission } => {
                 let context = self.clone();
@@ -495,19 +495,52 @@ fn attached(run: &crate::store::RunRecord, now: f64) -> AttachedRun {
         heartbeat_age_s: run.heartbeat_at.map(|t| now - t),
         out_dir: run.out_dir.as_ref().map(PathBuf::from),
         error: run.error.clone(),
+        events: Vec::new(),
+        progress_offset: 0,
     }
 }
 
-fn poll(db_path: &Path, ids: &[i64]) -> Vec<AttachedRun> {
+fn poll(db_path: &Path, polls: &[AttachedPoll]) -> Vec<AttachedRun> {
     let Ok(mut store) = Store::open_existing(db_path) else {
         return Vec::new();
     };
     let _ = store.mark_stale_runs(DEFAULT_STALE_AFTER_S);
     let now = unix_now();
-    ids.iter()
-        .filter_map(|id| store.get_run(*id).ok())
-        .map(|run| attached(&run, now))
+    polls
+        .iter()
+        .filter_map(|poll| {
+            let run = store.get_run(poll.run_id).ok()?;
+            let mut found = attached(&run, now);
+            let (events, offset) = match &found.out_dir {
+                Some(dir) => read_progress(&dir.join(PROGRESS_FILE), poll.progress_offset),
+                None => (Vec::new(), poll.progress_offset),
+            };
+            found.events = events;
+            found.progress_offset = offset;
+            Some(found)
+        })
         .collect()
+}
+
+/// The progress events a worker appended to its progress file after byte `offset`, and the
+/// offset after the last complete line (a line being written is read by the next poll). A
+/// missing file (a worker of an older version) gives no events; lines that are not events are
+/// skipped.
+fn read_progress(path: &Path, offset: u64) -> (Vec<ProgressEvent>, u64) {
+    use std::io::{Read, Seek, SeekFrom};
+    let Ok(mut file) = std::fs::File::open(path) else {
+        return (Vec::new(), offset);
+    };
+    let mut bytes = Vec::new();
+    if file.seek(SeekFrom::Start(offset)).is_err() || file.read_to_end(&mut bytes).is_err() {
+        return (Vec::new(), offset);
+    }
+    let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let events = bytes[..complete]
+        .split(|&b| b == b'\n')
+        .filter_map(|line| serde_json::from_slice::<ProgressEvent>(line).ok())
+        .collect();
+    (events, offset + complete as u64)
 }
 
 fn read_log(db_path: &Path, run_id: i64, out_dir: Option<PathBuf>) -> Vec<String> {
@@ -645,6 +678,32 @@ fn ground_truth_points(dataset_dir: &Path) -> Vec<[f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn progress_is_read_by_complete_lines_from_the_last_offset() {
+        let dir =
+            std::env::temp_dir().join(format!("slamopt-progress-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let path = dir.as_path().join(PROGRESS_FILE);
+        let started = "{\"event\":\"started\",\"frames\":40}\n";
+        let lost = "{\"event\":\"lost\",\"index\":3,\"timestamp\":0.1}\n";
+        // A second line half written: only the first is read.
+        std::fs::write(&path, format!("{started}{}", &lost[..10])).expect("write");
+        let (events, offset) = read_progress(&path, 0);
+        assert_eq!(events, vec![ProgressEvent::Started { frames: 40 }]);
+        assert_eq!(offset, started.len() as u64);
+        std::fs::write(&path, format!("{started}{lost}not json\n")).expect("write");
+        let (events, offset) = read_progress(&path, offset);
+        assert_eq!(events.len(), 1);
+        assert!(matches!(events[0], ProgressEvent::Lost { .. }));
+        assert_eq!(offset, (started.len() + lost.len() + 9) as u64);
+        // No file: nothing, offset kept.
+        assert_eq!(
+            read_progress(&dir.as_path().join("none"), 7),
+            (Vec::new(), 7)
+        );
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
 
     #[test]
     fn path_completion_lists_matching_entries_with_folder_slashes() {

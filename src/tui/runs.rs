@@ -94,6 +94,8 @@ pub struct LiveRun {
     pub error: Option<String>,
     /// Seconds since the last heartbeat (attached runs).
     pub heartbeat_age_s: Option<f64>,
+    /// Bytes of the worker's progress file already replayed (attached runs).
+    pub progress_offset: u64,
 }
 
 impl LiveRun {
@@ -122,6 +124,7 @@ impl LiveRun {
             out_dir: None,
             error: None,
             heartbeat_age_s: None,
+            progress_offset: 0,
         }
     }
 
@@ -205,6 +208,19 @@ pub struct AttachedRun {
     pub out_dir: Option<PathBuf>,
     /// Error text.
     pub error: Option<String>,
+    /// Progress events read from the worker's progress file since the last poll.
+    pub events: Vec<ProgressEvent>,
+    /// Bytes of the progress file read so far (where the next poll continues).
+    pub progress_offset: u64,
+}
+
+/// What a poll of a re-attached run needs: its id and how far its progress file was read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AttachedPoll {
+    /// Run id.
+    pub run_id: i64,
+    /// Bytes of the worker's progress file already replayed.
+    pub progress_offset: u64,
 }
 
 /// The Runs tab's state.
@@ -344,11 +360,16 @@ impl RunsState {
     }
 
     /// Ids of the attached runs still running (to poll).
-    pub fn attached_live_ids(&self) -> Vec<i64> {
+    pub fn attached_live_polls(&self) -> Vec<AttachedPoll> {
         self.runs
             .iter()
             .filter(|r| r.source == RunSource::Attached && r.is_live())
-            .filter_map(|r| r.run_id)
+            .filter_map(|r| {
+                r.run_id.map(|run_id| AttachedPoll {
+                    run_id,
+                    progress_offset: r.progress_offset,
+                })
+            })
             .collect()
     }
 
@@ -476,28 +497,39 @@ impl RunsState {
             RunsMsg::Attached(found) => {
                 let mut any_finished = false;
                 for attached in found {
-                    match self.by_id(attached.run_id) {
-                        Some(run) if run.source == RunSource::Attached => {
-                            any_finished |= attached.status.is_final() && run.is_live();
-                            run.status = attached.status;
-                            run.elapsed_s = attached.elapsed_s;
-                            run.heartbeat_age_s = attached.heartbeat_age_s;
-                            run.error = attached.error;
-                        }
-                        Some(_) => {}
+                    let known = self
+                        .runs
+                        .iter()
+                        .position(|r| r.run_id == Some(attached.run_id));
+                    let index = match known {
+                        Some(index) if self.runs[index].source == RunSource::Attached => index,
+                        Some(_) => continue,
                         None if !attached.status.is_final() => {
-                            let mut run =
-                                LiveRun::queued(0, attached.label, attached.dataset.clone());
+                            let mut run = LiveRun::queued(
+                                0,
+                                attached.label.clone(),
+                                attached.dataset.clone(),
+                            );
                             run.run_id = Some(attached.run_id);
                             run.source = RunSource::Attached;
-                            run.status = attached.status;
-                            run.elapsed_s = attached.elapsed_s;
-                            run.heartbeat_age_s = attached.heartbeat_age_s;
-                            run.out_dir = attached.out_dir;
+                            run.out_dir = attached.out_dir.clone();
                             self.runs.push(run);
+                            self.runs.len() - 1
                         }
-                        None => {}
+                        None => continue,
+                    };
+                    let run = &mut self.runs[index];
+                    any_finished |= attached.status.is_final() && run.is_live();
+                    // Replay the worker's progress since the last poll, then take the
+                    // database's word for the status.
+                    for event in &attached.events {
+                        run.apply(event, attached.elapsed_s);
                     }
+                    run.progress_offset = attached.progress_offset;
+                    run.status = attached.status;
+                    run.elapsed_s = attached.elapsed_s;
+                    run.heartbeat_age_s = attached.heartbeat_age_s;
+                    run.error = attached.error;
                 }
                 return (Vec::new(), any_finished);
             }
@@ -1016,17 +1048,53 @@ mod tests {
             heartbeat_age_s: Some(1.0),
             out_dir: None,
             error: None,
+            events: Vec::new(),
+            progress_offset: 0,
         };
         state.update(RunsMsg::Attached(vec![attached.clone()]));
         state.update(RunsMsg::Attached(vec![attached.clone()]));
         assert_eq!(state.runs.len(), 1);
-        assert_eq!(state.attached_live_ids(), vec![11]);
+        let polls = |state: &RunsState| -> Vec<(i64, u64)> {
+            state
+                .attached_live_polls()
+                .iter()
+                .map(|p| (p.run_id, p.progress_offset))
+                .collect()
+        };
+        assert_eq!(polls(&state), vec![(11, 0)]);
+        // The worker's progress file replays into the gauge; the next poll continues after it.
+        let frame = |index: usize| {
+            ProgressEvent::Frame(crate::slam::system::FrameResult {
+                index,
+                timestamp: index as f64,
+                state: TrackingState::Ok,
+                tracking_ms: 10.0,
+                mapping_ms: 0.0,
+                loop_ms: 0.0,
+                keyframe: false,
+                keyframes: 2,
+                map_points: 300,
+                tracked_points: 100,
+                pose_twc: None,
+                relocalised: false,
+            })
+        };
+        state.update(RunsMsg::Attached(vec![AttachedRun {
+            events: vec![ProgressEvent::Started { frames: 40 }, frame(0), frame(1)],
+            progress_offset: 321,
+            ..attached.clone()
+        }]));
+        let run = &state.runs[0];
+        assert_eq!((run.frames_done, run.frames_total), (2, 40));
+        assert_eq!(run.tracking_ms.len(), 2);
+        assert_eq!(run.status, RunStatus::Running);
+        assert_eq!(polls(&state), vec![(11, 321)]);
         let (_, finished) = state.update(RunsMsg::Attached(vec![AttachedRun {
             status: RunStatus::Done,
             ..attached
         }]));
         assert!(finished);
-        assert!(state.attached_live_ids().is_empty());
+        assert!(state.attached_live_polls().is_empty());
     }
 
     #[test]
