@@ -293,11 +293,17 @@ impl WorkerCommand {
 /// with status `cancelled`. Cloneable; usable from another thread (a signal handler, the TUI).
 #[derive(Clone, Debug)]
 pub struct WorkerCanceller {
+    run_id: i64,
     stdin: Arc<Mutex<Option<ChildStdin>>>,
     requested: Arc<AtomicBool>,
 }
 
 impl WorkerCanceller {
+    /// The run the worker runs.
+    pub fn run_id(&self) -> i64 {
+        self.run_id
+    }
+
     /// Sends the cancel request (once; later calls do nothing).
     pub fn cancel(&self) {
         if self.requested.swap(true, Ordering::SeqCst) {
@@ -315,6 +321,56 @@ impl WorkerCanceller {
     pub fn is_requested(&self) -> bool {
         self.requested.load(Ordering::SeqCst)
     }
+}
+
+/// How [`signal_running_worker`] went.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum WorkerSignal {
+    /// SIGTERM was sent to the worker's process: it stores what it has and ends `cancelled`.
+    Sent {
+        /// The worker's process id.
+        pid: i64,
+    },
+    /// Not possible; the reason says why (not running, another host, no process id).
+    NotPossible(String),
+}
+
+/// Cancels the worker of a run started by ANOTHER process (another UI session, a `slamopt
+/// run`): sends SIGTERM (the worker's handler cancels as a `cancel` line would) to the process
+/// the database names, when the run is `running` on this host.
+pub fn signal_running_worker(store: &Store, run_id: i64) -> Result<WorkerSignal, RunnerError> {
+    let run = store.get_run(run_id)?;
+    if run.status != RunStatus::Running {
+        return Ok(WorkerSignal::NotPossible(format!(
+            "run {run_id} is {}",
+            run.status
+        )));
+    }
+    if run.provenance.host != crate::store::current_host() {
+        return Ok(WorkerSignal::NotPossible(format!(
+            "run {run_id} runs on host {}",
+            run.provenance.host
+        )));
+    }
+    let Some(pid) = run.pid else {
+        return Ok(WorkerSignal::NotPossible(format!(
+            "run {run_id} has no process id"
+        )));
+    };
+    let status = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .map_err(|source| RunnerError::Spawn {
+            program: PathBuf::from("kill"),
+            source,
+        })?;
+    Ok(if status.success() {
+        WorkerSignal::Sent { pid }
+    } else {
+        WorkerSignal::NotPossible(format!("process {pid} of run {run_id} is gone"))
+    })
 }
 
 /// A started worker.
@@ -364,6 +420,7 @@ pub fn spawn_worker(
         child,
         run: run.clone(),
         canceller: WorkerCanceller {
+            run_id: run.run_id,
             stdin: Arc::new(Mutex::new(stdin)),
             requested: Arc::new(AtomicBool::new(false)),
         },
@@ -496,6 +553,20 @@ impl CancelGroup {
                 worker.cancel();
             }
         }
+    }
+
+    /// Cancels only the worker of run `run_id`; the other members go on and later members still
+    /// start. Returns whether that worker was running in this group.
+    pub fn cancel_run(&self, run_id: i64) -> bool {
+        let Ok(active) = self.active.lock() else {
+            return false;
+        };
+        let mut found = false;
+        for worker in active.iter().filter(|w| w.run_id == run_id) {
+            worker.cancel();
+            found = true;
+        }
+        found
     }
 
     /// Whether [`CancelGroup::cancel`] was called.
@@ -775,6 +846,50 @@ mod tests {
         group.register(late.canceller());
         assert!(late.canceller().is_requested());
         let _ = late.watch::<serde_json::Value>(&mut store, &mut |_| {});
+    }
+
+    #[test]
+    fn a_run_of_another_process_is_cancelled_by_signal() {
+        let dir = temp_dir("signal");
+        let (mut store, run) = prepared(&dir);
+        assert!(matches!(
+            signal_running_worker(&store, run.run_id).expect("read"),
+            WorkerSignal::NotPossible(_)
+        ));
+        let mut sleeper = Command::new("sleep").arg("30").spawn().expect("sleep");
+        store.start_run(run.run_id, sleeper.id()).expect("start");
+        assert_eq!(
+            signal_running_worker(&store, run.run_id).expect("signal"),
+            WorkerSignal::Sent {
+                pid: i64::from(sleeper.id())
+            }
+        );
+        let status = sleeper.wait().expect("wait");
+        assert!(!status.success(), "the process got SIGTERM");
+    }
+
+    #[test]
+    fn cancel_run_reaches_only_that_worker_of_the_group() {
+        let dir = temp_dir("cancel-one");
+        let (mut store, run) = prepared(&dir);
+        let mut other_run = run.clone();
+        other_run.run_id = run.run_id + 1000;
+        let script = r#"read line; echo "{\"got\":\"$line\"}""#;
+        let command = shell_worker(&dir.join("db.sqlite"), script);
+        let first = spawn_worker(&command, &run).expect("spawn");
+        let second = spawn_worker(&command, &other_run).expect("spawn");
+        let group = CancelGroup::new();
+        group.register(first.canceller());
+        group.register(second.canceller());
+        assert!(group.cancel_run(run.run_id));
+        assert!(first.canceller().is_requested());
+        assert!(!second.canceller().is_requested());
+        assert!(!group.is_cancelled(), "the sweep goes on");
+        assert!(!group.cancel_run(run.run_id + 5000), "not in the group");
+        let _ = first.watch::<serde_json::Value>(&mut store, &mut |_| {});
+        // Let the second worker end too.
+        group.cancel();
+        let _ = second.watch::<serde_json::Value>(&mut store, &mut |_| {});
     }
 
     #[test]

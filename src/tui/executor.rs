@@ -27,8 +27,8 @@ use super::runs::{AttachedPoll, AttachedRun, RunsEffect, RunsMsg};
 use super::{TuiError, TuiOptions};
 use crate::experiment::config::{expand_sweep, permute_methods};
 use crate::experiment::runner::{
-    self, default_out_dir, execute_run, member_config, run_sweep_members, CancelGroup, RunRequest,
-    SweepJob, WorkerCommand,
+    self, default_out_dir, execute_run, member_config, run_sweep_members, signal_running_worker,
+    CancelGroup, RunRequest, SweepJob, WorkerCommand, WorkerSignal,
 };
 use crate::experiment::worker::{open_for_sensor, sensor_choice, PROGRESS_FILE};
 use crate::experiment::ExperimentConfig;
@@ -205,6 +205,19 @@ impl Context {
                 });
             }
             Effect::Runs(RunsEffect::Cancel(run_id)) => {
+                let in_session = self
+                    .groups
+                    .lock()
+                    .ok()
+                    .and_then(|groups| groups.get(&run_id).map(|g| g.cancel_run(run_id)));
+                if in_session.is_none() {
+                    // A run of another session: signal its worker process.
+                    self.blocking(move |db| {
+                        Action::Runs(RunsMsg::Notice(signal_attached(db, run_id)))
+                    });
+                }
+            }
+            Effect::Runs(RunsEffect::CancelSweep(run_id)) => {
                 if let Ok(groups) = self.groups.lock() {
                     if let Some(group) = groups.get(&run_id) {
                         group.cancel();
@@ -541,6 +554,18 @@ fn read_progress(path: &Path, offset: u64) -> (Vec<ProgressEvent>, u64) {
         .filter_map(|line| serde_json::from_slice::<ProgressEvent>(line).ok())
         .collect();
     (events, offset + complete as u64)
+}
+
+/// Cancels a run of another session through its worker's process id; the message-bar text.
+fn signal_attached(db_path: &Path, run_id: i64) -> String {
+    let outcome = Store::open_existing(db_path)
+        .map_err(|e| e.to_string())
+        .and_then(|store| signal_running_worker(&store, run_id).map_err(|e| e.to_string()));
+    match outcome {
+        Ok(WorkerSignal::Sent { pid }) => format!("run {run_id}: SIGTERM sent to process {pid}"),
+        Ok(WorkerSignal::NotPossible(why)) => format!("cannot cancel: {why}"),
+        Err(error) => format!("cannot cancel run {run_id}: {error}"),
+    }
 }
 
 fn read_log(db_path: &Path, run_id: i64, out_dir: Option<PathBuf>) -> Vec<String> {

@@ -261,8 +261,12 @@ pub enum RunsMsg {
     Top,
     /// Last run.
     Bottom,
-    /// Cancel the selected run.
+    /// Cancel the selected run (only it, also when it is a sweep's member).
     Cancel,
+    /// Cancel the sweep (the whole submission) the selected run belongs to.
+    CancelSweep,
+    /// A line for the message bar (from the executor).
+    Notice(String),
     /// Open the selected run's log.
     OpenLog,
     /// Close the log.
@@ -342,8 +346,12 @@ pub enum RunsMsg {
 /// Effects of the Runs tab.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RunsEffect {
-    /// Cancel run `run_id` (its worker, or the sweep it belongs to).
+    /// Cancel run `run_id` only: its worker in this session, or a worker of another session
+    /// through its process id.
     Cancel(i64),
+    /// Cancel the sweep of this session that run `run_id` belongs to: no member starts any more
+    /// and the running ones are cancelled.
+    CancelSweep(i64),
     /// Read `log.txt` of the run.
     LoadLog {
         /// Run id.
@@ -401,6 +409,32 @@ impl RunsState {
                 Some(_) => self.message = Some("the run has ended".into()),
                 None => self.message = Some("no run selected".into()),
             },
+            RunsMsg::CancelSweep => {
+                let Some(selected) = self.selected_run() else {
+                    self.message = Some("no run selected".into());
+                    return (Vec::new(), false);
+                };
+                if selected.source == RunSource::Attached {
+                    self.message = Some(
+                        "a run of another session: x cancels it, its sweep is not here".into(),
+                    );
+                    return (Vec::new(), false);
+                }
+                let ticket = selected.ticket;
+                let started = self
+                    .runs
+                    .iter()
+                    .filter(|r| r.ticket == ticket && r.source == RunSource::Session)
+                    .find_map(|r| r.run_id.filter(|_| r.is_live()));
+                match started {
+                    Some(id) => {
+                        self.message = Some(format!("cancelling the sweep of run {id}"));
+                        return (vec![RunsEffect::CancelSweep(id)], false);
+                    }
+                    None => self.message = Some("no run of this submission is running".into()),
+                }
+            }
+            RunsMsg::Notice(text) => self.message = Some(text),
             RunsMsg::OpenLog => {
                 if let Some(run) = self.selected_run() {
                     if let Some(id) = run.run_id {
@@ -574,6 +608,12 @@ const RUNS_BINDINGS: &[KeyBinding<RunsMsg>] = &[
         description: "cancel run",
         in_footer: true,
         message: RunsMsg::Cancel,
+    },
+    KeyBinding {
+        keys: &["X"],
+        description: "cancel the run's whole sweep",
+        in_footer: false,
+        message: RunsMsg::CancelSweep,
     },
     KeyBinding {
         keys: &["Enter"],
@@ -911,6 +951,37 @@ mod tests {
         });
         assert!(finished);
         assert!(!state.has_live_runs());
+    }
+
+    #[test]
+    fn x_cancels_one_member_and_shift_x_the_whole_sweep() {
+        let mut state = RunsState::default();
+        state.update(RunsMsg::Queued {
+            ticket: 4,
+            labels: vec!["a".into(), "b".into(), "c".into()],
+            dataset: "d".into(),
+        });
+        state.update(RunsMsg::Started {
+            ticket: 4,
+            run_id: 20,
+            out_dir: PathBuf::from("/o/20"),
+        });
+        state.update(RunsMsg::Started {
+            ticket: 4,
+            run_id: 21,
+            out_dir: PathBuf::from("/o/21"),
+        });
+        state.selected = 1;
+        assert_eq!(state.update(RunsMsg::Cancel).0, vec![RunsEffect::Cancel(21)]);
+        // The third member has not started: X still reaches the sweep through a started one.
+        state.selected = 2;
+        assert_eq!(state.update(RunsMsg::Cancel).0, Vec::new());
+        assert_eq!(
+            state.update(RunsMsg::CancelSweep).0,
+            vec![RunsEffect::CancelSweep(20)]
+        );
+        state.update(RunsMsg::Notice("run 7: SIGTERM sent".into()));
+        assert_eq!(state.message.as_deref(), Some("run 7: SIGTERM sent"));
     }
 
     #[test]
