@@ -134,8 +134,12 @@ Viewer.ViewpointF: 500.0
 """
 
 
-def export_vocabulary_dbow2(source, target):
-    """slamopt's binary vocabulary (layout in src/features/vocabulary.rs) -> DBoW2 text."""
+def export_vocabulary_dbow2(source, target, max_levels=None):
+    """slamopt's binary vocabulary (layout in src/features/vocabulary.rs) -> DBoW2 text.
+
+    `max_levels` (sensitivity check) cuts the tree below that depth: the nodes at the cut
+    become words of weight 1 (no IDF). With max_levels <= 4, ORB-SLAM's direct index
+    (levelsup 4) puts every feature under the root, so SearchByBoW compares all features."""
     data = open(source, "rb").read()
     if data[:8] != b"SLAMVOC\0":
         raise SystemExit(f"{source}: not a slamopt vocabulary (magic bytes)")
@@ -158,6 +162,23 @@ def export_vocabulary_dbow2(source, target):
         records.append((parent, descriptor, weight))
     if offset + 8 != len(data):
         raise SystemExit(f"{source}: {len(data) - offset} bytes after the node records, expected 8")
+    if max_levels is not None and max_levels < levels:
+        depth = [0] * node_count
+        kept_id = {0: 0}
+        cut = []
+        for node, (parent, descriptor, weight) in enumerate(records, start=1):
+            depth[node] = depth[parent] + 1
+            if depth[node] <= max_levels:
+                kept_id[node] = len(cut) + 1
+                cut.append((kept_id[parent], descriptor, weight))
+        records = cut
+        levels = max_levels
+        has_children = [False] * (len(records) + 1)
+        for parent, _, _ in records:
+            has_children[parent] = True
+        records = [(p, d, 1.0 if not has_children[i] else 0.0) for i, (p, d, w) in enumerate(records, 1)]
+        node_count = len(records) + 1
+        word_count = sum(not has_children[i] for i in range(1, node_count))
     lines = [f"{k} {levels} {scoring} {weighting}"]
     leaves = 0
     for node, (parent, descriptor, weight) in enumerate(records, start=1):
@@ -331,6 +352,8 @@ def main():
     parser.add_argument("--euroc-sequence", default="V1_01_easy_micro")
     parser.add_argument("--pace", type=float, default=1.0,
                         help="frame interval multiplier (1 = real time as rgbd_tum, 0 = no wait)")
+    parser.add_argument("--vocabulary-levels", type=int, default=None,
+                        help="sensitivity check: cut the vocabulary to this many levels")
     parser.add_argument("--slamopt-trajectory", action="append", default=[])
     # Internal: one run in this process.
     parser.add_argument("--single-run", action="store_true", help=argparse.SUPPRESS)
@@ -348,7 +371,7 @@ def main():
         return
     os.makedirs(args.out, exist_ok=True)
     vocabulary = os.path.join(args.out, "synthetic-orb-k10-l5.dbow2.txt")
-    nodes, words = export_vocabulary_dbow2(VOCABULARY, vocabulary)
+    nodes, words = export_vocabulary_dbow2(VOCABULARY, vocabulary, args.vocabulary_levels)
     print(f"vocabulary: {nodes} nodes, {words} words -> {vocabulary}")
     settings = os.path.join(args.out, "settings.yaml")
     if args.mode == "rgbd":
