@@ -127,13 +127,15 @@ fn rgbd_tum_fr1_rpy_tracks_every_frame() {
     assert!(rmse <= 0.033, "rmse {rmse}");
 }
 
-/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met yet (0.0279 m; the
-/// same pipeline scores 0.0006 m on the synthetic desk), so it is ignored by default; run with
+/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met (0.0279 m; the same
+/// pipeline scores 0.0006 m on the synthetic desk), so it is ignored by default; run with
 /// `--ignored`. bench/slam_accuracy_fr1_rpy.md has the diagnosis: the estimated trajectory is
 /// too large (Sim(3) scale 0.65, rmse 0.0172 m with `-as`); on the blurred fast-rotation
 /// frames (50–120 °/s) one rigid pose explains only 32–89 % of the ORB matches at 2.45 px.
+/// Real ORB-SLAM3 on the same frames and settings misses it too: median 0.0282 m over 5 runs,
+/// best 0.0251 m of 17 (`bench/orbslam3_reference.py`).
 #[test]
-#[ignore = "APE 0.0279 m > 0.020 m on fr1_rpy: trajectory scale 0.65 (see bench/slam_accuracy_fr1_rpy.md)"]
+#[ignore = "APE 0.0279 m > 0.020 m on fr1_rpy; real ORB-SLAM3 scores 0.0282 m median (see bench/slam_accuracy_fr1_rpy.md)"]
 fn rgbd_tum_fr1_rpy_within_two_centimetres() {
     let Some((_, rmse)) = fr1_rpy_rgbd() else {
         return;
