@@ -1,6 +1,8 @@
 //! `slamopt vocab train DIR... --out FILE`: trains a bag-of-words vocabulary on the images of
 //! dataset folders (read with `dataset::open_sequence`, features from the ORB extractor);
-//! `slamopt vocab info FILE`: prints what a vocabulary file holds.
+//! `slamopt vocab info FILE`: prints what a vocabulary file holds;
+//! `slamopt vocab export FILE --format dbow2 --out OUT`: writes a vocabulary in DBoW2's text
+//! format (what ORB-SLAM2/3 load as `ORBvoc.txt`).
 //!
 //! The feature extractor is reached through one function, [`extract_descriptors`] (marked
 //! `ORB EXTRACTOR HOOK` below); the training pipeline takes it as a parameter so that tests can
@@ -25,6 +27,29 @@ pub enum VocabCommand {
     /// Describe a vocabulary file (k, levels, words, training metadata); slamopt's binary
     /// format or DBoW2's text format (`ORBvoc.txt`).
     Info(InfoArgs),
+    /// Write a vocabulary file (slamopt's binary format or DBoW2 text) in another format, e.g.
+    /// DBoW2's text format for ORB-SLAM2/3 (`bench/orbslam3_reference.py`).
+    Export(ExportArgs),
+}
+
+/// Formats `vocab export` writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExportFormat {
+    /// DBoW2's text format (`saveToTextFile`, ORB-SLAM's `loadFromTextFile`).
+    Dbow2,
+}
+
+/// Arguments of `vocab export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The vocabulary file to read.
+    pub file: PathBuf,
+    /// The format to write.
+    #[arg(long, value_enum, default_value_t = ExportFormat::Dbow2)]
+    pub format: ExportFormat,
+    /// The file to write.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// Arguments of `vocab train`.
@@ -84,7 +109,26 @@ pub fn run(cmd: VocabCommand) -> anyhow::Result<()> {
             Ok(())
         }
         VocabCommand::Info(args) => info(&args),
+        VocabCommand::Export(args) => export(&args),
     }
+}
+
+/// `vocab export`: reads any vocabulary file and writes it in the requested format.
+fn export(args: &ExportArgs) -> anyhow::Result<()> {
+    let vocabulary = Vocabulary::load_any(&args.file)?;
+    let text = match args.format {
+        ExportFormat::Dbow2 => vocabulary.to_dbow2_text(),
+    };
+    std::fs::write(&args.out, text).with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "wrote {} (DBoW2 text): k {}, levels {}, {} words, {} nodes",
+        args.out.display(),
+        vocabulary.k(),
+        vocabulary.levels(),
+        vocabulary.word_count(),
+        vocabulary.node_count()
+    );
+    Ok(())
 }
 
 // ───────────────────────────── ORB EXTRACTOR HOOK ─────────────────────────────
@@ -383,6 +427,50 @@ mod tests {
             .is::<BadInput>());
         bad.levels = 5;
         let err = train(&bad, &grid_brief).expect_err("missing folder");
+        assert_eq!(super::super::exit_status(&err), 2, "{err:#}");
+    }
+
+    #[test]
+    fn export_writes_the_committed_vocabulary_as_dbow2_text_that_reads_back() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("datasets/vocabulary/synthetic-orb-k10-l5.voc");
+        let out =
+            std::env::temp_dir().join(format!("slamopt-vocab-export-{}.txt", std::process::id()));
+        let args = ExportArgs {
+            file: file.clone(),
+            format: ExportFormat::Dbow2,
+            out: out.clone(),
+        };
+        export(&args).expect("exports");
+        let original = Vocabulary::load(&file).expect("committed vocabulary loads");
+        let text = std::fs::read_to_string(&out).expect("written");
+        assert!(
+            text.starts_with("10 5 0 0\n"),
+            "{}",
+            &text[..20.min(text.len())]
+        );
+        let exported = Vocabulary::load_any(&out).expect("reads back");
+        assert_eq!(exported.node_count(), original.node_count());
+        assert_eq!(exported.word_count(), original.word_count());
+        for word in [0, 1, 777, original.word_count() as u32 - 1] {
+            assert_eq!(exported.word_weight(word), original.word_weight(word));
+            assert_eq!(exported.word_node(word), original.word_node(word));
+        }
+        let probes: Vec<Descriptor> = (0u8..50)
+            .map(|seed| std::array::from_fn(|i| seed.wrapping_mul(37) ^ (i as u8 * 11)))
+            .collect();
+        assert_eq!(
+            exported.transform(&probes, 4),
+            original.transform(&probes, 4)
+        );
+        let _ = std::fs::remove_file(&out);
+
+        let missing = ExportArgs {
+            file: PathBuf::from("/nonexistent/vocabulary.voc"),
+            format: ExportFormat::Dbow2,
+            out,
+        };
+        let err = export(&missing).expect_err("missing file");
         assert_eq!(super::super::exit_status(&err), 2, "{err:#}");
     }
 }

@@ -821,6 +821,28 @@ impl Vocabulary {
         Vocabulary::from_dbow2_text(text, path)
     }
 
+    /// The vocabulary in DBoW2's text format, as DBoW2's `saveToTextFile` writes it and
+    /// ORB-SLAM's `loadFromTextFile` reads it: a line `k L 0 0` (L1 scoring, TF-IDF), then
+    /// one line `parent isLeaf d0 … d31 weight` per node in id order (the root implicit; the
+    /// weight is 0 for inner nodes). There is no newline after the last line: ORB-SLAM's
+    /// reader loops `while(!f.eof())` and would turn an empty last line into a node.
+    /// [`Vocabulary::from_dbow2_text`] reads it back to the same tree and weights.
+    pub fn to_dbow2_text(&self) -> String {
+        let mut lines = Vec::with_capacity(self.nodes.len());
+        lines.push(format!("{} {} 0 0", self.k, self.levels));
+        for node in self.nodes.iter().skip(1) {
+            let bytes: Vec<String> = node.descriptor.iter().map(u8::to_string).collect();
+            lines.push(format!(
+                "{} {} {} {}",
+                node.parent,
+                u8::from(node.word.is_some()),
+                bytes.join(" "),
+                node.weight
+            ));
+        }
+        lines.join("\n")
+    }
+
     /// Writes the vocabulary file.
     pub fn save(&self, path: &Path) -> Result<(), VocabularyError> {
         std::fs::write(path, self.to_bytes()).map_err(|source| VocabularyError::Write {
@@ -1476,6 +1498,19 @@ mod tests {
             ));
         }
         text
+    }
+
+    #[test]
+    fn dbow2_text_writer_round_trips_and_ends_without_a_newline() {
+        let (images, _) = clustered(20, 30, 20, 8, 31);
+        let vocabulary = Vocabulary::train(&images, &options(4, 3, 2)).expect("trains");
+        let text = vocabulary.to_dbow2_text();
+        assert!(!text.ends_with('\n'));
+        assert_eq!(text, dbow2_text(&vocabulary).trim_end());
+        assert_eq!(text.lines().count(), vocabulary.node_count());
+        let loaded = Vocabulary::from_dbow2_text(&text, Path::new("out.txt")).expect("loads");
+        assert_eq!(loaded.nodes, vocabulary.nodes);
+        assert_eq!(loaded.words, vocabulary.words);
     }
 
     #[test]
