@@ -23,7 +23,8 @@ ORBvoc.txt cannot be downloaded here, so the vocabulary is slamopt's committed o
 (datasets/vocabulary/synthetic-orb-k10-l5.voc, trained on slamopt's ORB descriptors of the
 synthetic scenes), converted by this script to DBoW2's text format (header `k L scoring
 weighting`, then `parent isLeaf d0 ... d31 weight` per node in id order, as DBoW2's
-saveToTextFile / ORB-SLAM's loadFromTextFile). It affects BoW matching only (reference
+saveToTextFile / ORB-SLAM's loadFromTextFile; `slamopt vocab export FILE --format dbow2 --out
+OUT` writes the same tree and weights). It affects BoW matching only (reference
 keyframe tracking, relocalisation, loop detection); the frame-to-frame motion-model tracking
 and local-map tracking do not use it.
 """
