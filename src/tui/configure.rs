@@ -342,6 +342,8 @@ pub enum PromptPurpose {
     SavePath,
     /// Path of the configuration file to load (slamopt JSON or data.json).
     LoadPath,
+    /// The values a free-text field sweeps (`p` on a text field), separated by spaces.
+    SweepValues,
 }
 
 /// An open text prompt.
@@ -396,6 +398,8 @@ pub struct ConfigureState {
     pub parse_errors: BTreeMap<(Section, FieldId), String>,
     /// Fields whose every choice is swept.
     pub permuted: BTreeSet<(Section, FieldId)>,
+    /// Free-text fields swept over the values the user typed (`p` on a text field).
+    pub swept_values: BTreeMap<(Section, FieldId), Vec<String>>,
     /// Known datasets to cycle through (`None`: the embedded synthetic sequence).
     pub dataset_choices: Vec<Option<PathBuf>>,
     /// `dataset info` of the current dataset (lines), or why there is none.
@@ -417,6 +421,7 @@ impl Default for ConfigureState {
             prompt: None,
             parse_errors: BTreeMap::new(),
             permuted: BTreeSet::new(),
+            swept_values: BTreeMap::new(),
             dataset_choices: vec![None],
             dataset_preview: vec![
                 "embedded synthetic desk sequence (generated on first run)".into()
@@ -611,6 +616,14 @@ impl ConfigureState {
                     .collect(),
             });
         }
+        for (&(section, field), values) in &self.swept_values {
+            if let Some(path) = field.config_path(section) {
+                grid.push(GridAxis {
+                    field: path.join("."),
+                    values: values.clone(),
+                });
+            }
+        }
         // A permuted method implies its schedule: the schedule axis would duplicate pairs.
         grid.retain(|axis| {
             !permute_methods
@@ -769,6 +782,7 @@ impl ConfigureState {
                 let is_path = match prompt.purpose {
                     PromptPurpose::EditField => editing_dataset,
                     PromptPurpose::SavePath | PromptPurpose::LoadPath => true,
+                    PromptPurpose::SweepValues => false,
                 };
                 if is_path {
                     vec![ConfigureEffect::CompletePath(prompt.input.text.clone())]
@@ -782,6 +796,10 @@ impl ConfigureState {
                 self.prompt = None;
                 match purpose {
                     PromptPurpose::EditField => self.apply_field_text(&text),
+                    PromptPurpose::SweepValues => {
+                        self.apply_sweep_values(&text);
+                        Vec::new()
+                    }
                     PromptPurpose::SavePath if !text.trim().is_empty() => {
                         vec![ConfigureEffect::SaveConfig {
                             path: PathBuf::from(text.trim()),
@@ -794,6 +812,39 @@ impl ConfigureState {
                     _ => Vec::new(),
                 }
             }
+        }
+    }
+
+    /// Sweeps the selected text field over the space-separated values of `text` (JSON values:
+    /// `5 10 20`, `[5,10] [3,6]`, `1e-5 1e-3`); each must give a valid configuration, else
+    /// the message names the first that does not and nothing is swept. No values: no sweep.
+    fn apply_sweep_values(&mut self, text: &str) {
+        let section = self.current_section();
+        let Some(field) = self.current_field() else {
+            return;
+        };
+        let Some(path) = field.config_path(section) else {
+            return;
+        };
+        let values: Vec<String> = text.split_whitespace().map(str::to_string).collect();
+        if values.is_empty() {
+            self.swept_values.remove(&(section, field));
+            return;
+        }
+        let axis = GridAxis {
+            field: path.join("."),
+            values: values.clone(),
+        };
+        match expand_sweep(&self.config, Some(std::slice::from_ref(&axis)), &[]) {
+            Ok(_) => {
+                self.message = Some(format!(
+                    "{} sweeps {} value(s)",
+                    field.label(),
+                    values.len()
+                ));
+                self.swept_values.insert((section, field), values);
+            }
+            Err(error) => self.message = Some(format!("not swept: {error}")),
         }
     }
 
@@ -856,12 +907,25 @@ impl ConfigureState {
             ConfigureMsg::TogglePermute => {
                 let section = self.current_section();
                 if let Some(field) = self.current_field() {
-                    let permutable = matches!(field.kind(), FieldKind::Choice(_))
-                        && field.config_path(section).is_some();
-                    if !permutable {
-                        self.message = Some(format!("{} has no choices to permute", field.label()));
-                    } else if !self.permuted.remove(&(section, field)) {
-                        self.permuted.insert((section, field));
+                    let swept = field.config_path(section).is_some();
+                    match field.kind() {
+                        _ if !swept => {
+                            self.message = Some(format!("{} cannot be swept", field.label()));
+                        }
+                        FieldKind::Choice(_) => {
+                            if !self.permuted.remove(&(section, field)) {
+                                self.permuted.insert((section, field));
+                            }
+                        }
+                        FieldKind::Text => {
+                            if self.swept_values.remove(&(section, field)).is_none() {
+                                self.prompt = Some(Prompt {
+                                    purpose: PromptPurpose::SweepValues,
+                                    input: TextInput::with_text(""),
+                                    candidates: Vec::new(),
+                                });
+                            }
+                        }
                     }
                 }
             }
@@ -898,6 +962,7 @@ impl ConfigureState {
                     self.config = *config;
                     self.parse_errors.clear();
                     self.permuted.clear();
+                    self.swept_values.clear();
                     self.field = 0;
                     self.message = Some(format!("loaded {}", path.display()));
                     self.config_file = Some(path);
@@ -1015,7 +1080,7 @@ const CONFIGURE_BINDINGS: &[KeyBinding<ConfigureMsg>] = &[
     },
     KeyBinding {
         keys: &["p"],
-        description: "permute field (sweep)",
+        description: "sweep field (choices: all; text: values typed)",
         in_footer: true,
         message: ConfigureMsg::TogglePermute,
     },
@@ -1100,16 +1165,25 @@ pub fn render_configure(state: &ConfigureState, frame: &mut Frame, area: Rect) {
     let mut field_lines: Vec<Line> = Vec::new();
     for (i, field) in state.current_fields().iter().enumerate() {
         let key = (section, *field);
-        let marker = if state.permuted.contains(&key) {
+        let marker = if state.permuted.contains(&key) || state.swept_values.contains_key(&key) {
             "[p]"
         } else {
             "   "
         };
         let value = match &state.prompt {
-            Some(prompt) if i == state.field && prompt.purpose == PromptPurpose::EditField => {
+            Some(prompt)
+                if i == state.field
+                    && matches!(
+                        prompt.purpose,
+                        PromptPurpose::EditField | PromptPurpose::SweepValues
+                    ) =>
+            {
                 format!("{}▏", prompt.input.text)
             }
-            _ => state.field_text(section, *field),
+            _ => match state.swept_values.get(&key) {
+                Some(values) => format!("sweep {}", values.join(" ")),
+                None => state.field_text(section, *field),
+            },
         };
         let selected = i == state.field && state.pane == ConfigurePane::Fields;
         let mut spans = vec![
@@ -1159,7 +1233,7 @@ pub fn render_configure(state: &ConfigureState, frame: &mut Frame, area: Rect) {
             format!(
                 "sweep: {} run(s) ({} permuted field(s), {} repeat(s)) — r to queue",
                 s.run_count,
-                state.permuted.len(),
+                state.permuted.len() + state.swept_values.len(),
                 s.repeats
             ),
             Style::default().fg(Color::Green),
@@ -1178,6 +1252,7 @@ pub fn render_configure(state: &ConfigureState, frame: &mut Frame, area: Rect) {
             PromptPurpose::EditField => "value",
             PromptPurpose::SavePath => "save to",
             PromptPurpose::LoadPath => "load from",
+            PromptPurpose::SweepValues => "sweep values (space-separated JSON, e.g. 5 10 20)",
         };
         preview.push(Line::from(format!("{what}: {}▏", prompt.input.text)));
         if !prompt.candidates.is_empty() {
@@ -1259,6 +1334,50 @@ mod tests {
             .message
             .as_deref()
             .is_some_and(|m| m.contains("cannot submit")));
+    }
+
+    #[test]
+    fn p_on_a_text_field_sweeps_the_values_typed() {
+        let mut state = ConfigureState::default();
+        let type_and_submit = |state: &mut ConfigureState, text: &str| {
+            for c in text.chars() {
+                state.update(ConfigureMsg::Text(TextKey::Char(c)));
+            }
+            state.update(ConfigureMsg::Text(TextKey::Submit));
+        };
+        select(
+            &mut state,
+            Section::Task(TaskKind::LocalBa),
+            FieldId::Iterations,
+        );
+        state.update(ConfigureMsg::TogglePermute);
+        assert!(state.text_input_active(), "p opens the values prompt");
+        type_and_submit(&mut state, "[5,10] [3,6]  [2,4]");
+        let key = (Section::Task(TaskKind::LocalBa), FieldId::Iterations);
+        assert_eq!(state.swept_values[&key], vec!["[5,10]", "[3,6]", "[2,4]"]);
+        select(&mut state, Section::Task(TaskKind::Pose), FieldId::Tau);
+        state.update(ConfigureMsg::TogglePermute);
+        type_and_submit(&mut state, "1e-5 1e-3");
+        let submission = state.submission().expect("valid");
+        assert_eq!(submission.run_count, 6);
+        let fields: Vec<&str> = submission.grid.iter().map(|a| a.field.as_str()).collect();
+        assert!(
+            fields.contains(&"tasks.local_ba.iterations") && fields.contains(&"tasks.pose.tau")
+        );
+        // A value the configuration refuses sweeps nothing and says why.
+        select(&mut state, Section::Task(TaskKind::Sim3), FieldId::Tau);
+        state.update(ConfigureMsg::TogglePermute);
+        type_and_submit(&mut state, "1e-3 abc");
+        assert!(state
+            .message
+            .as_deref()
+            .is_some_and(|m| m.starts_with("not swept")));
+        assert_eq!(state.swept_values.len(), 2);
+        // p again on a swept field removes its sweep.
+        select(&mut state, Section::Task(TaskKind::Pose), FieldId::Tau);
+        state.update(ConfigureMsg::TogglePermute);
+        assert!(!state.text_input_active());
+        assert_eq!(state.submission().expect("valid").run_count, 3);
     }
 
     #[test]

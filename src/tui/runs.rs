@@ -972,7 +972,10 @@ mod tests {
             out_dir: PathBuf::from("/o/21"),
         });
         state.selected = 1;
-        assert_eq!(state.update(RunsMsg::Cancel).0, vec![RunsEffect::Cancel(21)]);
+        assert_eq!(
+            state.update(RunsMsg::Cancel).0,
+            vec![RunsEffect::Cancel(21)]
+        );
         // The third member has not started: X still reaches the sweep through a started one.
         state.selected = 2;
         assert_eq!(state.update(RunsMsg::Cancel).0, Vec::new());
