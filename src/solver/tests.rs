@@ -361,6 +361,85 @@ fn rank_deficient_gauss_newton_fails_cleanly() {
     }
 }
 
+/// y = a·exp(b·t) scaled by 1e4 on a 3-D block `(a, b, c)` whose `c` no residual sees: H has a
+/// zero row and column there (like the σ of a fixed-scale Sim(3)).
+#[derive(Debug)]
+struct ScaledExpWithUnusedCoordinate {
+    t: f64,
+    y: f64,
+}
+
+impl ResidualFunction for ScaledExpWithUnusedCoordinate {
+    fn residual_size(&self) -> usize {
+        1
+    }
+    fn evaluate(&self, p: &[&[f64]], r: &mut [f64], j: Option<JacobianSlots<'_, '_>>) -> bool {
+        const SCALE: f64 = 1e4;
+        let (a, b) = (p[0][0], p[0][1]);
+        let e = (b * self.t).exp();
+        r[0] = SCALE * (self.y - a * e);
+        if let Some(j) = j {
+            if let Some(j0) = j[0].as_deref_mut() {
+                j0.copy_from_slice(&[-SCALE * e, -SCALE * a * self.t * e, 0.0]);
+            }
+        }
+        true
+    }
+}
+
+#[test]
+fn ceres_lm_steps_through_a_coordinate_no_residual_sees_with_every_solver() {
+    // The unused coordinate's pivot is its damping min_lm_diagonal/μ = 1e-6/μ, far below
+    // 1e-14 of H's largest diagonal (≈ 1e8·Σe²): the dense Cholesky must accept it like the
+    // sparse one (and like Ceres), so both take the same steps and reach the optimum quickly.
+    let mut reports = Vec::new();
+    for linear in [
+        LinearSolverKind::DenseCholesky,
+        LinearSolverKind::SparseCholesky,
+    ] {
+        let mut p = Problem::new();
+        let id = p
+            .add_parameter_block(&[1.0, 0.0, 5.0], Arc::new(Euclidean(3)))
+            .expect("x");
+        for k in 0..12 {
+            let t = k as f64 * 0.25;
+            p.add_residual_block(
+                Box::new(ScaledExpWithUnusedCoordinate {
+                    t,
+                    y: TRUE_A * (TRUE_B * t).exp(),
+                }),
+                Information::Identity,
+                RobustKernel::None,
+                &[id],
+            )
+            .expect("r");
+        }
+        let options = SolverOptions::new(Method::LevenbergMarquardt, Schedule::Ceres)
+            .with_linear_solver(linear)
+            .with_max_iterations(100);
+        let report = solve_simple(&mut p, &options).expect("solve");
+        let x = p.parameters(id);
+        assert!((x[0] - TRUE_A).abs() < 1e-6, "{linear}: {x:?}");
+        assert!((x[1] - TRUE_B).abs() < 1e-6, "{linear}: {x:?}");
+        assert_eq!(x[2], 5.0, "{linear}: the unused coordinate does not move");
+        assert!(
+            report.iterations <= 30,
+            "{linear}: {} iterations",
+            report.iterations
+        );
+        assert!(
+            report.termination.is_converged(),
+            "{linear}: {:?}",
+            report.termination
+        );
+        reports.push(report);
+    }
+    let (dense, sparse) = (&reports[0], &reports[1]);
+    assert_eq!(dense.iterations, sparse.iterations);
+    assert_eq!(dense.rejected_steps, sparse.rejected_steps);
+    assert!((dense.final_cost - sparse.final_cost).abs() <= 1e-9 * sparse.final_cost.max(1e-300));
+}
+
 #[test]
 fn already_optimal_terminates_at_once() {
     for options in all_configurations() {

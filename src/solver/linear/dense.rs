@@ -8,7 +8,13 @@ use faer::{Conj, Mat, MatMut, Par};
 
 use super::{BlockSparseMatrix, LinearSolver, LinearSolverError, Workspace};
 
-/// Pivots below this fraction of the largest diagonal entry count as zero (rank deficiency).
+/// Without damping, pivots below this fraction of the largest diagonal entry count as zero
+/// (rank deficiency: g2o's Gauss-Newton fails on a singular H). A damped system is only
+/// required to have positive pivots, as in Ceres and g2o (Eigen's LLᵀ/LDLᵀ): a tangent
+/// direction no residual sees (the σ of a fixed-scale Sim(3)) has H = 0 there and a pivot equal
+/// to its damping, which Ceres' LM makes as small as `min_lm_diagonal/μ`; a relative floor
+/// rejected those steps and kept μ from growing (the fixed-scale `sim3` LM then took 200
+/// iterations per round instead of ≈ 10).
 const RELATIVE_PIVOT_FLOOR: f64 = 1e-14;
 
 /// Dense LLᵀ over a preallocated `n × n` matrix.
@@ -83,7 +89,11 @@ impl LinearSolver for DenseCholesky {
                 LinearSolverError::NotPositiveDefinite { column: index }
             }
         })?;
-        let floor = RELATIVE_PIVOT_FLOOR * max_diagonal;
+        let floor = if damping.is_some() {
+            0.0
+        } else {
+            RELATIVE_PIVOT_FLOOR * max_diagonal
+        };
         for i in 0..n {
             let l = self.factor[(i, i)];
             if l * l <= floor || !l.is_finite() {
