@@ -196,12 +196,11 @@ mod with_ceres {
         compare::<Sim3Task>("sim3 free scale", &input);
     }
 
-    /// With a fixed scale (σ column of every Jacobian zero) the native engine's Ceres-schedule
-    /// LM does not converge on this problem within 200 iterations (it stops at 104.343 where
-    /// Ceres reaches 104.137 in 9), a finding about the native engine reported with this
-    /// backend; so here Ceres must reach at least the native cost, and converge.
+    /// With a fixed scale (σ column of every Jacobian zero, its pivot only Ceres' damping) both
+    /// engines must converge to the same optimum. The native engine used to stall here at
+    /// 104.343 (its dense Cholesky rejected the damped σ pivot) where Ceres reaches 104.137.
     #[test]
-    fn sim3_with_fixed_scale_reaches_at_least_the_native_cost() {
+    fn sim3_with_fixed_scale_reaches_the_native_optimum() {
         let input = sim3_input(60, 4, 1.0, 3);
         let control = TaskControl::default();
         let native_config = converged(TaskKind::Sim3, Method::LevenbergMarquardt, Backend::Native);
@@ -217,7 +216,13 @@ mod with_ceres {
             ceres.iterations,
             ceres.termination
         );
-        assert!(ceres.final_cost <= native.final_cost * (1.0 + 1e-6));
+        assert!(
+            (ceres.final_cost - native.final_cost).abs() <= 1e-5 * native.final_cost,
+            "same optimum: native {} ceres {}",
+            native.final_cost,
+            ceres.final_cost
+        );
+        assert!(native.termination.is_some_and(|t| t.is_converged()));
         assert!(
             ceres.termination.is_some_and(|t| t.is_converged()),
             "{:?}",
