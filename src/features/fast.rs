@@ -14,6 +14,8 @@
 //! ANDs. Only the corners found get the scalar score. Scores go into a byte map
 //! (0 = no corner) that the suppression step then reads.
 
+use super::simd;
+
 /// The circle offsets `(dx, dy)` in OpenCV's order (pixel 0 is 3 rows below the centre).
 pub const CIRCLE: [(isize, isize); 16] = [
     (0, 3),
@@ -168,6 +170,56 @@ pub fn score_region(
     scores: &mut [u8],
     scratch: &mut FastScratch,
 ) {
+    simd::dispatch(ScoreRegion {
+        pixels,
+        width,
+        height,
+        region,
+        threshold,
+        scores,
+        scratch,
+    })
+}
+
+/// [`score_region`]'s arguments, as an operation pulp compiles per instruction set.
+struct ScoreRegion<'a> {
+    pixels: &'a [u8],
+    width: usize,
+    height: usize,
+    region: Region,
+    threshold: u8,
+    scores: &'a mut [u8],
+    scratch: &'a mut FastScratch,
+}
+
+impl pulp::WithSimd for ScoreRegion<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        score_region_inlined(
+            self.pixels,
+            self.width,
+            self.height,
+            self.region,
+            self.threshold,
+            self.scores,
+            self.scratch,
+        );
+    }
+}
+
+/// The body of [`score_region`], inlined into each instruction-set version.
+#[inline(always)]
+pub(crate) fn score_region_inlined(
+    pixels: &[u8],
+    width: usize,
+    height: usize,
+    region: Region,
+    threshold: u8,
+    scores: &mut [u8],
+    scratch: &mut FastScratch,
+) {
     let region = region.clipped(width, height);
     if region.is_empty() || pixels.len() < width * height || scores.len() < width * height {
         return;
@@ -282,6 +334,48 @@ pub fn score_region(
 /// (a corner at threshold t is exactly a pixel of score ≥ t, so one score map computed at the
 /// lowest threshold serves every higher one), and neighbours outside `region` count as 0.
 pub fn suppress_in_region(
+    scores: &[u8],
+    width: usize,
+    region: Region,
+    threshold: u8,
+    out: &mut Vec<Corner>,
+) {
+    simd::dispatch(SuppressInRegion {
+        scores,
+        width,
+        region,
+        threshold,
+        out,
+    })
+}
+
+/// [`suppress_in_region`]'s arguments, as an operation pulp compiles per instruction set.
+struct SuppressInRegion<'a> {
+    scores: &'a [u8],
+    width: usize,
+    region: Region,
+    threshold: u8,
+    out: &'a mut Vec<Corner>,
+}
+
+impl pulp::WithSimd for SuppressInRegion<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        suppress_in_region_inlined(
+            self.scores,
+            self.width,
+            self.region,
+            self.threshold,
+            self.out,
+        );
+    }
+}
+
+/// The body of [`suppress_in_region`], inlined into each instruction-set version.
+#[inline(always)]
+pub(crate) fn suppress_in_region_inlined(
     scores: &[u8],
     width: usize,
     region: Region,

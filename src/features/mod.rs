@@ -13,6 +13,7 @@ pub mod matcher;
 pub mod orb;
 pub mod pyramid;
 pub mod quadtree;
+pub mod simd;
 pub mod vocabulary;
 
 pub use grid::{FeatureGrid, GridBounds};

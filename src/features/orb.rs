@@ -32,9 +32,10 @@ use thiserror::Error;
 use super::fast::{self, Corner, FastScratch, Region};
 use super::keypoint::{Descriptor, KeyPoint};
 use super::pyramid::{
-    level_size, resize_bilinear, ImageBuffer, ImageError, ImageView, ResizeScratch,
+    level_size, resize_bilinear_inlined, ImageBuffer, ImageError, ImageView, ResizeScratch,
 };
 use super::quadtree::{self, Candidate, QuadtreeScratch};
+use super::simd;
 
 /// ORB-SLAM2's `EDGE_THRESHOLD`: keypoints are at least this far from a level's border.
 pub const EDGE_THRESHOLD: usize = 19;
@@ -206,7 +207,7 @@ fn gaussian_weights() -> [u32; 4] {
 
 /// One 7-tap pass of the symmetric Gaussian over `n` outputs: `taps[k][i]` is the input at
 /// offset `k − 3` of output `i`; rounds to 8 bits (weights sum to 256, so every sum fits u16).
-#[inline]
+#[inline(always)]
 fn gaussian_taps(taps: [&[u8]; 7], out: &mut [u8], weights: [u16; 4]) {
     let n = out.len();
     let [a, b, c, d, e, f, g] = taps.map(|t| &t[..n]);
@@ -225,6 +226,7 @@ fn gaussian_taps(taps: [&[u8]; 7], out: &mut [u8], weights: [u16; 4]) {
 /// the horizontal pass rounded to 8 bits before the vertical one). Pixels within 3 of the
 /// border are copied unsmoothed (the extractor never reads them: its reads stay 4 px inside
 /// the level).
+#[inline(always)]
 fn gaussian_blur(
     source: ImageView<'_>,
     blurred: &mut ImageBuffer,
@@ -257,6 +259,7 @@ fn gaussian_blur(
 
 /// Intensity-centroid orientation in degrees `[0, 360)` of the disc of radius 15 around
 /// `(x, y)`; the disc must lie inside the image.
+#[inline(always)]
 pub fn intensity_centroid_angle(
     image: ImageView<'_>,
     x: usize,
@@ -299,20 +302,21 @@ const ROUNDING_MAGIC: f32 = 12_582_912.0;
 
 /// Rounds half to even for |v| < 2^22 with plain SSE2 arithmetic, so loops over the pattern
 /// vectorise without SSE4.1's `roundps`.
-#[inline]
+#[inline(always)]
 fn round_half_even(v: f32) -> f32 {
     (v + ROUNDING_MAGIC) - ROUNDING_MAGIC
 }
 
 /// `v` (an integer-valued f32 of magnitude below 2^22) as i32, by integer arithmetic on its
 /// bits (no saturating float conversion).
-#[inline]
+#[inline(always)]
 fn integer_of(v: f32) -> i32 {
     (v + ROUNDING_MAGIC).to_bits() as i32 - ROUNDING_MAGIC.to_bits() as i32
 }
 
 /// Steered BRIEF of the keypoint at `(x, y)` (level pixels) with orientation `angle_degrees`,
 /// on the smoothed level `image`; `pattern_x`/`pattern_y` are the 512 pattern coordinates.
+#[inline(always)]
 fn steered_brief(
     image: ImageView<'_>,
     x: usize,
@@ -517,6 +521,23 @@ impl OrbExtractor {
         keypoints: &mut Vec<KeyPoint>,
         descriptors: &mut Vec<Descriptor>,
     ) -> Result<(), OrbError> {
+        simd::dispatch(ExtractFrame {
+            extractor: self,
+            image,
+            keypoints,
+            descriptors,
+        });
+        Ok(())
+    }
+
+    /// The body of [`Self::extract_into`], inlined into each instruction-set version.
+    #[inline(always)]
+    fn extract_into_inlined(
+        &mut self,
+        image: ImageView<'_>,
+        keypoints: &mut Vec<KeyPoint>,
+        descriptors: &mut Vec<Descriptor>,
+    ) {
         keypoints.clear();
         descriptors.clear();
         self.stage_times = StageTimes::default();
@@ -557,9 +578,9 @@ impl OrbExtractor {
             }
             self.stage_times.descriptor_ms += clock.lap();
         }
-        Ok(())
     }
 
+    #[inline(always)]
     fn build_pyramid(&mut self, image: ImageView<'_>) {
         let (w, h) = (image.width(), image.height());
         let level0 = &mut self.pyramid[0];
@@ -570,7 +591,7 @@ impl OrbExtractor {
             let (done, rest) = self.pyramid.split_at_mut(level);
             let destination = &mut rest[0];
             destination.reshape(lw, lh);
-            resize_bilinear(
+            resize_bilinear_inlined(
                 done[level - 1].view(),
                 destination,
                 &mut self.resize_scratch,
@@ -580,6 +601,7 @@ impl OrbExtractor {
 
     /// FAST on cells, quadtree distribution and orientation of one level; appends the
     /// keypoints (level coordinates, final size and octave) to `keypoints`.
+    #[inline(always)]
     fn detect_level(
         &mut self,
         level: usize,
@@ -609,7 +631,7 @@ impl OrbExtractor {
             y0: EDGE_THRESHOLD,
             y1: h - EDGE_THRESHOLD,
         };
-        fast::score_region(
+        fast::score_region_inlined(
             image.pixels(),
             w,
             h,
@@ -638,7 +660,7 @@ impl OrbExtractor {
                     y1: max_y - 3,
                 };
                 let before = self.corners.len();
-                fast::suppress_in_region(
+                fast::suppress_in_region_inlined(
                     &self.scores,
                     w,
                     cell,
@@ -646,7 +668,7 @@ impl OrbExtractor {
                     &mut self.corners,
                 );
                 if self.corners.len() == before {
-                    fast::suppress_in_region(
+                    fast::suppress_in_region_inlined(
                         &self.scores,
                         w,
                         cell,
@@ -689,6 +711,25 @@ impl OrbExtractor {
             });
         }
         self.stage_times.orientation_ms += clock.lap();
+    }
+}
+
+/// [`OrbExtractor::extract_into`]'s arguments, as an operation pulp compiles per
+/// instruction set.
+struct ExtractFrame<'a, 'i> {
+    extractor: &'a mut OrbExtractor,
+    image: ImageView<'i>,
+    keypoints: &'a mut Vec<KeyPoint>,
+    descriptors: &'a mut Vec<Descriptor>,
+}
+
+impl pulp::WithSimd for ExtractFrame<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        self.extractor
+            .extract_into_inlined(self.image, self.keypoints, self.descriptors);
     }
 }
 

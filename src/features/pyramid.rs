@@ -10,6 +10,8 @@
 
 use thiserror::Error;
 
+use super::simd;
+
 /// Errors of image views.
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum ImageError {
@@ -163,6 +165,7 @@ pub struct ResizeScratch {
     lower: Vec<u32>,
 }
 
+#[inline(always)]
 fn resize_row(source_row: &[u8], map: &AxisMap, out: &mut [u32]) {
     for ((((o, &i0), &i1), &w0), &w1) in out
         .iter_mut()
@@ -178,6 +181,36 @@ fn resize_row(source_row: &[u8], map: &AxisMap, out: &mut [u32]) {
 /// Bilinear resize of `source` into `destination` (whose size is already set), with
 /// OpenCV's `INTER_LINEAR` sample positions and 11-bit weights per axis.
 pub fn resize_bilinear(
+    source: ImageView<'_>,
+    destination: &mut ImageBuffer,
+    scratch: &mut ResizeScratch,
+) {
+    simd::dispatch(ResizeBilinear {
+        source,
+        destination,
+        scratch,
+    });
+}
+
+/// [`resize_bilinear`]'s arguments, as an operation pulp compiles per instruction set.
+struct ResizeBilinear<'a, 'i> {
+    source: ImageView<'i>,
+    destination: &'a mut ImageBuffer,
+    scratch: &'a mut ResizeScratch,
+}
+
+impl pulp::WithSimd for ResizeBilinear<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        resize_bilinear_inlined(self.source, self.destination, self.scratch);
+    }
+}
+
+/// The body of [`resize_bilinear`], inlined into each instruction-set version.
+#[inline(always)]
+pub(crate) fn resize_bilinear_inlined(
     source: ImageView<'_>,
     destination: &mut ImageBuffer,
     scratch: &mut ResizeScratch,
