@@ -137,6 +137,73 @@ fn corner_scores(
 /// Bytes tested at once when the suppression skips runs without a high enough score.
 const LANES: usize = 16;
 
+/// Bytes per AVX2 register: rows are processed in multiples of it.
+const VECTOR: usize = 32;
+
+/// The bounds `c + t` and `c − t` (saturated) of a row of centres.
+#[inline(always)]
+fn bounds_row(centre: &[u8], threshold: u8, upper: &mut [u8], lower: &mut [u8]) {
+    for ((u, l), &c) in upper.iter_mut().zip(lower.iter_mut()).zip(centre) {
+        *u = c.saturating_add(threshold);
+        *l = c.saturating_sub(threshold);
+    }
+}
+
+/// ORs `bit` into `brighter` where `shifted > upper` and into `darker` where
+/// `shifted < lower` (after clearing both when `first` is set). Separate slices, so the
+/// compiler knows they do not alias and vectorises without run-time checks.
+#[inline(always)]
+fn accumulate_row(
+    shifted: &[u8],
+    upper: &[u8],
+    lower: &[u8],
+    bit: u8,
+    first: bool,
+    brighter: &mut [u8],
+    darker: &mut [u8],
+) {
+    let rows = brighter
+        .iter_mut()
+        .zip(darker.iter_mut())
+        .zip(shifted)
+        .zip(upper)
+        .zip(lower);
+    if first {
+        for ((((b, d), &p), &u), &l) in rows {
+            *b = if p > u { bit } else { 0 };
+            *d = if p < l { bit } else { 0 };
+        }
+    } else {
+        for ((((b, d), &p), &u), &l) in rows {
+            *b |= if p > u { bit } else { 0 };
+            *d |= if p < l { bit } else { 0 };
+        }
+    }
+}
+
+/// Arc flags of a row from its byte masks of brighter and darker circle pixels.
+#[inline(always)]
+fn arcs_row(
+    brighter_low: &[u8],
+    brighter_high: &[u8],
+    darker_low: &[u8],
+    darker_high: &[u8],
+    flags: &mut [u8],
+) {
+    for ((((f, &bl), &bh), &dl), &dh) in flags
+        .iter_mut()
+        .zip(brighter_low)
+        .zip(brighter_high)
+        .zip(darker_low)
+        .zip(darker_high)
+    {
+        let b = u16::from(bl) | (u16::from(bh) << 8);
+        let d = u16::from(dl) | (u16::from(dh) << 8);
+        *f = (u8::from(has_arc_of_nine_u16(b)) * ARC_BRIGHTER)
+            | (u8::from(has_arc_of_nine_u16(d)) * ARC_DARKER);
+    }
+}
+
 /// Reusable scratch of the detector, per column of one row: the centres' bounds `c ± t`, the
 /// masks of brighter and darker circle pixels (0–7 and 8–15), the arc flags, and the corners
 /// found in the row.
@@ -226,6 +293,9 @@ pub(crate) fn score_region_inlined(
     }
     let threshold = threshold.max(1);
     let n = region.x1 - region.x0;
+    // Rows are processed in whole vectors: the columns past the region's end (up to
+    // `VECTOR - 1`) get flags that are never read, as long as their reads stay in the image.
+    let padded = n.div_ceil(VECTOR) * VECTOR;
     for buffer in [
         &mut scratch.flags,
         &mut scratch.upper,
@@ -235,59 +305,51 @@ pub(crate) fn score_region_inlined(
         &mut scratch.darker_low,
         &mut scratch.darker_high,
     ] {
-        buffer.resize(n, 0);
+        buffer.resize(padded, 0);
     }
     let stride = width as isize;
     let offsets = CIRCLE.map(|(dx, dy)| dx + dy * stride);
+    let reach = 3 * width + 3;
     for y in region.y0..region.y1 {
         let start = y * width + region.x0;
-        let centre = &pixels[start..start + n];
-        for ((u, l), &c) in scratch
-            .upper
-            .iter_mut()
-            .zip(scratch.lower.iter_mut())
-            .zip(centre)
-        {
-            *u = c.saturating_add(threshold);
-            *l = c.saturating_sub(threshold);
-        }
+        let m = if start + reach + padded <= pixels.len() {
+            padded
+        } else {
+            n
+        };
+        let centre = &pixels[start..start + m];
+        bounds_row(
+            centre,
+            threshold,
+            &mut scratch.upper[..m],
+            &mut scratch.lower[..m],
+        );
         for (k, &offset) in offsets.iter().enumerate() {
             let first = start.wrapping_add_signed(offset);
-            let shifted = &pixels[first..first + n];
+            let shifted = &pixels[first..first + m];
             let bit = 1u8 << (k & 7);
             let (brighter, darker) = if k < 8 {
                 (&mut scratch.brighter_low, &mut scratch.darker_low)
             } else {
                 (&mut scratch.brighter_high, &mut scratch.darker_high)
             };
-            if k & 7 == 0 {
-                brighter.fill(0);
-                darker.fill(0);
-            }
-            for ((((b, d), &p), &u), &l) in brighter
-                .iter_mut()
-                .zip(darker.iter_mut())
-                .zip(shifted)
-                .zip(scratch.upper.iter())
-                .zip(scratch.lower.iter())
-            {
-                *b |= if p > u { bit } else { 0 };
-                *d |= if p < l { bit } else { 0 };
-            }
+            accumulate_row(
+                shifted,
+                &scratch.upper[..m],
+                &scratch.lower[..m],
+                bit,
+                k & 7 == 0,
+                &mut brighter[..m],
+                &mut darker[..m],
+            );
         }
-        for ((((f, &bl), &bh), &dl), &dh) in scratch
-            .flags
-            .iter_mut()
-            .zip(scratch.brighter_low.iter())
-            .zip(scratch.brighter_high.iter())
-            .zip(scratch.darker_low.iter())
-            .zip(scratch.darker_high.iter())
-        {
-            let b = u16::from(bl) | (u16::from(bh) << 8);
-            let d = u16::from(dl) | (u16::from(dh) << 8);
-            *f = (u8::from(has_arc_of_nine_u16(b)) * ARC_BRIGHTER)
-                | (u8::from(has_arc_of_nine_u16(d)) * ARC_DARKER);
-        }
+        arcs_row(
+            &scratch.brighter_low[..m],
+            &scratch.brighter_high[..m],
+            &scratch.darker_low[..m],
+            &scratch.darker_high[..m],
+            &mut scratch.flags[..m],
+        );
         let flags = &scratch.flags[..n];
         let found = &mut scratch.found;
         found.clear();

@@ -286,6 +286,80 @@ pub fn intensity_centroid_angle(
         }
         m01 += v as i32 * v_sum;
     }
+    angle_of_moments(m01, m10)
+}
+
+/// Columns of the fixed window [`CentroidWeights`] reads per patch row (one AVX2 register
+/// of bytes; the patch's 31 columns plus one of weight 0).
+const CENTROID_WINDOW: usize = 32;
+
+/// The disc of [`intensity_centroid_angle`] as per-row weight vectors over a 32-column window
+/// starting 15 columns left of the centre: `column[v][i]` is the column offset `i − 15`
+/// inside the disc's row `v` and 0 outside, `row[v][i]` is `v` inside and 0 outside. With
+/// them the moments are fixed-length integer dot products the compiler vectorises.
+#[derive(Clone, Debug)]
+pub struct CentroidWeights {
+    column: [[i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1],
+    row: [[i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1],
+}
+
+impl CentroidWeights {
+    /// The weights of the disc whose row half-widths are `umax`.
+    pub fn new(umax: &[usize; HALF_PATCH_SIZE + 1]) -> Self {
+        let half = HALF_PATCH_SIZE as i32;
+        let mut column = [[0i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1];
+        let mut row = [[0i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1];
+        for (v, &d) in umax.iter().enumerate() {
+            for i in 0..CENTROID_WINDOW {
+                let u = i as i32 - half;
+                if u.unsigned_abs() as usize <= d {
+                    column[v][i] = u;
+                    row[v][i] = v as i32;
+                }
+            }
+        }
+        CentroidWeights { column, row }
+    }
+}
+
+/// [`intensity_centroid_angle`] with fixed 32-column windows (the same integer moments,
+/// so the same angle); needs `x + 17 ≤ width` besides the disc lying inside the image.
+#[inline(always)]
+fn intensity_centroid_angle_windowed(
+    image: ImageView<'_>,
+    x: usize,
+    y: usize,
+    weights: &CentroidWeights,
+) -> f32 {
+    let w = image.width();
+    let pixels = image.pixels();
+    let half = HALF_PATCH_SIZE;
+    let window = |row: usize| -> [i32; CENTROID_WINDOW] {
+        let start = row * w + x - half;
+        let bytes = &pixels[start..start + CENTROID_WINDOW];
+        std::array::from_fn(|i| i32::from(bytes[i]))
+    };
+    let centre = window(y);
+    let mut m10_lanes: [i32; CENTROID_WINDOW] =
+        std::array::from_fn(|i| weights.column[0][i] * centre[i]);
+    let mut m01_lanes = [0i32; CENTROID_WINDOW];
+    for v in 1..=half {
+        let below = window(y + v);
+        let above = window(y - v);
+        let (column, row) = (&weights.column[v], &weights.row[v]);
+        for i in 0..CENTROID_WINDOW {
+            m10_lanes[i] += column[i] * (below[i] + above[i]);
+            m01_lanes[i] += row[i] * (below[i] - above[i]);
+        }
+    }
+    let m10: i32 = m10_lanes.iter().sum();
+    let m01: i32 = m01_lanes.iter().sum();
+    angle_of_moments(m01, m10)
+}
+
+/// The angle in degrees `[0, 360)` of the moment vector `(m10, m01)`.
+#[inline(always)]
+fn angle_of_moments(m01: i32, m10: i32) -> f32 {
     let angle = (m01 as f32).atan2(m10 as f32).to_degrees();
     if angle < 0.0 {
         angle + 360.0
@@ -377,6 +451,7 @@ pub struct OrbExtractor {
     inv_level_sigma2: Vec<f32>,
     features_per_level: Vec<usize>,
     umax: [usize; HALF_PATCH_SIZE + 1],
+    centroid_weights: Box<CentroidWeights>,
     pattern_x: Box<[f32; 512]>,
     pattern_y: Box<[f32; 512]>,
     blur_weights: [u32; 4],
@@ -428,6 +503,7 @@ impl OrbExtractor {
                 params.levels,
             ),
             umax: patch_umax(),
+            centroid_weights: Box::new(CentroidWeights::new(&patch_umax())),
             pattern_x,
             pattern_y,
             blur_weights: gaussian_weights(),
@@ -705,7 +781,11 @@ impl OrbExtractor {
                 x: x as f32,
                 y: y as f32,
                 size,
-                angle: intensity_centroid_angle(image, x, y, &self.umax),
+                angle: if x + CENTROID_WINDOW - HALF_PATCH_SIZE <= w {
+                    intensity_centroid_angle_windowed(image, x, y, &self.centroid_weights)
+                } else {
+                    intensity_centroid_angle(image, x, y, &self.umax)
+                },
                 response: f32::from(corner.score),
                 octave: level as u8,
             });
