@@ -491,6 +491,200 @@ pub(crate) fn suppress_in_region_inlined(
     }
 }
 
+/// Reusable scratch of [`suppress_cells`]: per column of the grid, the masks of neighbours
+/// in the same cell, and a row of zeros.
+#[derive(Clone, Debug, Default)]
+pub struct CellSuppressScratch {
+    left_inside: Vec<u8>,
+    right_inside: Vec<u8>,
+    inside: Vec<u8>,
+    zeros: Vec<u8>,
+}
+
+/// 3×3 non-maximum suppression of every cell of a grid at once: for each position of each
+/// cell, `maxima` (the image's size) gets its score when that is strictly greater than the
+/// scores of its 8 neighbours in the same cell (neighbours outside the cell count as 0, as
+/// with [`suppress_in_region`] on the cell), else 0. The cells are the products of the
+/// half-open `columns` and `rows` spans (ascending, not overlapping; empty spans are
+/// skipped). Positions outside every cell are not written.
+///
+/// A neighbour at least as high as a score ≥ a threshold passes the threshold too, so the
+/// result serves every threshold: the corners of a cell at threshold `t` are its positions
+/// with `maxima ≥ t` ([`collect_maxima`]). Branch-free over whole rows of the grid (the
+/// compiler vectorises it).
+pub fn suppress_cells(
+    scores: &[u8],
+    width: usize,
+    columns: &[(usize, usize)],
+    rows: &[(usize, usize)],
+    maxima: &mut [u8],
+    scratch: &mut CellSuppressScratch,
+) {
+    simd::dispatch(SuppressCells {
+        scores,
+        width,
+        columns,
+        rows,
+        maxima,
+        scratch,
+    });
+}
+
+/// [`suppress_cells`]'s arguments, as an operation pulp compiles per instruction set.
+struct SuppressCells<'a> {
+    scores: &'a [u8],
+    width: usize,
+    columns: &'a [(usize, usize)],
+    rows: &'a [(usize, usize)],
+    maxima: &'a mut [u8],
+    scratch: &'a mut CellSuppressScratch,
+}
+
+impl pulp::WithSimd for SuppressCells<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        suppress_cells_inlined(
+            self.scores,
+            self.width,
+            self.columns,
+            self.rows,
+            self.maxima,
+            self.scratch,
+        );
+    }
+}
+
+/// The body of [`suppress_cells`], inlined into each instruction-set version.
+#[inline(always)]
+pub(crate) fn suppress_cells_inlined(
+    scores: &[u8],
+    width: usize,
+    columns: &[(usize, usize)],
+    rows: &[(usize, usize)],
+    maxima: &mut [u8],
+    scratch: &mut CellSuppressScratch,
+) {
+    let columns_used = columns.iter().filter(|(x0, x1)| x0 < x1);
+    let (Some(x_first), Some(x_last)) = (
+        columns_used.clone().map(|c| c.0).min(),
+        columns_used.clone().map(|c| c.1).max(),
+    ) else {
+        return;
+    };
+    let height = scores.len() / width.max(1);
+    if x_first == 0 || x_last >= width || maxima.len() < scores.len() {
+        return;
+    }
+    let n = x_last - x_first;
+    for buffer in [
+        &mut scratch.left_inside,
+        &mut scratch.right_inside,
+        &mut scratch.inside,
+    ] {
+        buffer.clear();
+        buffer.resize(n, 0);
+    }
+    scratch.zeros.clear();
+    scratch.zeros.resize(n + 2, 0);
+    for &(x0, x1) in columns_used {
+        for x in x0..x1 {
+            let i = x - x_first;
+            scratch.inside[i] = 0xff;
+            scratch.left_inside[i] = if x > x0 { 0xff } else { 0 };
+            scratch.right_inside[i] = if x + 1 < x1 { 0xff } else { 0 };
+        }
+    }
+    for &(y0, y1) in rows {
+        if y0 == 0 || y1 >= height {
+            continue;
+        }
+        for y in y0..y1 {
+            let around = |row: usize| &scores[row * width + x_first - 1..][..n + 2];
+            let centre = around(y);
+            let above = if y > y0 {
+                around(y - 1)
+            } else {
+                &scratch.zeros
+            };
+            let below = if y + 1 < y1 {
+                around(y + 1)
+            } else {
+                &scratch.zeros
+            };
+            maxima_row(
+                above,
+                centre,
+                below,
+                &scratch.left_inside,
+                &scratch.right_inside,
+                &scratch.inside,
+                &mut maxima[y * width + x_first..][..n],
+            );
+        }
+    }
+}
+
+/// One row of [`suppress_cells`]: `above`, `centre` and `below` are the rows above, at and
+/// below the centres, each with one extra column on both sides (`out.len() + 2` bytes);
+/// the masks (0xff or 0 per centre) say whether the left and right neighbours are in the
+/// centre's cell and whether the centre is in a cell.
+#[inline(always)]
+fn maxima_row(
+    above: &[u8],
+    centre: &[u8],
+    below: &[u8],
+    left_inside: &[u8],
+    right_inside: &[u8],
+    inside: &[u8],
+    out: &mut [u8],
+) {
+    let n = out.len();
+    let (above, centre, below) = (&above[..n + 2], &centre[..n + 2], &below[..n + 2]);
+    let (left_inside, right_inside, inside) = (&left_inside[..n], &right_inside[..n], &inside[..n]);
+    for i in 0..n {
+        let left = centre[i].max(above[i]).max(below[i]) & left_inside[i];
+        let right = centre[i + 2].max(above[i + 2]).max(below[i + 2]) & right_inside[i];
+        let highest = left.max(right).max(above[i + 1]).max(below[i + 1]);
+        let score = centre[i + 1];
+        // All ones when the centre is strictly the highest.
+        let keep = 0u8.wrapping_sub(u8::from(score > highest));
+        out[i] = score & keep & inside[i];
+    }
+}
+
+/// Appends to `out`, in row-major order, the positions of `region` whose `maxima` (from
+/// [`suppress_cells`]) reach `threshold` (≥ 1).
+pub fn collect_maxima(
+    maxima: &[u8],
+    width: usize,
+    region: Region,
+    threshold: u8,
+    out: &mut Vec<Corner>,
+) {
+    if region.is_empty() {
+        return;
+    }
+    let threshold = threshold.max(1);
+    let n = region.x1 - region.x0;
+    for y in region.y0..region.y1 {
+        let row = &maxima[y * width + region.x0..][..n];
+        if row.iter().fold(0, |m, &s| m.max(s)) < threshold {
+            continue;
+        }
+        for (i, &score) in row.iter().enumerate() {
+            if score >= threshold {
+                out.push(Corner {
+                    x: (region.x0 + i) as u32,
+                    y: y as u32,
+                    score,
+                });
+            }
+        }
+    }
+}
+
 /// FAST-9 with non-maximum suppression over a whole image (all positions at least 3 px from
 /// the border), as OpenCV's `FAST(image, keypoints, threshold, true)`.
 pub fn detect(pixels: &[u8], width: usize, height: usize, threshold: u8) -> Vec<Corner> {

@@ -29,7 +29,7 @@
 use crate::rng::SeededRng;
 use thiserror::Error;
 
-use super::fast::{self, Corner, FastScratch, Region};
+use super::fast::{self, CellSuppressScratch, Corner, FastScratch, Region};
 use super::keypoint::{Descriptor, KeyPoint};
 use super::pyramid::{
     level_size, resize_bilinear_inlined, ImageBuffer, ImageError, ImageView, ResizeScratch,
@@ -223,9 +223,9 @@ fn gaussian_taps(taps: [&[u8]; 7], out: &mut [u8], weights: [u16; 4]) {
 }
 
 /// Smooths `source` into `blurred` with the separable 7×7 Gaussian of σ = 2 (8-bit weights,
-/// the horizontal pass rounded to 8 bits before the vertical one). Pixels within 3 of the
-/// border are copied unsmoothed (the extractor never reads them: its reads stay 4 px inside
-/// the level).
+/// the horizontal pass rounded to 8 bits before the vertical one). Rows within 3 of the
+/// top and bottom are copied unsmoothed, columns within 3 of the sides are only smoothed
+/// vertically (the extractor never reads either: its reads stay 4 px inside the level).
 #[inline(always)]
 fn gaussian_blur(
     source: ImageView<'_>,
@@ -235,22 +235,27 @@ fn gaussian_blur(
 ) {
     let (w, h) = (source.width(), source.height());
     blurred.reshape(w, h);
-    blurred.pixels.copy_from_slice(source.pixels());
     if w < 7 || h < 7 {
+        blurred.pixels.copy_from_slice(source.pixels());
         return;
     }
     let weights = weights.map(|x| x as u16);
     let n = w - 6;
     horizontal.resize(w * h, 0);
-    horizontal.copy_from_slice(source.pixels());
     for (src, dst) in source
         .pixels()
         .chunks_exact(w)
         .zip(horizontal.chunks_exact_mut(w))
     {
+        dst[..3].copy_from_slice(&src[..3]);
+        dst[n + 3..].copy_from_slice(&src[n + 3..]);
         let taps: [&[u8]; 7] = std::array::from_fn(|k| &src[k..k + n]);
         gaussian_taps(taps, &mut dst[3..n + 3], weights);
     }
+    let border = 3 * w;
+    blurred.pixels[..border].copy_from_slice(&source.pixels()[..border]);
+    let end = (h - 3) * w;
+    blurred.pixels[end..].copy_from_slice(&source.pixels()[end..]);
     for y in 3..h - 3 {
         let taps: [&[u8]; 7] = std::array::from_fn(|k| &horizontal[(y + k - 3) * w..][..w]);
         gaussian_taps(taps, &mut blurred.pixels[y * w..][..w], weights);
@@ -459,6 +464,10 @@ pub struct OrbExtractor {
     blurred: ImageBuffer,
     blur_horizontal: Vec<u8>,
     scores: Vec<u8>,
+    maxima: Vec<u8>,
+    cell_columns: Vec<(usize, usize)>,
+    cell_rows: Vec<(usize, usize)>,
+    cell_scratch: CellSuppressScratch,
     resize_scratch: ResizeScratch,
     fast_scratch: FastScratch,
     quadtree_scratch: QuadtreeScratch,
@@ -511,6 +520,10 @@ impl OrbExtractor {
             blurred: ImageBuffer::default(),
             blur_horizontal: Vec::new(),
             scores: Vec::new(),
+            maxima: Vec::new(),
+            cell_columns: Vec::new(),
+            cell_rows: Vec::new(),
+            cell_scratch: CellSuppressScratch::default(),
             resize_scratch: ResizeScratch::default(),
             fast_scratch: FastScratch::default(),
             quadtree_scratch: QuadtreeScratch::default(),
@@ -716,36 +729,44 @@ impl OrbExtractor {
             &mut self.scores,
             &mut self.fast_scratch,
         );
-        self.corners.clear();
-        for i in 0..rows {
+        // The cells' spans (ORB-SLAM2's cell loop; FAST sees 3 px less on each side of a
+        // cell image): they tile the detection area.
+        self.cell_columns.clear();
+        self.cell_columns.extend((0..columns).filter_map(|j| {
+            let ini_x = min_border + j * cell_w;
+            (ini_x + 6 < max_border_x)
+                .then(|| (ini_x + 3, (ini_x + cell_w + 6).min(max_border_x) - 3))
+        }));
+        self.cell_rows.clear();
+        self.cell_rows.extend((0..rows).filter_map(|i| {
             let ini_y = min_border + i * cell_h;
-            if ini_y + 3 >= max_border_y {
-                continue;
-            }
-            let max_y = (ini_y + cell_h + 6).min(max_border_y);
-            for j in 0..columns {
-                let ini_x = min_border + j * cell_w;
-                if ini_x + 6 >= max_border_x {
-                    continue;
-                }
-                let max_x = (ini_x + cell_w + 6).min(max_border_x);
-                let cell = Region {
-                    x0: ini_x + 3,
-                    x1: max_x - 3,
-                    y0: ini_y + 3,
-                    y1: max_y - 3,
-                };
+            (ini_y + 3 < max_border_y)
+                .then(|| (ini_y + 3, (ini_y + cell_h + 6).min(max_border_y) - 3))
+        }));
+        self.maxima.resize(w * h, 0);
+        fast::suppress_cells_inlined(
+            &self.scores,
+            w,
+            &self.cell_columns,
+            &self.cell_rows,
+            &mut self.maxima,
+            &mut self.cell_scratch,
+        );
+        self.corners.clear();
+        for &(y0, y1) in &self.cell_rows {
+            for &(x0, x1) in &self.cell_columns {
+                let cell = Region { x0, x1, y0, y1 };
                 let before = self.corners.len();
-                fast::suppress_in_region_inlined(
-                    &self.scores,
+                fast::collect_maxima(
+                    &self.maxima,
                     w,
                     cell,
                     self.params.ini_threshold,
                     &mut self.corners,
                 );
                 if self.corners.len() == before {
-                    fast::suppress_in_region_inlined(
-                        &self.scores,
+                    fast::collect_maxima(
+                        &self.maxima,
                         w,
                         cell,
                         self.params.min_threshold,
