@@ -5,6 +5,9 @@
 Both sides decode the frames first and time only the extraction of each frame; the median
 over the frames is compared. The machine may be shared, so the two are run alternately for
 several rounds and each round's ratio is printed; the summary is the median over rounds.
+Each side also measures the CPU time of its thread per frame (`time.thread_time()` and
+`cpu_median_ms` of `slamopt bench orb --json`), which other processes on a loaded machine
+disturb much less than wall time; its ratio is printed alongside.
 
 Usage: bench/orb_vs_opencv.py [DIR] [--frames 100] [--features 1000] [--rounds 3]
        [--slamopt target/release/slamopt]
@@ -37,13 +40,15 @@ def tum_rgb_paths(folder, frames):
 def opencv_times(images, features):
     cv2.setNumThreads(1)
     orb = cv2.ORB_create(features, 1.2, 8)
-    times, keypoints = [], []
+    times, cpu_times, keypoints = [], [], []
     for image in images:
         start = time.perf_counter()
+        cpu_start = time.thread_time()
         kps, _ = orb.detectAndCompute(image, None)
+        cpu_times.append((time.thread_time() - cpu_start) * 1e3)
         times.append((time.perf_counter() - start) * 1e3)
         keypoints.append(len(kps))
-    return statistics.median(times), statistics.mean(keypoints)
+    return statistics.median(times), statistics.median(cpu_times), statistics.mean(keypoints)
 
 
 def slamopt_run(binary, folder, frames, features):
@@ -71,18 +76,23 @@ def main():
     images = [cv2.cvtColor(cv2.imread(p, cv2.IMREAD_COLOR), cv2.COLOR_BGR2GRAY) for p in paths]
     print(f"{len(images)} frames of {args.dir}, {args.features} features, "
           f"OpenCV {cv2.__version__}, one thread")
-    ratios = []
+    ratios, cpu_ratios = [], []
     for round_index in range(args.rounds):
-        cv_median, cv_keypoints = opencv_times(images, args.features)
+        cv_median, cv_cpu_median, cv_keypoints = opencv_times(images, args.features)
         ours = slamopt_run(args.slamopt, args.dir, args.frames, args.features)
         ratio = ours["median_ms"] / cv_median
         ratios.append(ratio)
+        cpu_ratio = ours["cpu_median_ms"] / cv_cpu_median
+        cpu_ratios.append(cpu_ratio)
         print(f"round {round_index + 1}: OpenCV median {cv_median:.3f} ms "
               f"({cv_keypoints:.0f} kp)  slamopt median {ours['median_ms']:.3f} ms "
-              f"({ours['keypoints_mean']:.0f} kp)  ratio {ratio:.3f}")
+              f"({ours['keypoints_mean']:.0f} kp)  ratio {ratio:.3f}  |  CPU medians "
+              f"{cv_cpu_median:.3f} / {ours['cpu_median_ms']:.3f} ms  ratio {cpu_ratio:.3f}")
     summary = statistics.median(ratios)
     print(f"median ratio slamopt / OpenCV over {args.rounds} rounds: {summary:.3f} "
           f"({'meets' if summary <= 1.0 else 'misses'} the <= 1.0 target)")
+    print(f"median CPU-time ratio over {args.rounds} rounds: "
+          f"{statistics.median(cpu_ratios):.3f}")
     return 0
 
 

@@ -1,7 +1,9 @@
 //! `slamopt bench orb DIR`: times ORB extraction (ORB-SLAM2's extractor, one thread) per frame
 //! of a TUM / EuRoC / KITTI / synthetic sequence. All frames are decoded first, so only the
 //! extraction is timed; prints median / mean / p90 milliseconds, keypoints per frame and per
-//! level, and the mean time of each stage. With `--json`, exactly one JSON object on stdout.
+//! level, and the mean time of each stage. The median CPU time of the thread per frame is
+//! reported too: on a shared machine it is less disturbed by other processes than wall time.
+//! With `--json`, exactly one JSON object on stdout.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -42,6 +44,7 @@ struct OrbReport {
     frames: usize,
     features: usize,
     median_ms: f64,
+    cpu_median_ms: f64,
     mean_ms: f64,
     p90_ms: f64,
     keypoints_mean: f64,
@@ -99,13 +102,16 @@ fn run_orb(args: &OrbArgs) -> anyhow::Result<()> {
 
     let levels = extractor.levels();
     let mut times = Vec::with_capacity(images.len());
+    let mut cpu_times = Vec::with_capacity(images.len());
     let mut keypoint_total = 0usize;
     let mut level_totals = vec![0usize; levels];
     let (mut keypoints, mut descriptors) = (Vec::new(), Vec::new());
     for image in &images {
         let view = ImageView::new(image.width as usize, image.height as usize, &image.pixels)?;
         let start = Instant::now();
+        let cpu_start = cpu_time::ThreadTime::now();
         extractor.extract_into(view, &mut keypoints, &mut descriptors)?;
+        cpu_times.push(cpu_start.elapsed().as_secs_f64() * 1e3);
         times.push(start.elapsed().as_secs_f64() * 1e3);
         keypoint_total += keypoints.len();
         for (total, &count) in level_totals.iter_mut().zip(extractor.level_counts()) {
@@ -147,10 +153,12 @@ fn run_orb(args: &OrbArgs) -> anyhow::Result<()> {
     let mean_ms = times.iter().sum::<f64>() / n;
     let mut sorted = times.clone();
     sorted.sort_by(f64::total_cmp);
+    cpu_times.sort_by(f64::total_cmp);
     let report = OrbReport {
         frames: images.len(),
         features: args.features,
         median_ms: quantile(&sorted, 0.5),
+        cpu_median_ms: quantile(&cpu_times, 0.5),
         mean_ms,
         p90_ms: quantile(&sorted, 0.9),
         keypoints_mean: keypoint_total as f64 / n,
@@ -173,6 +181,10 @@ fn run_orb(args: &OrbArgs) -> anyhow::Result<()> {
     println!(
         "  time per frame: median {:.3} ms  mean {:.3} ms  p90 {:.3} ms",
         report.median_ms, report.mean_ms, report.p90_ms
+    );
+    println!(
+        "  CPU time per frame: median {:.3} ms",
+        report.cpu_median_ms
     );
     println!("  keypoints per frame: {:.1}", report.keypoints_mean);
     let per_level: Vec<String> = report

@@ -873,6 +873,58 @@ mod tests {
     }
 
     #[test]
+    fn cell_suppression_matches_suppression_cell_by_cell() {
+        let (w, h) = (97, 83);
+        let mut corners = 0;
+        for (seed, blocky) in [(21, true), (22, false), (23, false)] {
+            let image = random_image(w, h, seed, blocky);
+            let whole = Region {
+                x0: 3,
+                x1: w - 3,
+                y0: 3,
+                y1: h - 3,
+            };
+            let mut scores = vec![0u8; w * h];
+            score_region(
+                &image,
+                w,
+                h,
+                whole,
+                7,
+                &mut scores,
+                &mut FastScratch::default(),
+            );
+            // Uneven cells, a gap between two columns, an empty row span.
+            let columns = [(4, 20), (20, 41), (41, 60), (66, 93)];
+            let rows = [(5, 19), (19, 19), (19, 50), (50, 79)];
+            let mut maxima = vec![0u8; w * h];
+            suppress_cells(
+                &scores,
+                w,
+                &columns,
+                &rows,
+                &mut maxima,
+                &mut CellSuppressScratch::default(),
+            );
+            for &(y0, y1) in &rows {
+                for &(x0, x1) in &columns {
+                    let cell = Region { x0, x1, y0, y1 };
+                    for threshold in [7u8, 20, 35] {
+                        let (mut expected, mut got) = (Vec::new(), Vec::new());
+                        suppress_in_region(&scores, w, cell, threshold, &mut expected);
+                        collect_maxima(&maxima, w, cell, threshold, &mut got);
+                        assert_eq!(got, expected, "seed {seed} cell {cell:?} t {threshold}");
+                    }
+                }
+            }
+            let mut found = Vec::new();
+            collect_maxima(&maxima, w, whole, 7, &mut found);
+            corners += found.len();
+        }
+        assert!(corners > 50, "the cells hold corners ({corners})");
+    }
+
+    #[test]
     fn arc_test_matches_a_brute_force_search_on_every_mask() {
         for mask in 0..=u16::MAX {
             let brute = (0..16).any(|start| (0..9).all(|k| mask >> ((start + k) % 16) & 1 == 1));

@@ -878,6 +878,30 @@ mod tests {
     }
 
     #[test]
+    fn windowed_orientation_equals_the_row_by_row_moments() {
+        let (w, h) = (80, 70);
+        let mut state = 0x1234_5678_u64;
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1);
+                (state >> 56) as u8
+            })
+            .collect();
+        let image = ImageView::new(w, h, &pixels).expect("sized");
+        let umax = patch_umax();
+        let weights = CentroidWeights::new(&umax);
+        for y in 15..h - 15 {
+            for x in 15..w - 17 {
+                let reference = intensity_centroid_angle(image, x, y, &umax);
+                let windowed = intensity_centroid_angle_windowed(image, x, y, &weights);
+                assert_eq!(windowed.to_bits(), reference.to_bits(), "({x}, {y})");
+            }
+        }
+    }
+
+    #[test]
     fn umax_is_orb_slam2s() {
         assert_eq!(
             patch_umax(),
