@@ -9,8 +9,11 @@ Each side also measures the CPU time of its thread per frame (`time.thread_time(
 `cpu_median_ms` of `slamopt bench orb --json`), which other processes on a loaded machine
 disturb much less than wall time; its ratio is printed alongside.
 
+With `--repeat N` each round makes N passes over the frames on each side and a frame's
+time is its fastest pass (other processes only ever add time).
+
 Usage: bench/orb_vs_opencv.py [DIR] [--frames 100] [--features 1000] [--rounds 3]
-       [--slamopt target/release/slamopt]
+       [--repeat 1] [--slamopt target/release/slamopt]
 """
 
 import argparse
@@ -37,24 +40,29 @@ def tum_rgb_paths(folder, frames):
     return paths
 
 
-def opencv_times(images, features):
+def opencv_times(images, features, repeat):
+    """Median over the frames of each frame's fastest of `repeat` passes (wall, CPU)."""
     cv2.setNumThreads(1)
     orb = cv2.ORB_create(features, 1.2, 8)
-    times, cpu_times, keypoints = [], [], []
-    for image in images:
-        start = time.perf_counter()
-        cpu_start = time.thread_time()
-        kps, _ = orb.detectAndCompute(image, None)
-        cpu_times.append((time.thread_time() - cpu_start) * 1e3)
-        times.append((time.perf_counter() - start) * 1e3)
-        keypoints.append(len(kps))
+    times = [float("inf")] * len(images)
+    cpu_times = [float("inf")] * len(images)
+    keypoints = []
+    for _ in range(repeat):
+        keypoints = []
+        for i, image in enumerate(images):
+            start = time.perf_counter()
+            cpu_start = time.thread_time()
+            kps, _ = orb.detectAndCompute(image, None)
+            cpu_times[i] = min(cpu_times[i], (time.thread_time() - cpu_start) * 1e3)
+            times[i] = min(times[i], (time.perf_counter() - start) * 1e3)
+            keypoints.append(len(kps))
     return statistics.median(times), statistics.median(cpu_times), statistics.mean(keypoints)
 
 
-def slamopt_run(binary, folder, frames, features):
+def slamopt_run(binary, folder, frames, features, repeat):
     out = subprocess.run(
         [binary, "bench", "orb", folder, "--frames", str(frames),
-         "--features", str(features), "--json"],
+         "--features", str(features), "--repeat", str(repeat), "--json"],
         check=True, capture_output=True, text=True)
     return json.loads(out.stdout)
 
@@ -69,6 +77,8 @@ def main():
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--features", type=int, default=1000)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="passes per round; a frame's time is its fastest pass")
     parser.add_argument("--slamopt", default=os.path.join(root, "target", "release", "slamopt"))
     args = parser.parse_args()
 
@@ -78,8 +88,8 @@ def main():
           f"OpenCV {cv2.__version__}, one thread")
     ratios, cpu_ratios = [], []
     for round_index in range(args.rounds):
-        cv_median, cv_cpu_median, cv_keypoints = opencv_times(images, args.features)
-        ours = slamopt_run(args.slamopt, args.dir, args.frames, args.features)
+        cv_median, cv_cpu_median, cv_keypoints = opencv_times(images, args.features, args.repeat)
+        ours = slamopt_run(args.slamopt, args.dir, args.frames, args.features, args.repeat)
         ratio = ours["median_ms"] / cv_median
         ratios.append(ratio)
         cpu_ratio = ours["cpu_median_ms"] / cv_cpu_median

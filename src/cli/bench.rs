@@ -3,7 +3,8 @@
 //! extraction is timed; prints median / mean / p90 milliseconds, keypoints per frame and per
 //! level, and the mean time of each stage. The median CPU time of the thread per frame is
 //! reported too: on a shared machine it is less disturbed by other processes than wall time.
-//! With `--json`, exactly one JSON object on stdout.
+//! With `--repeat N` the frames are extracted in N passes and each frame's times are its
+//! fastest pass. With `--json`, exactly one JSON object on stdout.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -33,6 +34,10 @@ pub struct OrbArgs {
     /// Number of frames from the start of the sequence.
     #[arg(long, default_value_t = 100)]
     pub frames: usize,
+    /// Passes over the frames; each frame's time is its fastest pass (a shared machine's
+    /// other processes only ever add time).
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -101,21 +106,28 @@ fn run_orb(args: &OrbArgs) -> anyhow::Result<()> {
         .collect::<Result<_, _>>()?;
 
     let levels = extractor.levels();
-    let mut times = Vec::with_capacity(images.len());
-    let mut cpu_times = Vec::with_capacity(images.len());
+    if args.repeat == 0 {
+        return Err(super::BadInput("--repeat 0: at least one pass is needed".into()).into());
+    }
+    let mut times = vec![f64::INFINITY; images.len()];
+    let mut cpu_times = vec![f64::INFINITY; images.len()];
     let mut keypoint_total = 0usize;
     let mut level_totals = vec![0usize; levels];
     let (mut keypoints, mut descriptors) = (Vec::new(), Vec::new());
-    for image in &images {
-        let view = ImageView::new(image.width as usize, image.height as usize, &image.pixels)?;
-        let start = Instant::now();
-        let cpu_start = cpu_time::ThreadTime::now();
-        extractor.extract_into(view, &mut keypoints, &mut descriptors)?;
-        cpu_times.push(cpu_start.elapsed().as_secs_f64() * 1e3);
-        times.push(start.elapsed().as_secs_f64() * 1e3);
-        keypoint_total += keypoints.len();
-        for (total, &count) in level_totals.iter_mut().zip(extractor.level_counts()) {
-            *total += count;
+    for pass in 0..args.repeat {
+        for (i, image) in images.iter().enumerate() {
+            let view = ImageView::new(image.width as usize, image.height as usize, &image.pixels)?;
+            let start = Instant::now();
+            let cpu_start = cpu_time::ThreadTime::now();
+            extractor.extract_into(view, &mut keypoints, &mut descriptors)?;
+            cpu_times[i] = cpu_times[i].min(cpu_start.elapsed().as_secs_f64() * 1e3);
+            times[i] = times[i].min(start.elapsed().as_secs_f64() * 1e3);
+            if pass == 0 {
+                keypoint_total += keypoints.len();
+                for (total, &count) in level_totals.iter_mut().zip(extractor.level_counts()) {
+                    *total += count;
+                }
+            }
         }
     }
     // A second pass with stage timing (its overhead stays out of the numbers above).
