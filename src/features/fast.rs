@@ -925,6 +925,66 @@ mod tests {
     }
 
     #[test]
+    fn the_dispatched_and_the_baseline_builds_agree() {
+        // The `_inlined` bodies called from here are compiled for the baseline instruction
+        // set; the public functions run the best one of this CPU (AVX2 on most machines).
+        let (w, h) = (131, 77);
+        let image = random_image(w, h, 31, false);
+        let whole = Region {
+            x0: 3,
+            x1: w - 3,
+            y0: 3,
+            y1: h - 3,
+        };
+        let (mut dispatched, mut baseline) = (vec![0u8; w * h], vec![0u8; w * h]);
+        score_region(
+            &image,
+            w,
+            h,
+            whole,
+            7,
+            &mut dispatched,
+            &mut FastScratch::default(),
+        );
+        score_region_inlined(
+            &image,
+            w,
+            h,
+            whole,
+            7,
+            &mut baseline,
+            &mut FastScratch::default(),
+        );
+        assert_eq!(dispatched, baseline);
+        assert!(dispatched.iter().filter(|&&s| s > 0).count() > 100);
+        let columns = [(5, 40), (40, 90), (90, 125)];
+        let rows = [(4, 30), (30, 70)];
+        let (mut maxima_dispatched, mut maxima_baseline) = (vec![0u8; w * h], vec![0u8; w * h]);
+        let mut scratch = CellSuppressScratch::default();
+        suppress_cells(
+            &dispatched,
+            w,
+            &columns,
+            &rows,
+            &mut maxima_dispatched,
+            &mut scratch,
+        );
+        suppress_cells_inlined(
+            &dispatched,
+            w,
+            &columns,
+            &rows,
+            &mut maxima_baseline,
+            &mut scratch,
+        );
+        assert_eq!(maxima_dispatched, maxima_baseline);
+        let (mut corners_dispatched, mut corners_baseline) = (Vec::new(), Vec::new());
+        suppress_in_region(&dispatched, w, whole, 20, &mut corners_dispatched);
+        suppress_in_region_inlined(&dispatched, w, whole, 20, &mut corners_baseline);
+        assert_eq!(corners_dispatched, corners_baseline);
+    }
+
+    #[test]
     fn arc_test_matches_a_brute_force_search_on_every_mask() {
         for mask in 0..=u16::MAX {
             let brute = (0..16).any(|start| (0..9).all(|k| mask >> ((start + k) % 16) & 1 == 1));

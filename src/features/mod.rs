@@ -4,7 +4,8 @@
 //! Implemented so far: the shared types ([`KeyPoint`], [`Descriptor`], [`hamming_distance`]),
 //! ORB-SLAM2's extractor ([`OrbExtractor`]: [`pyramid`], [`fast`], [`quadtree`], [`orb`]), its
 //! feature grid for window search ([`FeatureGrid`]), ORB-SLAM2's matcher building blocks
-//! ([`matcher`]) and the bag-of-words vocabulary ([`vocabulary`]).
+//! ([`matcher`]) and the bag-of-words vocabulary ([`vocabulary`]). [`simd`] runs the
+//! extractor's hot loops with AVX2 when the CPU has it (runtime dispatch, no `unsafe`).
 
 pub mod fast;
 pub mod grid;

@@ -902,6 +902,37 @@ mod tests {
     }
 
     #[test]
+    fn the_dispatched_and_the_baseline_extraction_agree() {
+        // `extract_into_inlined` called from here is compiled for the baseline instruction
+        // set; `extract` runs the best one of this CPU (AVX2 on most machines).
+        let (w, h) = (320, 240);
+        let mut state = 0x9e37_79b9_u64;
+        let cells: Vec<u8> = (0..(w / 4) * (h / 4))
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1);
+                (state >> 56) as u8
+            })
+            .collect();
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|i| cells[(i / w / 4) * (w / 4) + (i % w) / 4])
+            .collect();
+        let image = ImageView::new(w, h, &pixels).expect("sized");
+        let params = OrbParams {
+            features: 500,
+            ..OrbParams::default()
+        };
+        let mut extractor = OrbExtractor::new(params).expect("valid");
+        let (keypoints, descriptors) = extractor.extract(image).expect("extracts");
+        let (mut baseline_keypoints, mut baseline_descriptors) = (Vec::new(), Vec::new());
+        extractor.extract_into_inlined(image, &mut baseline_keypoints, &mut baseline_descriptors);
+        assert!(keypoints.len() > 300, "{} keypoints", keypoints.len());
+        assert_eq!(keypoints, baseline_keypoints);
+        assert_eq!(descriptors, baseline_descriptors);
+    }
+
+    #[test]
     fn umax_is_orb_slam2s() {
         assert_eq!(
             patch_umax(),
