@@ -14,6 +14,8 @@
 //! ANDs. Only the corners found get the scalar score. Scores go into a byte map
 //! (0 = no corner) that the suppression step then reads.
 
+use super::simd;
+
 /// The circle offsets `(dx, dy)` in OpenCV's order (pixel 0 is 3 rows below the centre).
 pub const CIRCLE: [(isize, isize); 16] = [
     (0, 3),
@@ -135,6 +137,73 @@ fn corner_scores(
 /// Bytes tested at once when the suppression skips runs without a high enough score.
 const LANES: usize = 16;
 
+/// Bytes per AVX2 register: rows are processed in multiples of it.
+const VECTOR: usize = 32;
+
+/// The bounds `c + t` and `c − t` (saturated) of a row of centres.
+#[inline(always)]
+fn bounds_row(centre: &[u8], threshold: u8, upper: &mut [u8], lower: &mut [u8]) {
+    for ((u, l), &c) in upper.iter_mut().zip(lower.iter_mut()).zip(centre) {
+        *u = c.saturating_add(threshold);
+        *l = c.saturating_sub(threshold);
+    }
+}
+
+/// ORs `bit` into `brighter` where `shifted > upper` and into `darker` where
+/// `shifted < lower` (after clearing both when `first` is set). Separate slices, so the
+/// compiler knows they do not alias and vectorises without run-time checks.
+#[inline(always)]
+fn accumulate_row(
+    shifted: &[u8],
+    upper: &[u8],
+    lower: &[u8],
+    bit: u8,
+    first: bool,
+    brighter: &mut [u8],
+    darker: &mut [u8],
+) {
+    let rows = brighter
+        .iter_mut()
+        .zip(darker.iter_mut())
+        .zip(shifted)
+        .zip(upper)
+        .zip(lower);
+    if first {
+        for ((((b, d), &p), &u), &l) in rows {
+            *b = if p > u { bit } else { 0 };
+            *d = if p < l { bit } else { 0 };
+        }
+    } else {
+        for ((((b, d), &p), &u), &l) in rows {
+            *b |= if p > u { bit } else { 0 };
+            *d |= if p < l { bit } else { 0 };
+        }
+    }
+}
+
+/// Arc flags of a row from its byte masks of brighter and darker circle pixels.
+#[inline(always)]
+fn arcs_row(
+    brighter_low: &[u8],
+    brighter_high: &[u8],
+    darker_low: &[u8],
+    darker_high: &[u8],
+    flags: &mut [u8],
+) {
+    for ((((f, &bl), &bh), &dl), &dh) in flags
+        .iter_mut()
+        .zip(brighter_low)
+        .zip(brighter_high)
+        .zip(darker_low)
+        .zip(darker_high)
+    {
+        let b = u16::from(bl) | (u16::from(bh) << 8);
+        let d = u16::from(dl) | (u16::from(dh) << 8);
+        *f = (u8::from(has_arc_of_nine_u16(b)) * ARC_BRIGHTER)
+            | (u8::from(has_arc_of_nine_u16(d)) * ARC_DARKER);
+    }
+}
+
 /// Reusable scratch of the detector, per column of one row: the centres' bounds `c ± t`, the
 /// masks of brighter and darker circle pixels (0–7 and 8–15), the arc flags, and the corners
 /// found in the row.
@@ -168,12 +237,65 @@ pub fn score_region(
     scores: &mut [u8],
     scratch: &mut FastScratch,
 ) {
+    simd::dispatch(ScoreRegion {
+        pixels,
+        width,
+        height,
+        region,
+        threshold,
+        scores,
+        scratch,
+    })
+}
+
+/// [`score_region`]'s arguments, as an operation pulp compiles per instruction set.
+struct ScoreRegion<'a> {
+    pixels: &'a [u8],
+    width: usize,
+    height: usize,
+    region: Region,
+    threshold: u8,
+    scores: &'a mut [u8],
+    scratch: &'a mut FastScratch,
+}
+
+impl pulp::WithSimd for ScoreRegion<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        score_region_inlined(
+            self.pixels,
+            self.width,
+            self.height,
+            self.region,
+            self.threshold,
+            self.scores,
+            self.scratch,
+        );
+    }
+}
+
+/// The body of [`score_region`], inlined into each instruction-set version.
+#[inline(always)]
+pub(crate) fn score_region_inlined(
+    pixels: &[u8],
+    width: usize,
+    height: usize,
+    region: Region,
+    threshold: u8,
+    scores: &mut [u8],
+    scratch: &mut FastScratch,
+) {
     let region = region.clipped(width, height);
     if region.is_empty() || pixels.len() < width * height || scores.len() < width * height {
         return;
     }
     let threshold = threshold.max(1);
     let n = region.x1 - region.x0;
+    // Rows are processed in whole vectors: the columns past the region's end (up to
+    // `VECTOR - 1`) get flags that are never read, as long as their reads stay in the image.
+    let padded = n.div_ceil(VECTOR) * VECTOR;
     for buffer in [
         &mut scratch.flags,
         &mut scratch.upper,
@@ -183,59 +305,51 @@ pub fn score_region(
         &mut scratch.darker_low,
         &mut scratch.darker_high,
     ] {
-        buffer.resize(n, 0);
+        buffer.resize(padded, 0);
     }
     let stride = width as isize;
     let offsets = CIRCLE.map(|(dx, dy)| dx + dy * stride);
+    let reach = 3 * width + 3;
     for y in region.y0..region.y1 {
         let start = y * width + region.x0;
-        let centre = &pixels[start..start + n];
-        for ((u, l), &c) in scratch
-            .upper
-            .iter_mut()
-            .zip(scratch.lower.iter_mut())
-            .zip(centre)
-        {
-            *u = c.saturating_add(threshold);
-            *l = c.saturating_sub(threshold);
-        }
+        let m = if start + reach + padded <= pixels.len() {
+            padded
+        } else {
+            n
+        };
+        let centre = &pixels[start..start + m];
+        bounds_row(
+            centre,
+            threshold,
+            &mut scratch.upper[..m],
+            &mut scratch.lower[..m],
+        );
         for (k, &offset) in offsets.iter().enumerate() {
             let first = start.wrapping_add_signed(offset);
-            let shifted = &pixels[first..first + n];
+            let shifted = &pixels[first..first + m];
             let bit = 1u8 << (k & 7);
             let (brighter, darker) = if k < 8 {
                 (&mut scratch.brighter_low, &mut scratch.darker_low)
             } else {
                 (&mut scratch.brighter_high, &mut scratch.darker_high)
             };
-            if k & 7 == 0 {
-                brighter.fill(0);
-                darker.fill(0);
-            }
-            for ((((b, d), &p), &u), &l) in brighter
-                .iter_mut()
-                .zip(darker.iter_mut())
-                .zip(shifted)
-                .zip(scratch.upper.iter())
-                .zip(scratch.lower.iter())
-            {
-                *b |= if p > u { bit } else { 0 };
-                *d |= if p < l { bit } else { 0 };
-            }
+            accumulate_row(
+                shifted,
+                &scratch.upper[..m],
+                &scratch.lower[..m],
+                bit,
+                k & 7 == 0,
+                &mut brighter[..m],
+                &mut darker[..m],
+            );
         }
-        for ((((f, &bl), &bh), &dl), &dh) in scratch
-            .flags
-            .iter_mut()
-            .zip(scratch.brighter_low.iter())
-            .zip(scratch.brighter_high.iter())
-            .zip(scratch.darker_low.iter())
-            .zip(scratch.darker_high.iter())
-        {
-            let b = u16::from(bl) | (u16::from(bh) << 8);
-            let d = u16::from(dl) | (u16::from(dh) << 8);
-            *f = (u8::from(has_arc_of_nine_u16(b)) * ARC_BRIGHTER)
-                | (u8::from(has_arc_of_nine_u16(d)) * ARC_DARKER);
-        }
+        arcs_row(
+            &scratch.brighter_low[..m],
+            &scratch.brighter_high[..m],
+            &scratch.darker_low[..m],
+            &scratch.darker_high[..m],
+            &mut scratch.flags[..m],
+        );
         let flags = &scratch.flags[..n];
         let found = &mut scratch.found;
         found.clear();
@@ -288,6 +402,48 @@ pub fn suppress_in_region(
     threshold: u8,
     out: &mut Vec<Corner>,
 ) {
+    simd::dispatch(SuppressInRegion {
+        scores,
+        width,
+        region,
+        threshold,
+        out,
+    })
+}
+
+/// [`suppress_in_region`]'s arguments, as an operation pulp compiles per instruction set.
+struct SuppressInRegion<'a> {
+    scores: &'a [u8],
+    width: usize,
+    region: Region,
+    threshold: u8,
+    out: &'a mut Vec<Corner>,
+}
+
+impl pulp::WithSimd for SuppressInRegion<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        suppress_in_region_inlined(
+            self.scores,
+            self.width,
+            self.region,
+            self.threshold,
+            self.out,
+        );
+    }
+}
+
+/// The body of [`suppress_in_region`], inlined into each instruction-set version.
+#[inline(always)]
+pub(crate) fn suppress_in_region_inlined(
+    scores: &[u8],
+    width: usize,
+    region: Region,
+    threshold: u8,
+    out: &mut Vec<Corner>,
+) {
     if region.is_empty() {
         return;
     }
@@ -330,6 +486,200 @@ pub fn suppress_in_region(
         for (i, &score) in chunks.remainder().iter().enumerate() {
             if score >= threshold {
                 check(offset + i, score);
+            }
+        }
+    }
+}
+
+/// Reusable scratch of [`suppress_cells`]: per column of the grid, the masks of neighbours
+/// in the same cell, and a row of zeros.
+#[derive(Clone, Debug, Default)]
+pub struct CellSuppressScratch {
+    left_inside: Vec<u8>,
+    right_inside: Vec<u8>,
+    inside: Vec<u8>,
+    zeros: Vec<u8>,
+}
+
+/// 3×3 non-maximum suppression of every cell of a grid at once: for each position of each
+/// cell, `maxima` (the image's size) gets its score when that is strictly greater than the
+/// scores of its 8 neighbours in the same cell (neighbours outside the cell count as 0, as
+/// with [`suppress_in_region`] on the cell), else 0. The cells are the products of the
+/// half-open `columns` and `rows` spans (ascending, not overlapping; empty spans are
+/// skipped). Positions outside every cell are not written.
+///
+/// A neighbour at least as high as a score ≥ a threshold passes the threshold too, so the
+/// result serves every threshold: the corners of a cell at threshold `t` are its positions
+/// with `maxima ≥ t` ([`collect_maxima`]). Branch-free over whole rows of the grid (the
+/// compiler vectorises it).
+pub fn suppress_cells(
+    scores: &[u8],
+    width: usize,
+    columns: &[(usize, usize)],
+    rows: &[(usize, usize)],
+    maxima: &mut [u8],
+    scratch: &mut CellSuppressScratch,
+) {
+    simd::dispatch(SuppressCells {
+        scores,
+        width,
+        columns,
+        rows,
+        maxima,
+        scratch,
+    });
+}
+
+/// [`suppress_cells`]'s arguments, as an operation pulp compiles per instruction set.
+struct SuppressCells<'a> {
+    scores: &'a [u8],
+    width: usize,
+    columns: &'a [(usize, usize)],
+    rows: &'a [(usize, usize)],
+    maxima: &'a mut [u8],
+    scratch: &'a mut CellSuppressScratch,
+}
+
+impl pulp::WithSimd for SuppressCells<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        suppress_cells_inlined(
+            self.scores,
+            self.width,
+            self.columns,
+            self.rows,
+            self.maxima,
+            self.scratch,
+        );
+    }
+}
+
+/// The body of [`suppress_cells`], inlined into each instruction-set version.
+#[inline(always)]
+pub(crate) fn suppress_cells_inlined(
+    scores: &[u8],
+    width: usize,
+    columns: &[(usize, usize)],
+    rows: &[(usize, usize)],
+    maxima: &mut [u8],
+    scratch: &mut CellSuppressScratch,
+) {
+    let columns_used = columns.iter().filter(|(x0, x1)| x0 < x1);
+    let (Some(x_first), Some(x_last)) = (
+        columns_used.clone().map(|c| c.0).min(),
+        columns_used.clone().map(|c| c.1).max(),
+    ) else {
+        return;
+    };
+    let height = scores.len() / width.max(1);
+    if x_first == 0 || x_last >= width || maxima.len() < scores.len() {
+        return;
+    }
+    let n = x_last - x_first;
+    for buffer in [
+        &mut scratch.left_inside,
+        &mut scratch.right_inside,
+        &mut scratch.inside,
+    ] {
+        buffer.clear();
+        buffer.resize(n, 0);
+    }
+    scratch.zeros.clear();
+    scratch.zeros.resize(n + 2, 0);
+    for &(x0, x1) in columns_used {
+        for x in x0..x1 {
+            let i = x - x_first;
+            scratch.inside[i] = 0xff;
+            scratch.left_inside[i] = if x > x0 { 0xff } else { 0 };
+            scratch.right_inside[i] = if x + 1 < x1 { 0xff } else { 0 };
+        }
+    }
+    for &(y0, y1) in rows {
+        if y0 == 0 || y1 >= height {
+            continue;
+        }
+        for y in y0..y1 {
+            let around = |row: usize| &scores[row * width + x_first - 1..][..n + 2];
+            let centre = around(y);
+            let above = if y > y0 {
+                around(y - 1)
+            } else {
+                &scratch.zeros
+            };
+            let below = if y + 1 < y1 {
+                around(y + 1)
+            } else {
+                &scratch.zeros
+            };
+            maxima_row(
+                above,
+                centre,
+                below,
+                &scratch.left_inside,
+                &scratch.right_inside,
+                &scratch.inside,
+                &mut maxima[y * width + x_first..][..n],
+            );
+        }
+    }
+}
+
+/// One row of [`suppress_cells`]: `above`, `centre` and `below` are the rows above, at and
+/// below the centres, each with one extra column on both sides (`out.len() + 2` bytes);
+/// the masks (0xff or 0 per centre) say whether the left and right neighbours are in the
+/// centre's cell and whether the centre is in a cell.
+#[inline(always)]
+fn maxima_row(
+    above: &[u8],
+    centre: &[u8],
+    below: &[u8],
+    left_inside: &[u8],
+    right_inside: &[u8],
+    inside: &[u8],
+    out: &mut [u8],
+) {
+    let n = out.len();
+    let (above, centre, below) = (&above[..n + 2], &centre[..n + 2], &below[..n + 2]);
+    let (left_inside, right_inside, inside) = (&left_inside[..n], &right_inside[..n], &inside[..n]);
+    for i in 0..n {
+        let left = centre[i].max(above[i]).max(below[i]) & left_inside[i];
+        let right = centre[i + 2].max(above[i + 2]).max(below[i + 2]) & right_inside[i];
+        let highest = left.max(right).max(above[i + 1]).max(below[i + 1]);
+        let score = centre[i + 1];
+        // All ones when the centre is strictly the highest.
+        let keep = 0u8.wrapping_sub(u8::from(score > highest));
+        out[i] = score & keep & inside[i];
+    }
+}
+
+/// Appends to `out`, in row-major order, the positions of `region` whose `maxima` (from
+/// [`suppress_cells`]) reach `threshold` (≥ 1).
+pub fn collect_maxima(
+    maxima: &[u8],
+    width: usize,
+    region: Region,
+    threshold: u8,
+    out: &mut Vec<Corner>,
+) {
+    if region.is_empty() {
+        return;
+    }
+    let threshold = threshold.max(1);
+    let n = region.x1 - region.x0;
+    for y in region.y0..region.y1 {
+        let row = &maxima[y * width + region.x0..][..n];
+        if row.iter().fold(0, |m, &s| m.max(s)) < threshold {
+            continue;
+        }
+        for (i, &score) in row.iter().enumerate() {
+            if score >= threshold {
+                out.push(Corner {
+                    x: (region.x0 + i) as u32,
+                    y: y as u32,
+                    score,
+                });
             }
         }
     }
@@ -520,6 +870,118 @@ mod tests {
                 "threshold {threshold}"
             );
         }
+    }
+
+    #[test]
+    fn cell_suppression_matches_suppression_cell_by_cell() {
+        let (w, h) = (97, 83);
+        let mut corners = 0;
+        for (seed, blocky) in [(21, true), (22, false), (23, false)] {
+            let image = random_image(w, h, seed, blocky);
+            let whole = Region {
+                x0: 3,
+                x1: w - 3,
+                y0: 3,
+                y1: h - 3,
+            };
+            let mut scores = vec![0u8; w * h];
+            score_region(
+                &image,
+                w,
+                h,
+                whole,
+                7,
+                &mut scores,
+                &mut FastScratch::default(),
+            );
+            // Uneven cells, a gap between two columns, an empty row span.
+            let columns = [(4, 20), (20, 41), (41, 60), (66, 93)];
+            let rows = [(5, 19), (19, 19), (19, 50), (50, 79)];
+            let mut maxima = vec![0u8; w * h];
+            suppress_cells(
+                &scores,
+                w,
+                &columns,
+                &rows,
+                &mut maxima,
+                &mut CellSuppressScratch::default(),
+            );
+            for &(y0, y1) in &rows {
+                for &(x0, x1) in &columns {
+                    let cell = Region { x0, x1, y0, y1 };
+                    for threshold in [7u8, 20, 35] {
+                        let (mut expected, mut got) = (Vec::new(), Vec::new());
+                        suppress_in_region(&scores, w, cell, threshold, &mut expected);
+                        collect_maxima(&maxima, w, cell, threshold, &mut got);
+                        assert_eq!(got, expected, "seed {seed} cell {cell:?} t {threshold}");
+                    }
+                }
+            }
+            let mut found = Vec::new();
+            collect_maxima(&maxima, w, whole, 7, &mut found);
+            corners += found.len();
+        }
+        assert!(corners > 50, "the cells hold corners ({corners})");
+    }
+
+    #[test]
+    fn the_dispatched_and_the_baseline_builds_agree() {
+        // The `_inlined` bodies called from here are compiled for the baseline instruction
+        // set; the public functions run the best one of this CPU (AVX2 on most machines).
+        let (w, h) = (131, 77);
+        let image = random_image(w, h, 31, false);
+        let whole = Region {
+            x0: 3,
+            x1: w - 3,
+            y0: 3,
+            y1: h - 3,
+        };
+        let (mut dispatched, mut baseline) = (vec![0u8; w * h], vec![0u8; w * h]);
+        score_region(
+            &image,
+            w,
+            h,
+            whole,
+            7,
+            &mut dispatched,
+            &mut FastScratch::default(),
+        );
+        score_region_inlined(
+            &image,
+            w,
+            h,
+            whole,
+            7,
+            &mut baseline,
+            &mut FastScratch::default(),
+        );
+        assert_eq!(dispatched, baseline);
+        assert!(dispatched.iter().filter(|&&s| s > 0).count() > 100);
+        let columns = [(5, 40), (40, 90), (90, 125)];
+        let rows = [(4, 30), (30, 70)];
+        let (mut maxima_dispatched, mut maxima_baseline) = (vec![0u8; w * h], vec![0u8; w * h]);
+        let mut scratch = CellSuppressScratch::default();
+        suppress_cells(
+            &dispatched,
+            w,
+            &columns,
+            &rows,
+            &mut maxima_dispatched,
+            &mut scratch,
+        );
+        suppress_cells_inlined(
+            &dispatched,
+            w,
+            &columns,
+            &rows,
+            &mut maxima_baseline,
+            &mut scratch,
+        );
+        assert_eq!(maxima_dispatched, maxima_baseline);
+        let (mut corners_dispatched, mut corners_baseline) = (Vec::new(), Vec::new());
+        suppress_in_region(&dispatched, w, whole, 20, &mut corners_dispatched);
+        suppress_in_region_inlined(&dispatched, w, whole, 20, &mut corners_baseline);
+        assert_eq!(corners_dispatched, corners_baseline);
     }
 
     #[test]

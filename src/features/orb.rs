@@ -29,12 +29,13 @@
 use crate::rng::SeededRng;
 use thiserror::Error;
 
-use super::fast::{self, Corner, FastScratch, Region};
+use super::fast::{self, CellSuppressScratch, Corner, FastScratch, Region};
 use super::keypoint::{Descriptor, KeyPoint};
 use super::pyramid::{
-    level_size, resize_bilinear, ImageBuffer, ImageError, ImageView, ResizeScratch,
+    level_size, resize_bilinear_inlined, ImageBuffer, ImageError, ImageView, ResizeScratch,
 };
 use super::quadtree::{self, Candidate, QuadtreeScratch};
+use super::simd;
 
 /// ORB-SLAM2's `EDGE_THRESHOLD`: keypoints are at least this far from a level's border.
 pub const EDGE_THRESHOLD: usize = 19;
@@ -206,7 +207,7 @@ fn gaussian_weights() -> [u32; 4] {
 
 /// One 7-tap pass of the symmetric Gaussian over `n` outputs: `taps[k][i]` is the input at
 /// offset `k − 3` of output `i`; rounds to 8 bits (weights sum to 256, so every sum fits u16).
-#[inline]
+#[inline(always)]
 fn gaussian_taps(taps: [&[u8]; 7], out: &mut [u8], weights: [u16; 4]) {
     let n = out.len();
     let [a, b, c, d, e, f, g] = taps.map(|t| &t[..n]);
@@ -222,9 +223,10 @@ fn gaussian_taps(taps: [&[u8]; 7], out: &mut [u8], weights: [u16; 4]) {
 }
 
 /// Smooths `source` into `blurred` with the separable 7×7 Gaussian of σ = 2 (8-bit weights,
-/// the horizontal pass rounded to 8 bits before the vertical one). Pixels within 3 of the
-/// border are copied unsmoothed (the extractor never reads them: its reads stay 4 px inside
-/// the level).
+/// the horizontal pass rounded to 8 bits before the vertical one). Rows within 3 of the
+/// top and bottom are copied unsmoothed, columns within 3 of the sides are only smoothed
+/// vertically (the extractor never reads either: its reads stay 4 px inside the level).
+#[inline(always)]
 fn gaussian_blur(
     source: ImageView<'_>,
     blurred: &mut ImageBuffer,
@@ -233,22 +235,27 @@ fn gaussian_blur(
 ) {
     let (w, h) = (source.width(), source.height());
     blurred.reshape(w, h);
-    blurred.pixels.copy_from_slice(source.pixels());
     if w < 7 || h < 7 {
+        blurred.pixels.copy_from_slice(source.pixels());
         return;
     }
     let weights = weights.map(|x| x as u16);
     let n = w - 6;
     horizontal.resize(w * h, 0);
-    horizontal.copy_from_slice(source.pixels());
     for (src, dst) in source
         .pixels()
         .chunks_exact(w)
         .zip(horizontal.chunks_exact_mut(w))
     {
+        dst[..3].copy_from_slice(&src[..3]);
+        dst[n + 3..].copy_from_slice(&src[n + 3..]);
         let taps: [&[u8]; 7] = std::array::from_fn(|k| &src[k..k + n]);
         gaussian_taps(taps, &mut dst[3..n + 3], weights);
     }
+    let border = 3 * w;
+    blurred.pixels[..border].copy_from_slice(&source.pixels()[..border]);
+    let end = (h - 3) * w;
+    blurred.pixels[end..].copy_from_slice(&source.pixels()[end..]);
     for y in 3..h - 3 {
         let taps: [&[u8]; 7] = std::array::from_fn(|k| &horizontal[(y + k - 3) * w..][..w]);
         gaussian_taps(taps, &mut blurred.pixels[y * w..][..w], weights);
@@ -257,6 +264,7 @@ fn gaussian_blur(
 
 /// Intensity-centroid orientation in degrees `[0, 360)` of the disc of radius 15 around
 /// `(x, y)`; the disc must lie inside the image.
+#[inline(always)]
 pub fn intensity_centroid_angle(
     image: ImageView<'_>,
     x: usize,
@@ -283,6 +291,80 @@ pub fn intensity_centroid_angle(
         }
         m01 += v as i32 * v_sum;
     }
+    angle_of_moments(m01, m10)
+}
+
+/// Columns of the fixed window [`CentroidWeights`] reads per patch row (one AVX2 register
+/// of bytes; the patch's 31 columns plus one of weight 0).
+const CENTROID_WINDOW: usize = 32;
+
+/// The disc of [`intensity_centroid_angle`] as per-row weight vectors over a 32-column window
+/// starting 15 columns left of the centre: `column[v][i]` is the column offset `i − 15`
+/// inside the disc's row `v` and 0 outside, `row[v][i]` is `v` inside and 0 outside. With
+/// them the moments are fixed-length integer dot products the compiler vectorises.
+#[derive(Clone, Debug)]
+pub struct CentroidWeights {
+    column: [[i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1],
+    row: [[i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1],
+}
+
+impl CentroidWeights {
+    /// The weights of the disc whose row half-widths are `umax`.
+    pub fn new(umax: &[usize; HALF_PATCH_SIZE + 1]) -> Self {
+        let half = HALF_PATCH_SIZE as i32;
+        let mut column = [[0i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1];
+        let mut row = [[0i32; CENTROID_WINDOW]; HALF_PATCH_SIZE + 1];
+        for (v, &d) in umax.iter().enumerate() {
+            for i in 0..CENTROID_WINDOW {
+                let u = i as i32 - half;
+                if u.unsigned_abs() as usize <= d {
+                    column[v][i] = u;
+                    row[v][i] = v as i32;
+                }
+            }
+        }
+        CentroidWeights { column, row }
+    }
+}
+
+/// [`intensity_centroid_angle`] with fixed 32-column windows (the same integer moments,
+/// so the same angle); needs `x + 17 ≤ width` besides the disc lying inside the image.
+#[inline(always)]
+fn intensity_centroid_angle_windowed(
+    image: ImageView<'_>,
+    x: usize,
+    y: usize,
+    weights: &CentroidWeights,
+) -> f32 {
+    let w = image.width();
+    let pixels = image.pixels();
+    let half = HALF_PATCH_SIZE;
+    let window = |row: usize| -> [i32; CENTROID_WINDOW] {
+        let start = row * w + x - half;
+        let bytes = &pixels[start..start + CENTROID_WINDOW];
+        std::array::from_fn(|i| i32::from(bytes[i]))
+    };
+    let centre = window(y);
+    let mut m10_lanes: [i32; CENTROID_WINDOW] =
+        std::array::from_fn(|i| weights.column[0][i] * centre[i]);
+    let mut m01_lanes = [0i32; CENTROID_WINDOW];
+    for v in 1..=half {
+        let below = window(y + v);
+        let above = window(y - v);
+        let (column, row) = (&weights.column[v], &weights.row[v]);
+        for i in 0..CENTROID_WINDOW {
+            m10_lanes[i] += column[i] * (below[i] + above[i]);
+            m01_lanes[i] += row[i] * (below[i] - above[i]);
+        }
+    }
+    let m10: i32 = m10_lanes.iter().sum();
+    let m01: i32 = m01_lanes.iter().sum();
+    angle_of_moments(m01, m10)
+}
+
+/// The angle in degrees `[0, 360)` of the moment vector `(m10, m01)`.
+#[inline(always)]
+fn angle_of_moments(m01: i32, m10: i32) -> f32 {
     let angle = (m01 as f32).atan2(m10 as f32).to_degrees();
     if angle < 0.0 {
         angle + 360.0
@@ -299,20 +381,21 @@ const ROUNDING_MAGIC: f32 = 12_582_912.0;
 
 /// Rounds half to even for |v| < 2^22 with plain SSE2 arithmetic, so loops over the pattern
 /// vectorise without SSE4.1's `roundps`.
-#[inline]
+#[inline(always)]
 fn round_half_even(v: f32) -> f32 {
     (v + ROUNDING_MAGIC) - ROUNDING_MAGIC
 }
 
 /// `v` (an integer-valued f32 of magnitude below 2^22) as i32, by integer arithmetic on its
 /// bits (no saturating float conversion).
-#[inline]
+#[inline(always)]
 fn integer_of(v: f32) -> i32 {
     (v + ROUNDING_MAGIC).to_bits() as i32 - ROUNDING_MAGIC.to_bits() as i32
 }
 
 /// Steered BRIEF of the keypoint at `(x, y)` (level pixels) with orientation `angle_degrees`,
 /// on the smoothed level `image`; `pattern_x`/`pattern_y` are the 512 pattern coordinates.
+#[inline(always)]
 fn steered_brief(
     image: ImageView<'_>,
     x: usize,
@@ -373,6 +456,7 @@ pub struct OrbExtractor {
     inv_level_sigma2: Vec<f32>,
     features_per_level: Vec<usize>,
     umax: [usize; HALF_PATCH_SIZE + 1],
+    centroid_weights: Box<CentroidWeights>,
     pattern_x: Box<[f32; 512]>,
     pattern_y: Box<[f32; 512]>,
     blur_weights: [u32; 4],
@@ -380,6 +464,10 @@ pub struct OrbExtractor {
     blurred: ImageBuffer,
     blur_horizontal: Vec<u8>,
     scores: Vec<u8>,
+    maxima: Vec<u8>,
+    cell_columns: Vec<(usize, usize)>,
+    cell_rows: Vec<(usize, usize)>,
+    cell_scratch: CellSuppressScratch,
     resize_scratch: ResizeScratch,
     fast_scratch: FastScratch,
     quadtree_scratch: QuadtreeScratch,
@@ -424,6 +512,7 @@ impl OrbExtractor {
                 params.levels,
             ),
             umax: patch_umax(),
+            centroid_weights: Box::new(CentroidWeights::new(&patch_umax())),
             pattern_x,
             pattern_y,
             blur_weights: gaussian_weights(),
@@ -431,6 +520,10 @@ impl OrbExtractor {
             blurred: ImageBuffer::default(),
             blur_horizontal: Vec::new(),
             scores: Vec::new(),
+            maxima: Vec::new(),
+            cell_columns: Vec::new(),
+            cell_rows: Vec::new(),
+            cell_scratch: CellSuppressScratch::default(),
             resize_scratch: ResizeScratch::default(),
             fast_scratch: FastScratch::default(),
             quadtree_scratch: QuadtreeScratch::default(),
@@ -517,6 +610,23 @@ impl OrbExtractor {
         keypoints: &mut Vec<KeyPoint>,
         descriptors: &mut Vec<Descriptor>,
     ) -> Result<(), OrbError> {
+        simd::dispatch(ExtractFrame {
+            extractor: self,
+            image,
+            keypoints,
+            descriptors,
+        });
+        Ok(())
+    }
+
+    /// The body of [`Self::extract_into`], inlined into each instruction-set version.
+    #[inline(always)]
+    fn extract_into_inlined(
+        &mut self,
+        image: ImageView<'_>,
+        keypoints: &mut Vec<KeyPoint>,
+        descriptors: &mut Vec<Descriptor>,
+    ) {
         keypoints.clear();
         descriptors.clear();
         self.stage_times = StageTimes::default();
@@ -557,9 +667,9 @@ impl OrbExtractor {
             }
             self.stage_times.descriptor_ms += clock.lap();
         }
-        Ok(())
     }
 
+    #[inline(always)]
     fn build_pyramid(&mut self, image: ImageView<'_>) {
         let (w, h) = (image.width(), image.height());
         let level0 = &mut self.pyramid[0];
@@ -570,7 +680,7 @@ impl OrbExtractor {
             let (done, rest) = self.pyramid.split_at_mut(level);
             let destination = &mut rest[0];
             destination.reshape(lw, lh);
-            resize_bilinear(
+            resize_bilinear_inlined(
                 done[level - 1].view(),
                 destination,
                 &mut self.resize_scratch,
@@ -580,6 +690,7 @@ impl OrbExtractor {
 
     /// FAST on cells, quadtree distribution and orientation of one level; appends the
     /// keypoints (level coordinates, final size and octave) to `keypoints`.
+    #[inline(always)]
     fn detect_level(
         &mut self,
         level: usize,
@@ -609,7 +720,7 @@ impl OrbExtractor {
             y0: EDGE_THRESHOLD,
             y1: h - EDGE_THRESHOLD,
         };
-        fast::score_region(
+        fast::score_region_inlined(
             image.pixels(),
             w,
             h,
@@ -618,36 +729,44 @@ impl OrbExtractor {
             &mut self.scores,
             &mut self.fast_scratch,
         );
-        self.corners.clear();
-        for i in 0..rows {
+        // The cells' spans (ORB-SLAM2's cell loop; FAST sees 3 px less on each side of a
+        // cell image): they tile the detection area.
+        self.cell_columns.clear();
+        self.cell_columns.extend((0..columns).filter_map(|j| {
+            let ini_x = min_border + j * cell_w;
+            (ini_x + 6 < max_border_x)
+                .then(|| (ini_x + 3, (ini_x + cell_w + 6).min(max_border_x) - 3))
+        }));
+        self.cell_rows.clear();
+        self.cell_rows.extend((0..rows).filter_map(|i| {
             let ini_y = min_border + i * cell_h;
-            if ini_y + 3 >= max_border_y {
-                continue;
-            }
-            let max_y = (ini_y + cell_h + 6).min(max_border_y);
-            for j in 0..columns {
-                let ini_x = min_border + j * cell_w;
-                if ini_x + 6 >= max_border_x {
-                    continue;
-                }
-                let max_x = (ini_x + cell_w + 6).min(max_border_x);
-                let cell = Region {
-                    x0: ini_x + 3,
-                    x1: max_x - 3,
-                    y0: ini_y + 3,
-                    y1: max_y - 3,
-                };
+            (ini_y + 3 < max_border_y)
+                .then(|| (ini_y + 3, (ini_y + cell_h + 6).min(max_border_y) - 3))
+        }));
+        self.maxima.resize(w * h, 0);
+        fast::suppress_cells_inlined(
+            &self.scores,
+            w,
+            &self.cell_columns,
+            &self.cell_rows,
+            &mut self.maxima,
+            &mut self.cell_scratch,
+        );
+        self.corners.clear();
+        for &(y0, y1) in &self.cell_rows {
+            for &(x0, x1) in &self.cell_columns {
+                let cell = Region { x0, x1, y0, y1 };
                 let before = self.corners.len();
-                fast::suppress_in_region(
-                    &self.scores,
+                fast::collect_maxima(
+                    &self.maxima,
                     w,
                     cell,
                     self.params.ini_threshold,
                     &mut self.corners,
                 );
                 if self.corners.len() == before {
-                    fast::suppress_in_region(
-                        &self.scores,
+                    fast::collect_maxima(
+                        &self.maxima,
                         w,
                         cell,
                         self.params.min_threshold,
@@ -683,12 +802,35 @@ impl OrbExtractor {
                 x: x as f32,
                 y: y as f32,
                 size,
-                angle: intensity_centroid_angle(image, x, y, &self.umax),
+                angle: if x + CENTROID_WINDOW - HALF_PATCH_SIZE <= w {
+                    intensity_centroid_angle_windowed(image, x, y, &self.centroid_weights)
+                } else {
+                    intensity_centroid_angle(image, x, y, &self.umax)
+                },
                 response: f32::from(corner.score),
                 octave: level as u8,
             });
         }
         self.stage_times.orientation_ms += clock.lap();
+    }
+}
+
+/// [`OrbExtractor::extract_into`]'s arguments, as an operation pulp compiles per
+/// instruction set.
+struct ExtractFrame<'a, 'i> {
+    extractor: &'a mut OrbExtractor,
+    image: ImageView<'i>,
+    keypoints: &'a mut Vec<KeyPoint>,
+    descriptors: &'a mut Vec<Descriptor>,
+}
+
+impl pulp::WithSimd for ExtractFrame<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        self.extractor
+            .extract_into_inlined(self.image, self.keypoints, self.descriptors);
     }
 }
 
@@ -733,6 +875,61 @@ mod tests {
             assert_eq!(integer_of(i as f32), i);
         }
         assert_eq!(round_half_even(-3.5), -4.0);
+    }
+
+    #[test]
+    fn windowed_orientation_equals_the_row_by_row_moments() {
+        let (w, h) = (80, 70);
+        let mut state = 0x1234_5678_u64;
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1);
+                (state >> 56) as u8
+            })
+            .collect();
+        let image = ImageView::new(w, h, &pixels).expect("sized");
+        let umax = patch_umax();
+        let weights = CentroidWeights::new(&umax);
+        for y in 15..h - 15 {
+            for x in 15..w - 17 {
+                let reference = intensity_centroid_angle(image, x, y, &umax);
+                let windowed = intensity_centroid_angle_windowed(image, x, y, &weights);
+                assert_eq!(windowed.to_bits(), reference.to_bits(), "({x}, {y})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_dispatched_and_the_baseline_extraction_agree() {
+        // `extract_into_inlined` called from here is compiled for the baseline instruction
+        // set; `extract` runs the best one of this CPU (AVX2 on most machines).
+        let (w, h) = (320, 240);
+        let mut state = 0x9e37_79b9_u64;
+        let cells: Vec<u8> = (0..(w / 4) * (h / 4))
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1);
+                (state >> 56) as u8
+            })
+            .collect();
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|i| cells[(i / w / 4) * (w / 4) + (i % w) / 4])
+            .collect();
+        let image = ImageView::new(w, h, &pixels).expect("sized");
+        let params = OrbParams {
+            features: 500,
+            ..OrbParams::default()
+        };
+        let mut extractor = OrbExtractor::new(params).expect("valid");
+        let (keypoints, descriptors) = extractor.extract(image).expect("extracts");
+        let (mut baseline_keypoints, mut baseline_descriptors) = (Vec::new(), Vec::new());
+        extractor.extract_into_inlined(image, &mut baseline_keypoints, &mut baseline_descriptors);
+        assert!(keypoints.len() > 300, "{} keypoints", keypoints.len());
+        assert_eq!(keypoints, baseline_keypoints);
+        assert_eq!(descriptors, baseline_descriptors);
     }
 
     #[test]
