@@ -11,9 +11,9 @@ use slamopt::problems::pose_graph_tasks::{
 };
 use slamopt::problems::posegraph::parse_g2o;
 use slamopt::problems::sim3::{Intrinsics, Sim3Input, Sim3Maps, Sim3Match, Sim3Task};
-use slamopt::problems::{Task, TaskControl, TaskOutcome, TaskSolverConfig};
+use slamopt::problems::{Backend, Task, TaskControl, TaskKind, TaskOutcome, TaskSolverConfig};
 use slamopt::rng::SeededRng;
-use slamopt::solver::{Method, Schedule};
+use slamopt::solver::{Method, Schedule, Termination};
 
 /// The crate's seeded generator with the draws these scenes use.
 struct Rng(SeededRng);
@@ -1001,4 +1001,54 @@ fn all_six_tasks_read_their_own_entry_of_one_task_configs() {
         );
         assert!(report.iterations > 0, "{task}: no iteration ran");
     }
+}
+
+/// The fixed-scale `sim3` task with the native engine's Ceres schedules: the σ column of every
+/// Jacobian is zero, so H has a zero row and column that only the damping fills. Each round
+/// must converge (function tolerance) in a few iterations, at the cost real Ceres reaches on
+/// the same input (104.137 in 9 iterations, `tests/ceres_backend.rs`); before the dense
+/// Cholesky stopped applying its rank floor to damped systems, LM stalled at 104.343 after 200
+/// iterations and dogleg failed.
+#[test]
+fn fixed_scale_sim3_converges_with_every_ceres_method() {
+    let mut costs = Vec::new();
+    for method in [
+        Method::LevenbergMarquardt,
+        Method::Dogleg,
+        Method::SubspaceDogleg,
+    ] {
+        let input = sim3_scene(60, 4, 1.0, 3).input;
+        let config = TaskSolverConfig {
+            backend: Backend::Native,
+            iterations: Some(vec![200; TaskKind::Sim3.default_iterations().len()]),
+            function_tolerance: Some(1e-14),
+            gradient_tolerance: Some(1e-14),
+            parameter_tolerance: Some(1e-14),
+            ..TaskSolverConfig::with_method(method, Schedule::Ceres)
+        };
+        let (output, report) =
+            Sim3Task::solve(&input, &config, &TaskControl::default()).expect("solves");
+        for round in &report.rounds {
+            assert_eq!(
+                round.termination,
+                Termination::FunctionTolerance,
+                "{method}: {report:?}"
+            );
+            assert!(
+                round.iterations <= 20,
+                "{method}: {} iterations",
+                round.iterations
+            );
+        }
+        assert_eq!(Sim3::from_storage(&output.s12).scale(), 1.0);
+        assert!(
+            (report.final_cost - 104.1368).abs() < 1e-3,
+            "{method}: {}",
+            report.final_cost
+        );
+        costs.push(report.final_cost);
+    }
+    assert!(costs
+        .iter()
+        .all(|c| (c - costs[0]).abs() <= 1e-9 * costs[0]));
 }
