@@ -54,7 +54,7 @@ fn asking_for_ceres_without_the_feature_is_bad_input() {
 mod with_ceres {
     use super::*;
 
-    use nalgebra::{Vector2, Vector3, Vector6};
+    use nalgebra::{Vector3, Vector6};
     use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
     use slamopt::dataset::{open_sequence, Sensor};
     use slamopt::geometry::{Sim3, Vector7, SO3};
@@ -68,7 +68,7 @@ mod with_ceres {
     use slamopt::problems::pose_graph_tasks::{
         EssentialGraphTask, GraphEdge, GraphEdgeKind, PoseGraphInput, RotationGraphTask,
     };
-    use slamopt::problems::sim3::{Intrinsics, Sim3Input, Sim3Maps, Sim3Match, Sim3Task};
+    use slamopt::problems::sim3::{Sim3Maps, Sim3Task};
     use slamopt::problems::{Backend, Task, TaskControl, TaskKind, TaskReport, TaskSolverConfig};
     use slamopt::rng::SeededRng;
     use slamopt::slam::system::{run_sequence, SystemConfig};
@@ -192,7 +192,7 @@ mod with_ceres {
 
     #[test]
     fn sim3_matches_native_ceres_schedule() {
-        let input = sim3_input(60, 4, 1.3, 3);
+        let input = support::sim3::sim3_scene(60, 4, 1.3, 3).input;
         compare::<Sim3Task>("sim3 free scale", &input);
     }
 
@@ -201,7 +201,7 @@ mod with_ceres {
     /// 104.343 (its dense Cholesky rejected the damped σ pivot) where Ceres reaches 104.137.
     #[test]
     fn sim3_with_fixed_scale_reaches_the_native_optimum() {
-        let input = sim3_input(60, 4, 1.0, 3);
+        let input = support::sim3::sim3_scene(60, 4, 1.0, 3).input;
         let control = TaskControl::default();
         let native_config = converged(TaskKind::Sim3, Method::LevenbergMarquardt, Backend::Native);
         let ceres_config = converged(TaskKind::Sim3, Method::LevenbergMarquardt, Backend::Ceres);
@@ -668,72 +668,6 @@ mod with_ceres {
             fixed: 0,
             fix_scale: !mono,
             edges,
-            sim3_maps: Sim3Maps::G2o,
-        }
-    }
-
-    /// A Sim(3) alignment between two keyframes with `matches` correspondences, the first
-    /// `outliers` of them planted outliers, and a perturbed start.
-    fn sim3_input(matches: usize, outliers: usize, scale: f64, seed: u64) -> Sim3Input {
-        let mut rng = Rng(SeededRng::new(seed));
-        let truth = Sim3::new(
-            SO3::exp(&Vector3::new(0.05, -0.2, 0.03)),
-            Vector3::new(0.3, -0.05, 0.2),
-            scale,
-        );
-        let k = Intrinsics {
-            fx: 517.3,
-            fy: 516.5,
-            cx: 318.6,
-            cy: 255.3,
-        };
-        let mut list = Vec::new();
-        for m in 0..matches {
-            let p1 = Vector3::new(
-                rng.uniform(-1.5, 1.5),
-                rng.uniform(-1.0, 1.0),
-                rng.uniform(2.0, 6.0),
-            );
-            let p2 = truth.inverse().transform_point(&p1);
-            let (octave1, octave2) = (
-                (rng.0.next_u64() % 8) as usize,
-                (rng.0.next_u64() % 8) as usize,
-            );
-            let mut noise = |octave: usize| {
-                let sigma = 1.2f64.powi(octave as i32);
-                Vector2::new(rng.normal(sigma), rng.normal(sigma))
-            };
-            let mut x1 = k.project(&p1) + noise(octave1);
-            let x2 = k.project(&p2) + noise(octave2);
-            if m < outliers {
-                x1 = Vector2::new(rng.uniform(0.0, 640.0), rng.uniform(0.0, 480.0));
-            }
-            list.push(Sim3Match {
-                p1: p1.into(),
-                p2: p2.into(),
-                x1: x1.into(),
-                octave1,
-                x2: x2.into(),
-                octave2,
-            });
-        }
-        let start = Sim3::exp(&Vector7::from_column_slice(&[
-            0.03,
-            -0.02,
-            0.04,
-            0.05,
-            0.04,
-            -0.06,
-            if scale == 1.0 { 0.0 } else { 0.08 },
-        ])) * truth;
-        Sim3Input {
-            k1: k,
-            k2: k,
-            s12: start.to_storage(),
-            fix_scale: scale == 1.0,
-            matches: list,
-            inv_sigma2: (0..8).map(|level| 1.2f64.powi(-2 * level)).collect(),
-            th2: 10.0,
             sim3_maps: Sim3Maps::G2o,
         }
     }

@@ -2,7 +2,7 @@
 //! known ground truth: drifted keyframe loops closed by one loop edge, and Sim(3) alignments
 //! between two keyframes with planted outlier matches.
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::Vector3;
 use slamopt::geometry::{Sim3, Vector7, SO3};
 use slamopt::problems::capture::{replay, Capture};
 use slamopt::problems::pose_graph_tasks::{
@@ -10,10 +10,13 @@ use slamopt::problems::pose_graph_tasks::{
     AnchoredPoint, EssentialGraphTask, GraphEdge, GraphEdgeKind, PoseGraphInput, RotationGraphTask,
 };
 use slamopt::problems::posegraph::parse_g2o;
-use slamopt::problems::sim3::{Intrinsics, Sim3Input, Sim3Maps, Sim3Match, Sim3Task};
+use slamopt::problems::sim3::{Sim3Input, Sim3Maps, Sim3Task};
 use slamopt::problems::{Backend, Task, TaskControl, TaskKind, TaskOutcome, TaskSolverConfig};
 use slamopt::rng::SeededRng;
 use slamopt::solver::{Method, Schedule, Termination};
+
+mod support;
+use support::sim3::sim3_scene;
 
 /// The crate's seeded generator with the draws these scenes use.
 struct Rng(SeededRng);
@@ -518,89 +521,6 @@ fn graph_inputs_round_trip_through_json() {
     let err =
         serde_json::from_str::<PoseGraphInput>(&json.replace("\"fixed\"", "\"fixd\"")).unwrap_err();
     assert!(err.to_string().contains("fixd"), "{err}");
-}
-
-/// A Sim(3) alignment scene: true S12, matches (some planted outliers).
-struct Sim3Scene {
-    truth: Sim3,
-    input: Sim3Input,
-    outliers: Vec<bool>,
-}
-
-fn camera() -> Intrinsics {
-    Intrinsics {
-        fx: 517.3,
-        fy: 516.5,
-        cx: 318.6,
-        cy: 255.3,
-    }
-}
-
-fn inv_sigma2() -> Vec<f64> {
-    (0..8).map(|level| 1.2f64.powi(-2 * level)).collect()
-}
-
-fn sim3_scene(matches: usize, outliers: usize, scale: f64, seed: u64) -> Sim3Scene {
-    let mut rng = Rng(SeededRng::new(seed));
-    let truth = Sim3::new(
-        SO3::exp(&Vector3::new(0.05, -0.2, 0.03)),
-        Vector3::new(0.3, -0.05, 0.2),
-        scale,
-    );
-    let k = camera();
-    let mut list = Vec::new();
-    let mut flags = Vec::new();
-    for m in 0..matches {
-        let p1 = Vector3::new(
-            rng.uniform(-1.5, 1.5),
-            rng.uniform(-1.0, 1.0),
-            rng.uniform(2.0, 6.0),
-        );
-        let p2 = truth.inverse().transform_point(&p1);
-        let (octave1, octave2) = ((rng.next_u64() % 8) as usize, (rng.next_u64() % 8) as usize);
-        let noise = |rng: &mut Rng, octave: usize| {
-            let sigma = 1.2f64.powi(octave as i32);
-            Vector2::new(rng.normal(sigma), rng.normal(sigma))
-        };
-        let mut x1 = k.project(&p1) + noise(&mut rng, octave1);
-        let x2 = k.project(&p2) + noise(&mut rng, octave2);
-        let outlier = m < outliers;
-        if outlier {
-            x1 = Vector2::new(rng.uniform(0.0, 640.0), rng.uniform(0.0, 480.0));
-        }
-        flags.push(outlier);
-        list.push(Sim3Match {
-            p1: p1.into(),
-            p2: p2.into(),
-            x1: x1.into(),
-            octave1,
-            x2: x2.into(),
-            octave2,
-        });
-    }
-    let start = Sim3::exp(&Vector7::from_column_slice(&[
-        0.03,
-        -0.02,
-        0.04,
-        0.05,
-        0.04,
-        -0.06,
-        if scale == 1.0 { 0.0 } else { 0.08 },
-    ])) * truth;
-    Sim3Scene {
-        truth,
-        input: Sim3Input {
-            k1: k,
-            k2: k,
-            s12: start.to_storage(),
-            fix_scale: scale == 1.0,
-            matches: list,
-            inv_sigma2: inv_sigma2(),
-            th2: 10.0,
-            sim3_maps: Sim3Maps::G2o,
-        },
-        outliers: flags,
-    }
 }
 
 fn sim3_distance(a: &Sim3, b: &Sim3) -> f64 {

@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 pub mod ba;
+pub mod sim3;
 pub mod slam;
 
 /// The shared data folder: `$SLAMOPT_DATA`, else `../shared/data` beside the checkout.
