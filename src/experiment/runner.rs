@@ -299,11 +299,6 @@ pub struct WorkerCanceller {
 }
 
 impl WorkerCanceller {
-    /// The run the worker runs.
-    pub fn run_id(&self) -> i64 {
-        self.run_id
-    }
-
     /// Sends the cancel request (once; later calls do nothing).
     pub fn cancel(&self) {
         if self.requested.swap(true, Ordering::SeqCst) {
