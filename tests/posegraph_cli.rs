@@ -238,3 +238,60 @@ fn two_threads_give_the_single_thread_result_and_zero_is_bad_input() {
     assert_eq!(output.status.code(), Some(2), "{output:?}");
     assert!(String::from_utf8_lossy(&output.stderr).contains("--threads 0"));
 }
+
+/// `solve g2o --json` on a shared-data graph with extra arguments, as parsed JSON.
+fn solve_shared_json(file: &std::path::Path, args: &[&str]) -> serde_json::Value {
+    let output = slamopt()
+        .args(["solve", "g2o"])
+        .arg(file)
+        .args(args)
+        .arg("--json")
+        .output()
+        .expect("runs");
+    assert!(
+        output.status.success(),
+        "{}: {}",
+        file.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).expect("valid JSON")
+}
+
+#[test]
+fn gauss_newton_stops_as_gtsam_does_when_the_cost_rises() {
+    // From the odometry start the first GN step raises the cost on torus3D and cubicle (data
+    // README): GTSAM's rule, the command's default, ends `diverged` with the step unapplied.
+    for name in ["torus3D", "cubicle"] {
+        let Some(file) = support::shared_data(&format!("posegraph/{name}.g2o")) else {
+            return;
+        };
+        let json = solve_shared_json(&file, &["--method", "gn"]);
+        assert_eq!(json["termination"], "diverged", "{name}: {json}");
+        let (initial, last) = (
+            json["initial_cost"].as_f64().expect("number"),
+            json["final_cost"].as_f64().expect("number"),
+        );
+        assert!(
+            last.is_finite() && last == initial,
+            "{name}: {initial} → {last}"
+        );
+        assert_eq!(json["successful_steps"], 0, "{name}");
+    }
+    // Where GN converges it still reaches GTSAM's optimum (22.502117), with either rule; at the
+    // minimum a round-off rise is not reported as divergence.
+    let Some(intel) = support::shared_data("posegraph/intel.g2o") else {
+        return;
+    };
+    for args in [
+        &["--method", "gn"][..],
+        &["--method", "gn", "--always-step"],
+    ] {
+        let json = solve_shared_json(&intel, args);
+        let cost = json["final_cost"].as_f64().expect("number");
+        assert!(
+            (cost - 22.502117).abs() / 22.502117 < 1e-4,
+            "{args:?}: {cost}"
+        );
+        assert_ne!(json["termination"], "diverged", "{args:?}");
+    }
+}

@@ -69,10 +69,11 @@ pub struct G2oArgs {
     /// Wall-clock budget in seconds.
     #[arg(long)]
     pub max_time: Option<f64>,
-    /// Gauss-Newton: stop with `diverged` (step not applied) when a step raises the cost,
-    /// as GTSAM's Gauss-Newton does; by default GN always takes its step, as g2o's.
+    /// Gauss-Newton: always take the step, as g2o's GN does. By default GN stops as GTSAM's
+    /// does when a step raises the cost (`diverged`, step not applied; a rise within the
+    /// function tolerance or round-off counts as converged / no progress).
     #[arg(long)]
-    pub stop_on_cost_increase: bool,
+    pub always_step: bool,
     /// Write the optimised graph to this g2o file.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -221,7 +222,8 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
     if let Some(seconds) = args.max_time {
         options.max_time = Some(Duration::from_secs_f64(seconds.max(0.0)));
     }
-    options.stop_on_cost_increase = args.stop_on_cost_increase;
+    // The pose-graph reference is GTSAM: its Gauss-Newton stops when the error rises.
+    options.stop_on_cost_increase = !args.always_step;
     let mut built = graph.build_problem(args.residual)?;
     if !args.json {
         say!(

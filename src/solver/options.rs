@@ -224,9 +224,11 @@ pub struct SolverOptions {
     /// Ceres: consecutive invalid steps (failed solves, non-positive model decrease) before
     /// the solve gives up.
     pub max_consecutive_invalid_steps: usize,
-    /// Gauss-Newton: a step that raises the cost ends the solve with `Diverged` and is not
-    /// applied — GTSAM's Gauss-Newton rule (it stops when the error increases). Off by default
-    /// in both schedules: g2o's GN always takes its step.
+    /// Gauss-Newton: a step that raises the cost ends the solve and is not applied — GTSAM's
+    /// Gauss-Newton rule (it stops when the error increases). The termination is `Diverged`
+    /// unless the rise is within the function tolerance or round-off of the cost
+    /// (`FunctionTolerance` / `NoProgress`). Off by default in both schedules: g2o's GN always
+    /// takes its step (the SLAM tasks run g2o's); `slamopt solve g2o` turns it on.
     pub stop_on_cost_increase: bool,
     /// Worker threads for the residual/Jacobian evaluation and the Schur accumulation. 1 (the
     /// default) is the single-threaded path without any thread pool; N > 1 builds one local
