@@ -52,12 +52,13 @@ fn asking_for_ceres_without_the_feature_is_bad_input() {
 
 #[cfg(feature = "ceres")]
 mod with_ceres {
+    use super::support::loop_graph::loop_scene;
     use super::*;
 
     use nalgebra::{Vector3, Vector6};
     use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
     use slamopt::dataset::{open_sequence, Sensor};
-    use slamopt::geometry::{Sim3, Vector7, SO3};
+    use slamopt::geometry::{Sim3, SO3};
     use slamopt::problems::ba_synth::{SynthBa, SynthBaSpec};
     use slamopt::problems::ba_types::{GlobalBaInput, LocalBaInput};
     use slamopt::problems::bal::BalProblem;
@@ -65,10 +66,8 @@ mod with_ceres {
     use slamopt::problems::global_ba::GlobalBaTask;
     use slamopt::problems::local_ba::LocalBaTask;
     use slamopt::problems::pose::PoseTask;
-    use slamopt::problems::pose_graph_tasks::{
-        EssentialGraphTask, GraphEdge, GraphEdgeKind, PoseGraphInput, RotationGraphTask,
-    };
-    use slamopt::problems::sim3::{Sim3Maps, Sim3Task};
+    use slamopt::problems::pose_graph_tasks::{EssentialGraphTask, RotationGraphTask};
+    use slamopt::problems::sim3::Sim3Task;
     use slamopt::problems::{Backend, Task, TaskControl, TaskKind, TaskReport, TaskSolverConfig};
     use slamopt::rng::SeededRng;
     use slamopt::slam::system::{run_sequence, SystemConfig};
@@ -239,20 +238,20 @@ mod with_ceres {
     #[test]
     fn essential_graph_matches_native_ceres_schedule() {
         for mono in [true, false] {
-            let input = loop_graph(30, mono, 4);
+            let input = loop_scene(30, mono, 4).input;
             compare::<EssentialGraphTask>(&format!("essential_graph mono={mono}"), &input);
         }
     }
 
     #[test]
     fn rotation_graph_matches_native_ceres_schedule() {
-        let input = loop_graph(30, true, 9);
+        let input = loop_scene(30, true, 9).input;
         compare::<RotationGraphTask>("rotation_graph", &input);
     }
 
     #[test]
     fn numeric_jacobians_reach_the_same_cost_through_ceres() {
-        let input = loop_graph(20, true, 11);
+        let input = loop_scene(20, true, 11).input;
         let control = TaskControl::default();
         let mut analytic = converged(
             TaskKind::EssentialGraph,
@@ -584,91 +583,5 @@ mod with_ceres {
         }
         text += "FIX 0\n";
         text
-    }
-
-    struct Rng(SeededRng);
-
-    impl Rng {
-        fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * (self.0.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-        }
-
-        fn normal(&mut self, sigma: f64) -> f64 {
-            (0..12).map(|_| self.uniform(0.0, 1.0)).sum::<f64>() * sigma - 6.0 * sigma
-        }
-
-        fn vector3(&mut self, sigma: f64) -> Vector3<f64> {
-            Vector3::new(self.normal(sigma), self.normal(sigma), self.normal(sigma))
-        }
-    }
-
-    /// A drifted loop of `n` Sim(3) keyframes (scale drift when `mono`): odometry and k → k+2
-    /// edges with biased noise, one exact loop edge; start from chained odometry.
-    fn loop_graph(n: usize, mono: bool, seed: u64) -> PoseGraphInput {
-        let mut rng = Rng(SeededRng::new(seed));
-        let truth: Vec<Sim3> = (0..n)
-            .map(|k| {
-                let angle = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
-                let r_cw = SO3::exp(&Vector3::new(0.0, 0.0, -angle));
-                let centre = Vector3::new(
-                    4.0 * angle.cos(),
-                    4.0 * angle.sin(),
-                    0.3 * (3.0 * angle).sin(),
-                );
-                Sim3::new(r_cw, -(r_cw.rotate(&centre)), 1.0)
-            })
-            .collect();
-        let per_step = 40.0 / n as f64;
-        let noisy = |rng: &mut Rng| {
-            let w = Vector3::new(0.0, 0.012, 0.0) * per_step + rng.vector3(0.003);
-            let v = Vector3::new(0.0, 0.0, 0.01) * per_step + rng.vector3(0.005);
-            let sigma = if mono {
-                0.012 * per_step + rng.normal(0.002)
-            } else {
-                0.0
-            };
-            Sim3::exp(&Vector7::from_column_slice(&[
-                w.x, w.y, w.z, v.x, v.y, v.z, sigma,
-            ]))
-        };
-        let mut edges = Vec::new();
-        let mut odometry = Vec::new();
-        for k in 0..n - 1 {
-            let z = noisy(&mut rng) * truth[k + 1] * truth[k].inverse();
-            odometry.push(z);
-            edges.push(GraphEdge {
-                i: k,
-                j: k + 1,
-                measurement: z.to_storage(),
-                kind: GraphEdgeKind::SpanningTree,
-            });
-        }
-        for k in 0..n - 2 {
-            let z = noisy(&mut rng) * truth[k + 2] * truth[k].inverse();
-            edges.push(GraphEdge {
-                i: k,
-                j: k + 2,
-                measurement: z.to_storage(),
-                kind: GraphEdgeKind::Covisibility,
-            });
-        }
-        edges.push(GraphEdge {
-            i: n - 1,
-            j: 0,
-            measurement: (truth[0] * truth[n - 1].inverse()).to_storage(),
-            kind: GraphEdgeKind::Loop,
-        });
-        let mut poses = vec![truth[0]];
-        for z in &odometry {
-            let last = *poses.last().expect("poses start with the fixed keyframe");
-            poses.push(*z * last);
-        }
-        PoseGraphInput {
-            poses: poses.iter().map(Sim3::to_storage).collect(),
-            fixed: 0,
-            fix_scale: !mono,
-            edges,
-            sim3_maps: Sim3Maps::G2o,
-        }
     }
 }

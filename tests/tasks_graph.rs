@@ -3,135 +3,20 @@
 //! between two keyframes with planted outlier matches.
 
 use nalgebra::Vector3;
-use slamopt::geometry::{Sim3, Vector7, SO3};
+use slamopt::geometry::{Sim3, SO3};
 use slamopt::problems::capture::{replay, Capture};
 use slamopt::problems::pose_graph_tasks::{
     essential_graph_guess_from_rotations, reanchor_points, rotation_graph_to_g2o, to_g2o,
-    AnchoredPoint, EssentialGraphTask, GraphEdge, GraphEdgeKind, PoseGraphInput, RotationGraphTask,
+    AnchoredPoint, EssentialGraphTask, PoseGraphInput, RotationGraphTask,
 };
 use slamopt::problems::posegraph::parse_g2o;
 use slamopt::problems::sim3::{Sim3Input, Sim3Maps, Sim3Task};
 use slamopt::problems::{Backend, Task, TaskControl, TaskKind, TaskOutcome, TaskSolverConfig};
-use slamopt::rng::SeededRng;
 use slamopt::solver::{Method, Schedule, Termination};
 
 mod support;
+use support::loop_graph::loop_scene;
 use support::sim3::sim3_scene;
-
-/// The crate's seeded generator with the draws these scenes use.
-struct Rng(SeededRng);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0.next_u64()
-    }
-
-    /// Uniform in [lo, hi).
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Approximately normal (sum of 12 uniforms − 6), standard deviation `sigma`.
-    fn normal(&mut self, sigma: f64) -> f64 {
-        (0..12).map(|_| self.uniform(0.0, 1.0)).sum::<f64>() * sigma - 6.0 * sigma
-    }
-
-    fn vector3(&mut self, sigma: f64) -> Vector3<f64> {
-        Vector3::new(self.normal(sigma), self.normal(sigma), self.normal(sigma))
-    }
-}
-
-/// A drifted loop: the truth, the input (initial poses from noisy, biased odometry), and
-/// the index of the fixed loop keyframe.
-struct LoopScene {
-    truth: Vec<Sim3>,
-    input: PoseGraphInput,
-}
-
-/// `n` keyframes on a circle of radius 4 m looking outward, world → camera poses `S_iw`
-/// (s = 1). Odometry edges k → k+1 and covisibility edges k → k+2 carry noise with a bias
-/// (yaw, forward and — when `mono` — scale drift); the loop edge (n−1 → 0) is exact.
-/// Scale drift e^0.48 ≈ 1.62 in total.
-/// Initial poses chain the noisy odometry from the fixed keyframe 0.
-fn loop_scene(n: usize, mono: bool, seed: u64) -> LoopScene {
-    let mut rng = Rng(SeededRng::new(seed));
-    let truth: Vec<Sim3> = (0..n)
-        .map(|k| {
-            let angle = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
-            // Camera z axis points outward, y down: R_wc columns (x, y, z) in the world.
-            let z = Vector3::new(angle.cos(), angle.sin(), 0.0);
-            let y = Vector3::new(0.0, 0.0, -1.0);
-            let x = y.cross(&z);
-            let r_wc = nalgebra::Matrix3::from_columns(&[x, y, z]);
-            let centre = Vector3::new(
-                4.0 * angle.cos(),
-                4.0 * angle.sin(),
-                0.3 * (3.0 * angle).sin(),
-            );
-            let r_cw = SO3::from_matrix(&r_wc.transpose());
-            Sim3::new(r_cw, -(r_cw.rotate(&centre)), 1.0)
-        })
-        .collect();
-    // The bias accumulates to 0.48 rad of yaw, 0.4 m forward and (mono) 62 % scale drift
-    // around the loop whatever n is.
-    let per_step = 40.0 / n as f64;
-    let noisy = |rng: &mut Rng| {
-        let bias_rotation = Vector3::new(0.0, 0.012, 0.0) * per_step;
-        let bias_translation = Vector3::new(0.0, 0.0, 0.01) * per_step;
-        let w = bias_rotation + rng.vector3(0.003);
-        let v = bias_translation + rng.vector3(0.005);
-        let sigma = if mono {
-            0.012 * per_step + rng.normal(0.002)
-        } else {
-            0.0
-        };
-        Sim3::exp(&Vector7::from_column_slice(&[
-            w.x, w.y, w.z, v.x, v.y, v.z, sigma,
-        ]))
-    };
-    let mut edges = Vec::new();
-    let mut odometry = Vec::new();
-    for k in 0..n - 1 {
-        let z = noisy(&mut rng) * truth[k + 1] * truth[k].inverse();
-        odometry.push(z);
-        edges.push(GraphEdge {
-            i: k,
-            j: k + 1,
-            measurement: z.to_storage(),
-            kind: GraphEdgeKind::SpanningTree,
-        });
-    }
-    for k in 0..n - 2 {
-        let z = noisy(&mut rng) * truth[k + 2] * truth[k].inverse();
-        edges.push(GraphEdge {
-            i: k,
-            j: k + 2,
-            measurement: z.to_storage(),
-            kind: GraphEdgeKind::Covisibility,
-        });
-    }
-    edges.push(GraphEdge {
-        i: n - 1,
-        j: 0,
-        measurement: (truth[0] * truth[n - 1].inverse()).to_storage(),
-        kind: GraphEdgeKind::Loop,
-    });
-    let mut poses = vec![truth[0]];
-    for z in &odometry {
-        let last = *poses.last().expect("poses start with the fixed keyframe");
-        poses.push(*z * last);
-    }
-    LoopScene {
-        truth,
-        input: PoseGraphInput {
-            poses: poses.iter().map(Sim3::to_storage).collect(),
-            fixed: 0,
-            fix_scale: !mono,
-            edges,
-            sim3_maps: Sim3Maps::G2o,
-        },
-    }
-}
 
 fn centre(s: &Sim3) -> Vector3<f64> {
     -(s.rotation().inverse().rotate(&s.translation())) / s.scale()

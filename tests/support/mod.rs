@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 pub mod ba;
+pub mod loop_graph;
 pub mod sim3;
 pub mod slam;
 

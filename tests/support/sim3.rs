@@ -32,12 +32,13 @@ pub fn inv_sigma2() -> Vec<f64> {
     (0..8).map(|level| 1.2f64.powi(-2 * level)).collect()
 }
 
-fn uniform(rng: &mut SeededRng, lo: f64, hi: f64) -> f64 {
+/// Uniform in [lo, hi).
+pub fn uniform(rng: &mut SeededRng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
 }
 
 /// Approximately normal (sum of 12 uniforms − 6), standard deviation `sigma`.
-fn normal(rng: &mut SeededRng, sigma: f64) -> f64 {
+pub fn normal(rng: &mut SeededRng, sigma: f64) -> f64 {
     (0..12).map(|_| uniform(rng, 0.0, 1.0)).sum::<f64>() * sigma - 6.0 * sigma
 }
 
