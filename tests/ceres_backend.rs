@@ -67,7 +67,7 @@ mod with_ceres {
     use slamopt::problems::local_ba::LocalBaTask;
     use slamopt::problems::pose::PoseTask;
     use slamopt::problems::pose_graph_tasks::{EssentialGraphTask, RotationGraphTask};
-    use slamopt::problems::sim3::Sim3Task;
+    use slamopt::problems::sim3::{Sim3Maps, Sim3Task};
     use slamopt::problems::{Backend, Task, TaskControl, TaskKind, TaskReport, TaskSolverConfig};
     use slamopt::rng::SeededRng;
     use slamopt::slam::system::{run_sequence, SystemConfig};
@@ -251,7 +251,11 @@ mod with_ceres {
 
     #[test]
     fn numeric_jacobians_reach_the_same_cost_through_ceres() {
-        let input = loop_scene(20, true, 11).input;
+        // Exact Sim(3) maps: with g2o's (ORB-SLAM2's small-angle bug in `log`) the analytic
+        // Jacobians, those of the exact maps, differ from differences of the residual inside
+        // the bug's branch, and the two may stop at different points.
+        let mut input = loop_scene(20, true, 11).input;
+        input.sim3_maps = Sim3Maps::Exact;
         let control = TaskControl::default();
         let mut analytic = converged(
             TaskKind::EssentialGraph,
