@@ -790,6 +790,7 @@ mod tests {
                 error: None,
                 events: Vec::new(),
                 progress_offset: 0,
+                ground_truth: Vec::new(),
             }])),
         );
         assert_eq!(

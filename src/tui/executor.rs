@@ -483,7 +483,13 @@ fn startup(db_path: &Path) -> StartupInfo {
     let running = runs
         .iter()
         .filter(|r| r.status == RunStatus::Running)
-        .map(|r| attached(r, now))
+        .map(|r| {
+            let mut found = attached(r, now);
+            if let Some(dataset) = &r.provenance.dataset_path {
+                found.ground_truth = ground_truth_points(Path::new(dataset));
+            }
+            found
+        })
         .collect();
     StartupInfo {
         run_count: runs.len(),
@@ -510,6 +516,7 @@ fn attached(run: &crate::store::RunRecord, now: f64) -> AttachedRun {
         error: run.error.clone(),
         events: Vec::new(),
         progress_offset: 0,
+        ground_truth: Vec::new(),
     }
 }
 
@@ -746,6 +753,46 @@ mod tests {
             ]
         );
         assert!(complete_path(&format!("{}/zz", dir.display())).is_empty());
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn runs_found_running_at_startup_bring_their_ground_truth() {
+        use crate::dataset::synth::{generate, SynthOptions};
+        use crate::store::{NewRun, Provenance, RunKind};
+        let dir = std::env::temp_dir().join(format!("slamopt-startup-gt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let dataset = dir.join("synthetic");
+        let options = SynthOptions {
+            frames: Some(6),
+            ..SynthOptions::default()
+        };
+        generate(&options, &dataset).expect("synthetic dataset");
+        let db = dir.join("history.db");
+        let mut store = Store::open(&db).expect("db");
+        let id = store
+            .insert_run(&NewRun {
+                name: "other session".into(),
+                kind: RunKind::Slam,
+                status: RunStatus::Queued,
+                experiment_id: None,
+                config_id: None,
+                out_dir: None,
+                provenance: Provenance {
+                    dataset_path: Some(dataset.display().to_string()),
+                    host: crate::store::current_host(),
+                    ..Provenance::default()
+                },
+            })
+            .expect("insert");
+        store.start_run(id, std::process::id()).expect("start");
+        drop(store);
+        let info = startup(&db);
+        assert_eq!(info.running.len(), 1, "{:?}", info.error);
+        let ground_truth = &info.running[0].ground_truth;
+        assert_eq!(ground_truth.len(), 6);
+        // In the first pose's frame: the plot starts where the estimate starts.
+        assert!(ground_truth[0].iter().all(|v| v.abs() < 1e-9));
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 

@@ -212,6 +212,9 @@ pub struct AttachedRun {
     pub events: Vec<ProgressEvent>,
     /// Bytes of the progress file read so far (where the next poll continues).
     pub progress_offset: u64,
+    /// Ground-truth positions of its dataset in the first pose's frame (read once, when the
+    /// run is first found; empty on later polls and without ground truth).
+    pub ground_truth: Vec<[f64; 3]>,
 }
 
 /// What a poll of a re-attached run needs: its id and how far its progress file was read.
@@ -553,6 +556,9 @@ impl RunsState {
                         None => continue,
                     };
                     let run = &mut self.runs[index];
+                    if run.ground_truth.is_empty() {
+                        run.ground_truth = attached.ground_truth;
+                    }
                     any_finished |= attached.status.is_final() && run.is_live();
                     // Replay the worker's progress since the last poll, then take the
                     // database's word for the status.
@@ -1124,10 +1130,16 @@ mod tests {
             error: None,
             events: Vec::new(),
             progress_offset: 0,
+            ground_truth: vec![[0.0, 0.0, 0.0], [0.5, 0.0, 0.1]],
         };
         state.update(RunsMsg::Attached(vec![attached.clone()]));
-        state.update(RunsMsg::Attached(vec![attached.clone()]));
+        // Later polls carry no ground truth: the first one's stays for the plot.
+        state.update(RunsMsg::Attached(vec![AttachedRun {
+            ground_truth: Vec::new(),
+            ..attached.clone()
+        }]));
         assert_eq!(state.runs.len(), 1);
+        assert_eq!(state.runs[0].ground_truth, attached.ground_truth);
         let polls = |state: &RunsState| -> Vec<(i64, u64)> {
             state
                 .attached_live_polls()
