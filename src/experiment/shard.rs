@@ -23,6 +23,9 @@ use crate::solver::CancelToken;
 use crate::store::slurm::{ShardImport, ShardKey, SlurmPlacement};
 use crate::store::{unix_now, RunStatus, Store, StoreError, SweepStatus};
 
+/// The run folder of a member's worker inside its shard directory.
+pub const MEMBER_RUN_DIR: &str = "run";
+
 /// Errors of shards and member files.
 #[derive(Debug, thiserror::Error)]
 pub enum ShardError {
@@ -303,7 +306,7 @@ pub fn run_member(
         &mut store,
         &config,
         &RunRequest {
-            out_dir: Some(dir.join("run")),
+            out_dir: Some(dir.join(MEMBER_RUN_DIR)),
             tags: manifest.tags.clone(),
             ..RunRequest::default()
         },

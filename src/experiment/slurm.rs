@@ -840,6 +840,18 @@ pub fn sweep_status(
     Ok(states)
 }
 
+/// The progress file (`progress.jsonl`) the worker of `member_index`'s attempt `attempt`
+/// appends to while it runs, in Slurm sweep folder `folder` (on the file system the cluster
+/// shares, the TUI reads it live).
+pub fn member_progress_path(folder: &Path, member_index: usize, attempt: usize) -> PathBuf {
+    SweepFolder {
+        root: folder.to_path_buf(),
+    }
+    .shard_dir(member_index, attempt)
+    .join(super::shard::MEMBER_RUN_DIR)
+    .join(super::worker::PROGRESS_FILE)
+}
+
 /// The log file of array task `job` (`123_4`).
 fn log_path_of(folder: &SweepFolder, job: &str) -> PathBuf {
     folder.logs_dir().join(format!("{job}.out"))
@@ -1117,6 +1129,11 @@ mod tests {
             vec!["--time=00:10:00".into()],
         )
         .expect("register");
+        // A registered Slurm sweep is live (the TUI follows it) until it ends.
+        assert_eq!(
+            store.live_slurm_sweeps().expect("live"),
+            vec![(sweep_id, "s".to_string())]
+        );
         let submissions =
             submit_members(&mut store, &cluster, sweep_id, &[0, 1, 2, 3, 4]).expect("submit");
         // MaxArraySize 3: two arrays; the second waits for the first (throttle across arrays).
@@ -1222,6 +1239,7 @@ mod tests {
             store.get_sweep(sweep_id).expect("sweep").status,
             SweepStatus::Interrupted
         );
+        assert!(store.live_slurm_sweeps().expect("live").is_empty());
         let _ = std::fs::remove_dir_all(root);
     }
 }

@@ -230,6 +230,25 @@ impl Store {
         }))
     }
 
+    /// The Slurm sweeps whose members may still change (status `pending` or `running`), as
+    /// (sweep id, name), oldest first: what the TUI follows in its Runs tab.
+    pub fn live_slurm_sweeps(&self) -> Result<Vec<(i64, String)>, StoreError> {
+        let mut statement = self
+            .conn
+            .prepare(
+                "SELECT s.id, s.name FROM sweeps s JOIN slurm_sweeps ss ON ss.sweep_id = s.id \
+                 WHERE s.status IN ('pending', 'running') ORDER BY s.id",
+            )
+            .map_err(sql_error(&self.path, "listing live Slurm sweeps"))?;
+        let rows = statement
+            .query_map([], |row| {
+                Ok((row.get::<_, i64>(0)?, row.get::<_, String>(1)?))
+            })
+            .map_err(sql_error(&self.path, "listing live Slurm sweeps"))?;
+        rows.collect::<Result<Vec<_>, _>>()
+            .map_err(sql_error(&self.path, "listing live Slurm sweeps"))
+    }
+
     /// Records one `sbatch` submission; returns its row id.
     pub fn insert_slurm_submission(
         &mut self,

@@ -9,7 +9,7 @@ use crossterm::event::{KeyCode, KeyEvent};
 use super::configure::{ConfigureEffect, ConfigureMsg, ConfigureState};
 use super::history::{HistoryEffect, HistoryMsg, HistoryState};
 use super::keymap::{help_rows, lookup, Chord, KeyBinding, KeyHelp, KeyMatch, TextKey};
-use super::runs::{AttachedPoll, AttachedRun, RunsEffect, RunsMsg, RunsState};
+use super::runs::{AttachedPoll, AttachedRun, RunsEffect, RunsMsg, RunsState, SlurmPoll};
 use std::path::PathBuf;
 
 /// The smallest terminal the layout supports.
@@ -68,6 +68,8 @@ pub struct StartupInfo {
     pub datasets: Vec<PathBuf>,
     /// Runs the database says are running (other sessions' workers).
     pub running: Vec<AttachedRun>,
+    /// Slurm sweeps still pending or running (their members are shown and followed).
+    pub slurm_sweeps: Vec<i64>,
     /// Why the database could not be read, if it could not.
     pub error: Option<String>,
 }
@@ -107,6 +109,8 @@ pub enum Effect {
     Startup,
     /// Poll the database and the progress files of these re-attached runs.
     PollAttached(Vec<AttachedPoll>),
+    /// Collect and poll these Slurm sweeps (their shards, Slurm's queue, members' progress).
+    PollSlurm(Vec<SlurmPoll>),
     /// Queue the runs of a submission under `ticket`.
     Submit {
         /// The session's ticket of the submission.
@@ -151,7 +155,13 @@ pub struct AppState {
     pub runs: RunsState,
     /// History and Compare tabs.
     pub history: HistoryState,
+    /// Ticks since the start (Slurm sweeps are polled every [`SLURM_POLL_TICKS`]).
+    pub ticks: u64,
 }
+
+/// Ticks between two polls of the followed Slurm sweeps (each runs `squeue`, `scontrol` and
+/// `sacct` and collects finished shards).
+pub const SLURM_POLL_TICKS: u64 = 5;
 
 impl AppState {
     /// A fresh state for a terminal of `size`.
@@ -335,12 +345,17 @@ pub fn update(state: &mut AppState, action: Action) -> Vec<Effect> {
             Vec::new()
         }
         Action::Tick => {
+            state.ticks += 1;
+            let mut effects = Vec::new();
             let polls = state.runs.attached_live_polls();
-            if polls.is_empty() {
-                Vec::new()
-            } else {
-                vec![Effect::PollAttached(polls)]
+            if !polls.is_empty() {
+                effects.push(Effect::PollAttached(polls));
             }
+            let slurm = state.runs.slurm_polls();
+            if !slurm.is_empty() && state.ticks % SLURM_POLL_TICKS == 0 {
+                effects.push(Effect::PollSlurm(slurm));
+            }
+            effects
         }
         Action::Startup(info) => {
             let info = *info;
@@ -356,6 +371,11 @@ pub fn update(state: &mut AppState, action: Action) -> Vec<Effect> {
             );
             let (runs_effects, _) = state.runs.update(RunsMsg::Attached(info.running));
             effects.extend(runs_effects.into_iter().map(Effect::Runs));
+            state.runs.update(RunsMsg::SlurmSweeps(info.slurm_sweeps));
+            let slurm = state.runs.slurm_polls();
+            if !slurm.is_empty() {
+                effects.push(Effect::PollSlurm(slurm));
+            }
             effects.extend(history(state, HistoryMsg::Refresh));
             effects
         }
@@ -742,6 +762,28 @@ mod tests {
     }
 
     #[test]
+    fn live_slurm_sweeps_are_polled_on_start_and_every_few_ticks() {
+        let mut state = app();
+        let effects = update(
+            &mut state,
+            Action::Startup(Box::new(StartupInfo {
+                run_count: 3,
+                slurm_sweeps: vec![8],
+                ..StartupInfo::default()
+            })),
+        );
+        let poll = Effect::PollSlurm(vec![SlurmPoll {
+            sweep_id: 8,
+            offsets: Vec::new(),
+        }]);
+        assert!(effects.contains(&poll), "{effects:?}");
+        let polled: Vec<u64> = (1..=2 * SLURM_POLL_TICKS)
+            .filter(|_| update(&mut state, Action::Tick).contains(&poll))
+            .collect();
+        assert_eq!(polled.len(), 2);
+    }
+
+    #[test]
     fn startup_offers_the_default_experiment_on_an_empty_database() {
         let mut state = app();
         let effects = update(
@@ -750,6 +792,7 @@ mod tests {
                 run_count: 0,
                 datasets: vec![PathBuf::from("/d")],
                 running: Vec::new(),
+                slurm_sweeps: Vec::new(),
                 error: None,
             })),
         );

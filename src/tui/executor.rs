@@ -23,17 +23,23 @@ use tokio::sync::mpsc::{unbounded_channel, UnboundedReceiver, UnboundedSender};
 
 use super::app::{update, Action, AppState, Effect, StartupInfo};
 use super::configure::{ConfigureEffect, ConfigureMsg, Submission};
-use super::runs::{AttachedPoll, AttachedRun, RunsEffect, RunsMsg};
+use super::runs::{
+    AttachedPoll, AttachedRun, RunsEffect, RunsMsg, SlurmMember, SlurmPoll, SlurmRow,
+    SlurmSweepUpdate,
+};
 use super::{TuiError, TuiOptions};
 use crate::experiment::config::{expand_sweep, permute_methods};
 use crate::experiment::runner::{
     self, default_out_dir, execute_run, member_config, run_sweep_members, signal_running_worker,
     CancelGroup, RunRequest, SweepJob, WorkerCommand, WorkerSignal,
 };
+use crate::experiment::slurm::{self, Cluster, MemberPhase, SlurmCommands};
 use crate::experiment::worker::{open_for_sensor, sensor_choice, PROGRESS_FILE};
 use crate::experiment::ExperimentConfig;
 use crate::slam::system::ProgressEvent;
-use crate::store::{unix_now, NewSweepMember, RunFilter, RunStatus, Store, DEFAULT_STALE_AFTER_S};
+use crate::store::{
+    unix_now, NewSweepMember, RunFilter, RunStatus, Store, SweepStatus, DEFAULT_STALE_AFTER_S,
+};
 
 /// The shortest time between two redraws (≈ 12 frames per second).
 pub const FRAME_INTERVAL: Duration = Duration::from_millis(83);
@@ -195,6 +201,34 @@ impl Context {
             Effect::PollAttached(polls) => {
                 self.blocking(move |db| Action::Runs(RunsMsg::Attached(poll(db, &polls))))
             }
+            Effect::PollSlurm(polls) => self.blocking(move |db| {
+                Action::Runs(RunsMsg::Slurm(poll_slurm(db, &SlurmCommands, &polls)))
+            }),
+            Effect::Runs(RunsEffect::CancelSlurmTask { sweep_id, job }) => {
+                self.blocking(move |_| {
+                    Action::Runs(RunsMsg::Notice(
+                        match SlurmCommands.cancel(std::slice::from_ref(&job)) {
+                            Ok(()) => format!("Slurm sweep {sweep_id}: scancel {job} sent"),
+                            Err(e) => format!("Slurm sweep {sweep_id}: {e}"),
+                        },
+                    ))
+                })
+            }
+            Effect::Runs(RunsEffect::CancelSlurmSweep(sweep_id)) => self.blocking(move |db| {
+                let outcome = Store::open_existing(db)
+                    .map_err(|e| e.to_string())
+                    .and_then(|mut store| {
+                        slurm::cancel_sweep(&mut store, &SlurmCommands, sweep_id)
+                            .map_err(|e| e.to_string())
+                    });
+                Action::Runs(RunsMsg::Notice(match outcome {
+                    Ok(jobs) => format!(
+                        "Slurm sweep {sweep_id} cancelled (scancel {}); `slamopt sweep --resume {sweep_id} --retry-failed` resubmits",
+                        jobs.join(" ")
+                    ),
+                    Err(e) => format!("Slurm sweep {sweep_id}: {e}"),
+                }))
+            }),
             Effect::Submit { ticket, submission } => {
                 let context = self.clone();
                 // A plain thread: the UI may quit while it watches the worker.
@@ -495,8 +529,125 @@ fn startup(db_path: &Path) -> StartupInfo {
         run_count: runs.len(),
         datasets,
         running,
+        slurm_sweeps: store
+            .live_slurm_sweeps()
+            .unwrap_or_default()
+            .into_iter()
+            .map(|(id, _)| id)
+            .collect(),
         error: None,
     }
+}
+
+/// The run status a Slurm member's phase shows as.
+fn member_status(phase: MemberPhase) -> RunStatus {
+    match phase {
+        MemberPhase::Queued => RunStatus::Queued,
+        MemberPhase::Running => RunStatus::Running,
+        MemberPhase::Done => RunStatus::Done,
+        MemberPhase::Lost => RunStatus::Lost,
+        MemberPhase::Failed | MemberPhase::Unknown => RunStatus::Failed,
+        MemberPhase::Cancelled => RunStatus::Cancelled,
+    }
+}
+
+/// Collects the finished shards of each polled Slurm sweep into the database (as `sweep
+/// --collect` does), then reads its members' states and, for running members, the progress
+/// their workers appended since the last poll.
+fn poll_slurm(db_path: &Path, cluster: &dyn Cluster, polls: &[SlurmPoll]) -> Vec<SlurmSweepUpdate> {
+    let failed = |sweep_id: i64, error: String| SlurmSweepUpdate {
+        sweep_id,
+        rows: Vec::new(),
+        live: true,
+        error: Some(error),
+    };
+    let mut store = match Store::open_existing(db_path) {
+        Ok(store) => store,
+        Err(e) => {
+            return polls
+                .iter()
+                .map(|p| failed(p.sweep_id, e.to_string()))
+                .collect()
+        }
+    };
+    let now = unix_now();
+    polls
+        .iter()
+        .map(|poll| {
+            let sweep_id = poll.sweep_id;
+            let states = match slurm::refresh(&mut store, cluster, sweep_id) {
+                Ok((_, states)) => states,
+                Err(e) => return failed(sweep_id, e.to_string()),
+            };
+            let (sweep, record, members) = match (
+                store.get_sweep(sweep_id),
+                store.slurm_sweep(sweep_id),
+                store.sweep_members(sweep_id),
+            ) {
+                (Ok(sweep), Ok(Some(record)), Ok(members)) => (sweep, record, members),
+                (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
+                    return failed(sweep_id, e.to_string())
+                }
+                (_, Ok(None), _) => return failed(sweep_id, "not a Slurm sweep".into()),
+            };
+            let folder = PathBuf::from(&record.folder);
+            let rows = states
+                .into_iter()
+                .map(|state| {
+                    let dataset = members
+                        .iter()
+                        .find(|m| m.member_index == state.member_index)
+                        .and_then(|m| m.dataset_path.as_deref())
+                        .and_then(|p| Path::new(p).file_name())
+                        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+                    let progress =
+                        slurm::member_progress_path(&folder, state.member_index, state.attempt);
+                    let offset = poll
+                        .offsets
+                        .iter()
+                        .find(|&&(index, attempt, _)| {
+                            index == state.member_index && attempt == state.attempt
+                        })
+                        .map_or(0, |&(_, _, offset)| offset);
+                    let (events, progress_offset) = if state.attempt > 0 {
+                        read_progress(&progress, offset)
+                    } else {
+                        (Vec::new(), offset)
+                    };
+                    // The progress file is created when the worker starts.
+                    let elapsed_s = std::fs::metadata(&progress)
+                        .and_then(|m| m.created())
+                        .ok()
+                        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                        .map_or(0.0, |t| (now - t.as_secs_f64()).max(0.0));
+                    SlurmRow {
+                        label: format!("{} #{}", sweep.name, state.member_index),
+                        dataset,
+                        status: member_status(state.phase),
+                        node: state.node,
+                        run_id: state.run_id,
+                        out_dir: progress.parent().map(Path::to_path_buf),
+                        detail: state.detail,
+                        elapsed_s,
+                        events,
+                        progress_offset,
+                        member: SlurmMember {
+                            sweep_id,
+                            member_index: state.member_index,
+                            attempt: state.attempt,
+                            job: state.job,
+                        },
+                    }
+                })
+                .collect();
+            SlurmSweepUpdate {
+                sweep_id,
+                rows,
+                live: matches!(sweep.status, SweepStatus::Pending | SweepStatus::Running),
+                error: None,
+            }
+        })
+        .collect()
 }
 
 fn attached(run: &crate::store::RunRecord, now: f64) -> AttachedRun {
@@ -793,6 +944,109 @@ mod tests {
         assert_eq!(ground_truth.len(), 6);
         // In the first pose's frame: the plot starts where the estimate starts.
         assert!(ground_truth[0].iter().all(|v| v.abs() < 1e-9));
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn slurm_sweeps_show_their_members_with_live_progress() {
+        use crate::experiment::slurm::{
+            register_sweep, submit_members, SchedulerState, SlurmError, TaskState,
+        };
+        /// Array job 77: task 0 runs on n1, task 1 waits.
+        struct Queue;
+        impl Cluster for Queue {
+            fn max_array_size(&self) -> Result<usize, SlurmError> {
+                Ok(1001)
+            }
+            fn submit(&self, _: &Path, _: &[String]) -> Result<String, SlurmError> {
+                Ok("77".into())
+            }
+            fn task_states(&self, _: &[String]) -> Result<Vec<TaskState>, SlurmError> {
+                let task = |task_id, state, name: &str, node: Option<&str>| TaskState {
+                    array_job_id: "77".into(),
+                    task_id,
+                    state,
+                    slurm_state: name.into(),
+                    node: node.map(String::from),
+                };
+                Ok(vec![
+                    task(0, SchedulerState::Running, "RUNNING", Some("n1")),
+                    task(1, SchedulerState::Queued, "PENDING", None),
+                ])
+            }
+            fn cancel(&self, _: &[String]) -> Result<(), SlurmError> {
+                Ok(())
+            }
+        }
+        let dir = std::env::temp_dir().join(format!("slamopt-tui-slurm-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let db = dir.join("history.db");
+        let mut store = Store::open(&db).expect("db");
+        let config_id = store.insert_config("h", "{}").expect("config");
+        let members: Vec<NewSweepMember> = (0..2)
+            .map(|repeat_index| NewSweepMember {
+                config_id,
+                dataset_path: Some("/data/fr1_rpy".into()),
+                repeat_index,
+            })
+            .collect();
+        let sweep_id = store.insert_sweep("grid", "{}", &members).expect("sweep");
+        let folder = register_sweep(
+            &mut store,
+            sweep_id,
+            Path::new("/opt/slamopt"),
+            None,
+            None,
+            Vec::new(),
+        )
+        .expect("register");
+        submit_members(&mut store, &Queue, sweep_id, &[0, 1]).expect("submit");
+        assert_eq!(startup(&db).slurm_sweeps, vec![sweep_id]);
+        // Member 0's worker (attempt 1) has started: one progress line so far.
+        let progress = slurm::member_progress_path(&folder.root, 0, 1);
+        std::fs::create_dir_all(progress.parent().expect("run folder")).expect("mkdir");
+        let started = "{\"event\":\"started\",\"frames\":40}\n";
+        std::fs::write(&progress, started).expect("write");
+        drop(store);
+
+        let first = SlurmPoll {
+            sweep_id,
+            offsets: Vec::new(),
+        };
+        let updates = poll_slurm(&db, &Queue, &[first]);
+        assert_eq!(updates.len(), 1);
+        let update = &updates[0];
+        assert!(update.error.is_none(), "{:?}", update.error);
+        assert!(update.live);
+        let running = &update.rows[0];
+        assert_eq!(running.status, RunStatus::Running);
+        assert_eq!(running.member.job.as_deref(), Some("77_0"));
+        assert_eq!(running.node.as_deref(), Some("n1"));
+        assert_eq!(
+            (running.label.as_str(), running.dataset.as_str()),
+            ("grid #0", "fr1_rpy")
+        );
+        assert_eq!(running.events, vec![ProgressEvent::Started { frames: 40 }]);
+        assert_eq!(running.progress_offset, started.len() as u64);
+        assert_eq!(update.rows[1].status, RunStatus::Queued);
+        assert!(update.rows[1].events.is_empty());
+        // The next poll continues after what was read.
+        let again = SlurmPoll {
+            sweep_id,
+            offsets: vec![(0, 1, running.progress_offset)],
+        };
+        let updates = poll_slurm(&db, &Queue, &[again]);
+        assert!(updates[0].rows[0].events.is_empty());
+        // A sweep that is not Slurm's is an error of its poll, not of the UI.
+        let updates = poll_slurm(
+            &db,
+            &Queue,
+            &[SlurmPoll {
+                sweep_id: 999,
+                offsets: Vec::new(),
+            }],
+        );
+        assert!(updates[0].error.is_some());
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 

@@ -31,6 +31,22 @@ pub enum RunSource {
     Session,
     /// Found running in the database on start: progress from its heartbeat only.
     Attached,
+    /// A member of a Slurm sweep: state from the sweep's shards and Slurm, progress from the
+    /// member's progress file on the shared file system.
+    Slurm,
+}
+
+/// Which member of which Slurm sweep a row shows.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SlurmMember {
+    /// The sweep.
+    pub sweep_id: i64,
+    /// The member's position in the sweep's expansion.
+    pub member_index: usize,
+    /// The attempt shown (a resubmission starts a new one).
+    pub attempt: usize,
+    /// Its array task (`123_4`), once submitted.
+    pub job: Option<String>,
 }
 
 /// A grey thumbnail of the current frame with the tracked keypoints (pixel coordinates of the
@@ -96,6 +112,8 @@ pub struct LiveRun {
     pub heartbeat_age_s: Option<f64>,
     /// Bytes of the worker's progress file already replayed (attached runs).
     pub progress_offset: u64,
+    /// The Slurm sweep member this row shows ([`RunSource::Slurm`] rows).
+    pub slurm: Option<SlurmMember>,
 }
 
 impl LiveRun {
@@ -125,6 +143,7 @@ impl LiveRun {
             error: None,
             heartbeat_age_s: None,
             progress_offset: 0,
+            slurm: None,
         }
     }
 
@@ -226,6 +245,56 @@ pub struct AttachedPoll {
     pub progress_offset: u64,
 }
 
+/// A member of a Slurm sweep as a poll found it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlurmRow {
+    /// Which member, which attempt, which array task.
+    pub member: SlurmMember,
+    /// Row label (sweep name and member).
+    pub label: String,
+    /// Dataset shown.
+    pub dataset: String,
+    /// Its state as a run status.
+    pub status: RunStatus,
+    /// The node it runs or ran on.
+    pub node: Option<String>,
+    /// Its run in the database, once collected.
+    pub run_id: Option<i64>,
+    /// The worker's run folder (its log and progress file).
+    pub out_dir: Option<PathBuf>,
+    /// The error text, or what Slurm says.
+    pub detail: Option<String>,
+    /// Seconds since the member's worker started (0 when unknown).
+    pub elapsed_s: f64,
+    /// Progress events read from the member's progress file since the last poll.
+    pub events: Vec<ProgressEvent>,
+    /// Bytes of that file read so far.
+    pub progress_offset: u64,
+}
+
+/// One poll of a Slurm sweep: its members, and whether it is still live.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlurmSweepUpdate {
+    /// The sweep.
+    pub sweep_id: i64,
+    /// Its members.
+    pub rows: Vec<SlurmRow>,
+    /// Whether members may still change (the sweep is pending or running).
+    pub live: bool,
+    /// Why the poll failed, if it did (Slurm or the database unreachable).
+    pub error: Option<String>,
+}
+
+/// What a poll of a Slurm sweep needs: the sweep and how far each member attempt's
+/// progress file was read.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SlurmPoll {
+    /// The sweep.
+    pub sweep_id: i64,
+    /// (member index, attempt, bytes read) of the rows shown.
+    pub offsets: Vec<(usize, usize, u64)>,
+}
+
 /// The Runs tab's state.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunsState {
@@ -241,6 +310,8 @@ pub struct RunsState {
     pub log: Option<(i64, Vec<String>)>,
     /// Last message.
     pub message: Option<String>,
+    /// The Slurm sweeps followed (live ones found on start; dropped when they end).
+    pub slurm_sweeps: Vec<i64>,
 }
 
 /// A [`PlotPlane`] with a default (xz: the ground plane of camera-frame trajectories).
@@ -337,6 +408,10 @@ pub enum RunsMsg {
     },
     /// Running runs found in the database (start and polls).
     Attached(Vec<AttachedRun>),
+    /// Live Slurm sweeps found in the database on start (to follow).
+    SlurmSweeps(Vec<i64>),
+    /// Polls of followed Slurm sweeps.
+    Slurm(Vec<SlurmSweepUpdate>),
     /// The log text of a run.
     LogLoaded {
         /// Run id.
@@ -355,6 +430,15 @@ pub enum RunsEffect {
     /// Cancel the sweep of this session that run `run_id` belongs to: no member starts any more
     /// and the running ones are cancelled.
     CancelSweep(i64),
+    /// Cancel one array task (`123_4`) of Slurm sweep `sweep_id` (`scancel`).
+    CancelSlurmTask {
+        /// The sweep.
+        sweep_id: i64,
+        /// The array task.
+        job: String,
+    },
+    /// Cancel every job of Slurm sweep `sweep_id` (`scancel`; the sweep becomes interrupted).
+    CancelSlurmSweep(i64),
     /// Read `log.txt` of the run.
     LoadLog {
         /// Run id.
@@ -365,9 +449,87 @@ pub enum RunsEffect {
 }
 
 impl RunsState {
-    /// Whether any run still needs its worker.
+    /// Whether any run still needs its worker on this machine (Slurm members run on the
+    /// cluster whatever the UI does).
     pub fn has_live_runs(&self) -> bool {
-        self.runs.iter().any(LiveRun::is_live)
+        self.runs
+            .iter()
+            .any(|r| r.source != RunSource::Slurm && r.is_live())
+    }
+
+    /// The followed Slurm sweeps with how far each member's progress was read (to poll).
+    pub fn slurm_polls(&self) -> Vec<SlurmPoll> {
+        self.slurm_sweeps
+            .iter()
+            .map(|&sweep_id| SlurmPoll {
+                sweep_id,
+                offsets: self
+                    .runs
+                    .iter()
+                    .filter_map(|r| r.slurm.as_ref().map(|m| (m, r.progress_offset)))
+                    .filter(|(m, _)| m.sweep_id == sweep_id)
+                    .map(|(m, offset)| (m.member_index, m.attempt, offset))
+                    .collect(),
+            })
+            .collect()
+    }
+
+    /// Applies one poll of a Slurm sweep; returns whether a member reached its end.
+    fn apply_slurm(&mut self, update: SlurmSweepUpdate) -> bool {
+        if let Some(error) = update.error {
+            self.message = Some(format!("Slurm sweep {}: {error}", update.sweep_id));
+            return false;
+        }
+        let mut any_finished = false;
+        for row in update.rows {
+            let position = self.runs.iter().position(|r| {
+                r.slurm.as_ref().is_some_and(|m| {
+                    m.sweep_id == row.member.sweep_id && m.member_index == row.member.member_index
+                })
+            });
+            let index = match position {
+                // A resubmission is a new attempt: its progress starts afresh.
+                Some(index)
+                    if self.runs[index].slurm.as_ref().map(|m| m.attempt)
+                        == Some(row.member.attempt) =>
+                {
+                    index
+                }
+                Some(index) => {
+                    self.runs[index] = LiveRun::queued(0, String::new(), String::new());
+                    index
+                }
+                None => {
+                    self.runs
+                        .push(LiveRun::queued(0, String::new(), String::new()));
+                    self.runs.len() - 1
+                }
+            };
+            let run = &mut self.runs[index];
+            let was_live = run.slurm.is_some() && run.is_live();
+            run.source = RunSource::Slurm;
+            for event in &row.events {
+                run.apply(event, row.elapsed_s);
+            }
+            run.elapsed_s = run.elapsed_s.max(row.elapsed_s);
+            run.progress_offset = row.progress_offset;
+            run.label = match (&row.member.job, &row.node) {
+                (Some(job), Some(node)) => format!("{} · {job} on {node}", row.label),
+                (Some(job), None) => format!("{} · {job}", row.label),
+                _ => row.label.clone(),
+            };
+            run.dataset = row.dataset;
+            run.status = row.status;
+            run.run_id = row.run_id;
+            run.out_dir = row.out_dir;
+            run.error = row.detail;
+            run.slurm = Some(row.member);
+            any_finished |= was_live && !run.is_live();
+        }
+        if !update.live {
+            self.slurm_sweeps.retain(|&id| id != update.sweep_id);
+        }
+        any_finished
     }
 
     /// Ids of the attached runs still running (to poll).
@@ -402,6 +564,19 @@ impl RunsState {
             RunsMsg::Top => self.selected = 0,
             RunsMsg::Bottom => self.selected = count.saturating_sub(1),
             RunsMsg::Cancel => match self.selected_run() {
+                Some(run) if run.is_live() && run.source == RunSource::Slurm => {
+                    match run
+                        .slurm
+                        .as_ref()
+                        .and_then(|m| m.job.clone().map(|j| (m.sweep_id, j)))
+                    {
+                        Some((sweep_id, job)) => {
+                            self.message = Some(format!("cancelling Slurm task {job}"));
+                            return (vec![RunsEffect::CancelSlurmTask { sweep_id, job }], false);
+                        }
+                        None => self.message = Some("the member is not submitted yet".into()),
+                    }
+                }
                 Some(run) if run.is_live() => match run.run_id {
                     Some(id) => {
                         self.message = Some(format!("cancelling run {id}"));
@@ -417,6 +592,11 @@ impl RunsState {
                     self.message = Some("no run selected".into());
                     return (Vec::new(), false);
                 };
+                if let Some(member) = selected.slurm.as_ref() {
+                    let sweep_id = member.sweep_id;
+                    self.message = Some(format!("cancelling Slurm sweep {sweep_id}"));
+                    return (vec![RunsEffect::CancelSlurmSweep(sweep_id)], false);
+                }
                 if selected.source == RunSource::Attached {
                     self.message = Some(
                         "a run of another session: x cancels it, its sweep is not here".into(),
@@ -574,6 +754,20 @@ impl RunsState {
                 return (Vec::new(), any_finished);
             }
             RunsMsg::LogLoaded { run_id, lines } => self.log = Some((run_id, lines)),
+            RunsMsg::SlurmSweeps(ids) => {
+                for id in ids {
+                    if !self.slurm_sweeps.contains(&id) {
+                        self.slurm_sweeps.push(id);
+                    }
+                }
+            }
+            RunsMsg::Slurm(updates) => {
+                let mut any_finished = false;
+                for update in updates {
+                    any_finished |= self.apply_slurm(update);
+                }
+                return (Vec::new(), any_finished);
+            }
         }
         (Vec::new(), false)
     }
@@ -693,6 +887,8 @@ pub fn render_runs(state: &RunsState, frame: &mut Frame, area: Rect) {
             } else if run.source == RunSource::Attached {
                 run.heartbeat_age_s
                     .map_or_else(|| "attached".into(), |a| format!("heartbeat {a:.0}s ago"))
+            } else if run.source == RunSource::Slurm {
+                "slurm".into()
             } else {
                 String::new()
             };
@@ -1181,6 +1377,92 @@ mod tests {
         }]));
         assert!(finished);
         assert!(state.attached_live_polls().is_empty());
+    }
+
+    #[test]
+    fn slurm_members_are_rows_followed_to_the_end_of_their_sweep() {
+        let row = |member_index: usize, attempt: usize, status: RunStatus| SlurmRow {
+            member: SlurmMember {
+                sweep_id: 4,
+                member_index,
+                attempt,
+                job: Some(format!("77_{member_index}")),
+            },
+            label: format!("grid #{member_index}"),
+            dataset: "fr1".into(),
+            status,
+            node: (status == RunStatus::Running).then(|| "n1".to_string()),
+            run_id: None,
+            out_dir: None,
+            detail: None,
+            elapsed_s: 3.0,
+            events: Vec::new(),
+            progress_offset: 0,
+        };
+        let mut state = RunsState::default();
+        state.update(RunsMsg::SlurmSweeps(vec![4, 4]));
+        assert_eq!(state.slurm_sweeps, vec![4]);
+        let mut running = row(0, 1, RunStatus::Running);
+        running.events = vec![ProgressEvent::Started { frames: 40 }];
+        running.progress_offset = 31;
+        let update = |rows, live| {
+            RunsMsg::Slurm(vec![SlurmSweepUpdate {
+                sweep_id: 4,
+                rows,
+                live,
+                error: None,
+            }])
+        };
+        state.update(update(vec![running, row(1, 1, RunStatus::Queued)], true));
+        state.update(update(vec![row(0, 1, RunStatus::Running)], true));
+        assert_eq!(state.runs.len(), 2, "one row per member");
+        assert_eq!(state.runs[0].label, "grid #0 · 77_0 on n1");
+        assert_eq!(state.runs[0].frames_total, 40);
+        assert_eq!(
+            state.slurm_polls(),
+            vec![SlurmPoll {
+                sweep_id: 4,
+                offsets: vec![(0, 1, 0), (1, 1, 0)]
+            }]
+        );
+        // The cluster runs them whatever the UI does: quitting does not ask.
+        assert!(!state.has_live_runs());
+        // x cancels the selected member's array task, X the whole Slurm sweep.
+        let (effects, _) = state.update(RunsMsg::Cancel);
+        assert_eq!(
+            effects,
+            vec![RunsEffect::CancelSlurmTask {
+                sweep_id: 4,
+                job: "77_0".into()
+            }]
+        );
+        let (effects, _) = state.update(RunsMsg::CancelSweep);
+        assert_eq!(effects, vec![RunsEffect::CancelSlurmSweep(4)]);
+        // A resubmission (attempt 2) starts the member's progress afresh.
+        let (_, finished) = state.update(update(vec![row(0, 2, RunStatus::Queued)], true));
+        assert!(!finished);
+        assert_eq!(state.runs[0].frames_total, 0);
+        assert_eq!(state.runs[0].slurm.as_ref().map(|m| m.attempt), Some(2));
+        // Members that end refresh History; a sweep that ended is no longer followed.
+        let (_, finished) = state.update(update(
+            vec![row(0, 2, RunStatus::Done), row(1, 1, RunStatus::Failed)],
+            false,
+        ));
+        assert!(finished);
+        assert!(state.slurm_polls().is_empty());
+        // A failed poll says why and keeps the rows.
+        state.update(RunsMsg::SlurmSweeps(vec![5]));
+        state.update(RunsMsg::Slurm(vec![SlurmSweepUpdate {
+            sweep_id: 5,
+            rows: Vec::new(),
+            live: true,
+            error: Some("squeue: not found".into()),
+        }]));
+        assert!(state
+            .message
+            .as_deref()
+            .is_some_and(|m| m.contains("squeue")));
+        assert_eq!(state.runs.len(), 2);
     }
 
     #[test]

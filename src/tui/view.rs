@@ -389,6 +389,55 @@ mod tests {
     }
 
     #[test]
+    fn snapshots_of_slurm_sweep_members_in_the_runs_tab() {
+        use crate::store::RunStatus;
+        use crate::tui::runs::{SlurmMember, SlurmRow, SlurmSweepUpdate};
+        for (width, height) in SIZES {
+            let mut state = runs_state((width, height));
+            let row = |member_index: usize, status, node: Option<&str>| SlurmRow {
+                member: SlurmMember {
+                    sweep_id: 3,
+                    member_index,
+                    attempt: 1,
+                    job: Some(format!("4120_{member_index}")),
+                },
+                label: format!("grid #{member_index}"),
+                dataset: "rgbd_dataset_freiburg1_rpy".into(),
+                status,
+                node: node.map(String::from),
+                run_id: None,
+                out_dir: None,
+                detail: None,
+                elapsed_s: 12.0,
+                events: if status == RunStatus::Running {
+                    vec![ProgressEvent::Started { frames: 200 }]
+                } else {
+                    Vec::new()
+                },
+                progress_offset: 0,
+            };
+            update(
+                &mut state,
+                Action::Runs(RunsMsg::Slurm(vec![SlurmSweepUpdate {
+                    sweep_id: 3,
+                    rows: vec![
+                        row(0, RunStatus::Running, Some("node07")),
+                        row(1, RunStatus::Queued, None),
+                    ],
+                    live: true,
+                    error: None,
+                }])),
+            );
+            update(&mut state, Action::Runs(RunsMsg::Bottom));
+            update(&mut state, Action::Runs(RunsMsg::Up));
+            insta::assert_snapshot!(
+                format!("runs_slurm_{width}x{height}"),
+                screen(&state, width, height)
+            );
+        }
+    }
+
+    #[test]
     fn snapshots_of_configure_runs_help_too_small_and_quit_confirm() {
         for (width, height) in SIZES {
             let suffix = format!("{width}x{height}");
