@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
-"""Cross-checks slamopt's g2o-schedule LM against real g2o (g2opy 2.3.0) on one 2-D graph:
-runs g2o's OptimizationAlgorithmLevenberg (τ = 1e-5, λ₀ = τ·max diag H) and prints χ² per
-iteration, to see whether g2o's LM reaches the same stationary point as slamopt's
-(`slamopt solve g2o FILE --method lm --schedule g2o --residual g2o`).
+"""Cross-checks slamopt's g2o schedules against real g2o (g2opy 2.3.0) on one graph: runs
+g2o's OptimizationAlgorithmLevenberg (τ = 1e-5, λ₀ = τ·max diag H; the default), its
+Gauss-Newton (`gn`) or its dogleg (`dl`) and prints χ² per iteration (g2o's verbose output,
+stderr) and the final χ², to compare with
+`slamopt solve g2o FILE --method lm|gn|dl --schedule g2o --residual g2o`.
 
-Usage: python3 bench/posegraph_g2opy_check.py FILE [ITERATIONS]
+Usage: python3 bench/posegraph_g2opy_check.py FILE [ITERATIONS] [lm|gn|dl]
 """
 
 import sys
@@ -16,9 +17,12 @@ import g2opy as g2o
 def main():
     path = sys.argv[1]
     iterations = int(sys.argv[2]) if len(sys.argv) > 2 else 50
+    algorithm = {"lm": g2o.OptimizationAlgorithmLevenberg,
+                 "gn": g2o.OptimizationAlgorithmGaussNewton,
+                 "dl": g2o.OptimizationAlgorithmDogleg}[sys.argv[3] if len(sys.argv) > 3 else "lm"]
     optimizer = g2o.SparseOptimizer()
     solver = g2o.BlockSolverX(g2o.LinearSolverEigenX())
-    optimizer.set_algorithm(g2o.OptimizationAlgorithmLevenberg(solver))
+    optimizer.set_algorithm(algorithm(solver))
     optimizer.load(path)
     first = min(v for v in optimizer.vertices())
     optimizer.vertex(first).set_fixed(True)
@@ -31,7 +35,7 @@ def main():
     t0 = time.perf_counter()
     optimizer.optimize(iterations)
     optimizer.compute_active_errors()
-    print(f"final chi2 {optimizer.chi2():.9e} after {time.perf_counter() - t0:.1f} s", flush=True)
+    print(f"final chi2 {optimizer.chi2()!r} after {time.perf_counter() - t0:.1f} s", flush=True)
 
 
 if __name__ == "__main__":

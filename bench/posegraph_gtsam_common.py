@@ -126,7 +126,9 @@ def solve(path, method, max_iterations=100, relative_tolerance=None):
         result = opt.optimize()
         iterations = opt.iterations()
     except RuntimeError as exc:  # IndeterminateLinearSystem and friends
-        result, iterations, status = values, -1, f"error: {exc}".splitlines()[0]
+        # GTSAM's messages start with a blank line; keep the exception type and first text line.
+        text = next((line.strip() for line in str(exc).splitlines() if line.strip()), "")
+        result, iterations, status = values, -1, f"error: {type(exc).__name__}: {text}"
     elapsed = time.perf_counter() - t0
     final_error = between_only.error(result)
     return {
