@@ -30,11 +30,11 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, SymmetricEigen};
 
 pub use format::{parse_g2o, read_g2o, to_g2o_string, write_g2o};
-pub use residuals::{Se2G2oBetween, Se2LogBetween, Se3G2oBetween, Se3LogBetween};
+pub use residuals::{Se2Chart, Se2G2oBetween, Se2LogBetween, Se3G2oBetween, Se3LogBetween};
 
 use crate::geometry::se2::SE2;
 use crate::geometry::SE3;
-use crate::solver::lie::{SE2Manifold, SE3Manifold};
+use crate::solver::lie::{SE2G2oManifold, SE2RightManifold, SE3Manifold};
 use crate::solver::{
     Information, Manifold, ParameterBlockId, Problem, ProblemError, ResidualFunction, RobustKernel,
 };
@@ -339,10 +339,19 @@ impl PoseGraph {
         convention: ResidualConvention,
     ) -> Result<PoseGraphProblem, PoseGraphError> {
         let mut problem = Problem::new();
-        let manifold: Arc<dyn Manifold> = match self.dimension {
-            PoseDimension::Two => Arc::new(SE2Manifold),
-            PoseDimension::Three => Arc::new(SE3Manifold),
-        };
+        // 2-D poses take the update of the library each convention mirrors (GTSAM's
+        // right-multiplicative `Pose2::retract`, g2o's world-frame `VertexSE2` increment):
+        // the optimum is the same for every update, the path from a poor start is not.
+        let (manifold, se2_chart): (Arc<dyn Manifold>, Se2Chart) =
+            match (self.dimension, convention) {
+                (PoseDimension::Two, ResidualConvention::Log) => {
+                    (Arc::new(SE2RightManifold), Se2Chart::Right)
+                }
+                (PoseDimension::Two, ResidualConvention::G2o) => {
+                    (Arc::new(SE2G2oManifold), Se2Chart::G2o)
+                }
+                (PoseDimension::Three, _) => (Arc::new(SE3Manifold), Se2Chart::Left),
+            };
         let mut index_of = HashMap::with_capacity(self.vertices.len());
         let mut vertex_blocks = Vec::with_capacity(self.vertices.len());
         for vertex in &self.vertices {
@@ -375,12 +384,12 @@ impl PoseGraph {
             non_pd_information += usize::from(projected.was_not_positive_definite);
             let mut information = projected.matrix;
             let function: Box<dyn ResidualFunction> = match (self.dimension, convention) {
-                (PoseDimension::Two, ResidualConvention::Log) => {
-                    Box::new(Se2LogBetween::new(&SE2::from_storage(&edge.measurement)))
-                }
-                (PoseDimension::Two, ResidualConvention::G2o) => {
-                    Box::new(Se2G2oBetween::new(&SE2::from_storage(&edge.measurement)))
-                }
+                (PoseDimension::Two, ResidualConvention::Log) => Box::new(
+                    Se2LogBetween::with_chart(&SE2::from_storage(&edge.measurement), se2_chart),
+                ),
+                (PoseDimension::Two, ResidualConvention::G2o) => Box::new(
+                    Se2G2oBetween::with_chart(&SE2::from_storage(&edge.measurement), se2_chart),
+                ),
                 (PoseDimension::Three, ResidualConvention::Log) => {
                     information = swap_se3_information_blocks(&information);
                     Box::new(Se3LogBetween::new(&SE3::from_storage(&edge.measurement)))

@@ -407,6 +407,10 @@ pub enum Chart {
     Se3,
     /// SE(2), `x = exp(δ)·A`.
     Se2,
+    /// SE(2) with the right update (`SE2RightManifold`), `x = A·exp(δ)`.
+    Se2Right,
+    /// SE(2) with g2o's world-frame increment (`SE2G2oManifold`), `x = A ⊞ δ`: D = I.
+    Se2G2o,
     /// Sim(3), `x = exp(δ)·A` with `Sim3::exp` (or `Sim3::exp_g2o`); σ ignored with a fixed
     /// scale.
     Sim3 {
@@ -427,6 +431,8 @@ impl Chart {
             "SO3" => Some(Chart::So3),
             "SE3" => Some(Chart::Se3),
             "SE2" => Some(Chart::Se2),
+            "SE2-right" => Some(Chart::Se2Right),
+            "SE2-g2o" => Some(Chart::Se2G2o),
             "Sim3" => Some(Chart::Sim3 {
                 g2o_exp: false,
                 fix_scale: false,
@@ -469,6 +475,18 @@ impl Chart {
                 },
                 |a, b| (a * b.inverse()).log().as_slice().to_vec(),
             )),
+            // A·exp(δ + dδ) = A·exp(δ)·exp(D·dδ): D is the right Jacobian, here by central
+            // differences of log(exp(δ)⁻¹·exp(δ ± h·e_k)) (the left form on the inverses).
+            Chart::Se2Right => Some(numeric_left_jacobian(
+                delta,
+                3,
+                |d| {
+                    let v = Vector3::from_column_slice(d);
+                    SE2::exp(&v)
+                },
+                |a, b| (b.inverse() * a).log().as_slice().to_vec(),
+            )),
+            Chart::Se2G2o => Some(DMatrix::identity(3, 3)),
             Chart::Sim3 { g2o_exp, fix_scale } => {
                 let exp = move |d: &[f64]| {
                     let mut v = Vector7::from_column_slice(d);
@@ -623,7 +641,8 @@ fn termination_of(line: &str) -> Termination {
 mod tests {
     use super::*;
     use crate::solver::lie::{
-        SE2Manifold, SE3Manifold, SO3Manifold, Sim3G2oManifold, Sim3Manifold,
+        SE2G2oManifold, SE2Manifold, SE2RightManifold, SE3Manifold, SO3Manifold, Sim3G2oManifold,
+        Sim3Manifold,
     };
     use crate::solver::Manifold;
 
@@ -685,6 +704,24 @@ mod tests {
         check_chart(&Sim3Manifold { fix_scale: false }, &sim3, &delta7);
         check_chart(&Sim3Manifold { fix_scale: true }, &sim3, &delta7);
         check_chart(&Sim3G2oManifold { fix_scale: false }, &sim3, &delta7);
+    }
+
+    #[test]
+    fn se2_pose_graph_charts_match_their_updates() {
+        check_chart(&SE2RightManifold, &[1.0, -2.0, 0.8], &[0.4, -0.3, 0.6]);
+        // g2o's increment is additive: D = I, and plus(plus(A, δ), dδ) = plus(A, δ + dδ).
+        let chart = Chart::for_manifold("SE2-g2o", 3, 3).expect("chart known");
+        let d = chart.jacobian(&[0.4, -0.3, 0.6]).expect("a Jacobian");
+        assert_eq!(d, DMatrix::identity(3, 3));
+        let mut x = [0.0; 3];
+        SE2G2oManifold.plus(&[1.0, -2.0, 0.8], &[0.4, -0.3, 0.6], &mut x);
+        let mut y = [0.0; 3];
+        SE2G2oManifold.plus(&x, &[0.1, 0.2, -0.3], &mut y);
+        let mut z = [0.0; 3];
+        SE2G2oManifold.plus(&[1.0, -2.0, 0.8], &[0.5, -0.1, 0.3], &mut z);
+        for (a, b) in y.iter().zip(&z) {
+            assert!((a - b).abs() < 1e-12, "{y:?} vs {z:?}");
+        }
     }
 
     #[test]

@@ -1,11 +1,16 @@
 //! Lie-group manifolds for the engine's parameter blocks: SE(2), SO(3), SE(3) and Sim(3).
 //!
 //! Every manifold uses the left-multiplicative update of g2o, `x ← exp(δ)·x`, with the
-//! group exponential of [`crate::geometry`]. Storage and tangent layouts:
+//! group exponential of [`crate::geometry`], except the two SE(2) charts of the 2-D pose
+//! graphs, which follow the libraries they are compared with: [`SE2RightManifold`]
+//! (`x ← x·exp(δ)`, GTSAM's `Pose2::retract`) and [`SE2G2oManifold`] (g2o's `VertexSE2`:
+//! `[x + δx, y + δy, θ + δθ]`, θ wrapped). Storage and tangent layouts:
 //!
 //! | manifold | storage (ambient) | tangent |
 //! |---|---|---|
 //! | [`SE2Manifold`] | `[x, y, θ]` (g2o `VERTEX_SE2`) | `[υx, υy, ω]` (GTSAM `Pose2` order) |
+//! | [`SE2RightManifold`] | as `SE2Manifold` | as `SE2Manifold`, right-multiplicative |
+//! | [`SE2G2oManifold`] | as `SE2Manifold` | `[δx, δy, δθ]` in the world frame |
 //! | [`SO3Manifold`] | `[qx, qy, qz, qw]` | `[ωx, ωy, ωz]` |
 //! | [`SE3Manifold`] | `[tx, ty, tz, qx, qy, qz, qw]` (`SE3::to_storage`) | `[ω, υ]` |
 //! | [`Sim3Manifold`] | `[t(3), q(4), s]` (`Sim3::to_storage`) | `[ω, υ, σ]`, `s = e^σ` |
@@ -41,6 +46,57 @@ impl Manifold for SE2Manifold {
 
     fn name(&self) -> &'static str {
         "SE2"
+    }
+}
+
+/// SE(2) with the right-multiplicative update `x ← x·exp(δ)` of GTSAM's `Pose2::retract`
+/// (storage and tangent as [`SE2Manifold`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SE2RightManifold;
+
+impl Manifold for SE2RightManifold {
+    fn ambient_size(&self) -> usize {
+        3
+    }
+
+    fn tangent_size(&self) -> usize {
+        3
+    }
+
+    fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        let updated = SE2::from_storage(x) * SE2::exp(&Vector3::new(delta[0], delta[1], delta[2]));
+        out[..3].copy_from_slice(&updated.to_storage());
+    }
+
+    fn name(&self) -> &'static str {
+        "SE2-right"
+    }
+}
+
+/// SE(2) with g2o's `VertexSE2::oplusImpl`: the translation and the angle are incremented in
+/// the world frame, `[x + δx, y + δy, θ + δθ]`, θ wrapped to (−π, π].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SE2G2oManifold;
+
+impl Manifold for SE2G2oManifold {
+    fn ambient_size(&self) -> usize {
+        3
+    }
+
+    fn tangent_size(&self) -> usize {
+        3
+    }
+
+    fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) {
+        let updated = SE2::new(
+            x[2] + delta[2],
+            nalgebra::Vector2::new(x[0] + delta[0], x[1] + delta[1]),
+        );
+        out[..3].copy_from_slice(&updated.to_storage());
+    }
+
+    fn name(&self) -> &'static str {
+        "SE2-g2o"
     }
 }
 
@@ -221,6 +277,30 @@ mod tests {
         let out = plus(&SE2Manifold, &x.to_storage(), d.as_slice());
         let expected = (SE2::exp(&d) * x).matrix();
         assert_relative_eq!(SE2::from_storage(&out).matrix(), expected, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn se2_right_update_is_right_multiplicative() {
+        let x = SE2::new(0.7, nalgebra::Vector2::new(1.0, -2.0));
+        let d = Vector3::new(0.3, -0.1, 0.2);
+        let out = plus(&SE2RightManifold, &x.to_storage(), d.as_slice());
+        let expected = (x * SE2::exp(&d)).matrix();
+        assert_relative_eq!(SE2::from_storage(&out).matrix(), expected, epsilon = 1e-12);
+        let left = plus(&SE2Manifold, &x.to_storage(), d.as_slice());
+        assert!(
+            (left[0] - out[0]).abs() > 0.1,
+            "left and right updates differ"
+        );
+    }
+
+    #[test]
+    fn se2_g2o_update_adds_in_the_world_frame_and_wraps_the_angle() {
+        let out = plus(&SE2G2oManifold, &[10.0, -20.0, 3.0], &[0.5, 0.25, 0.5]);
+        assert_relative_eq!(out[0], 10.5, epsilon = 1e-12);
+        assert_relative_eq!(out[1], -19.75, epsilon = 1e-12);
+        assert_relative_eq!(out[2], 3.5 - 2.0 * std::f64::consts::PI, epsilon = 1e-12);
+        assert_eq!(SE2G2oManifold.name(), "SE2-g2o");
+        assert_eq!(SE2RightManifold.name(), "SE2-right");
     }
 
     #[test]

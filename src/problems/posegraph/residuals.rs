@@ -12,6 +12,10 @@
 //! | [`Se3G2oBetween`] | `[t_E, q_E.xyz]`, q with w ≥ 0 (g2o `EdgeSE3`) | `[[0, R_E], [½(wI + [q.xyz]×), 0]]` |
 //! | [`Se2LogBetween`] | `log(E) = [υx, υy, ω]` (GTSAM `BetweenFactor<Pose2>`) | `J_r⁻¹(log E)` |
 //! | [`Se2G2oBetween`] | `[t_E, θ_E]` (g2o `EdgeSE2`) | `[[R_E, 0], [0, 1]]` |
+//!
+//! The SE(2) residuals can also be differentiated for the charts of the libraries they mirror
+//! ([`Se2Chart`]): a chart step δ of a pose X is the left step `T(X)·δ`, so the Jacobians are
+//! `J_j = M·T(Xj)` and `J_i = −M·T(Xi)` with the left-update `M = D(E)·Ad(Xj⁻¹)`.
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
 
@@ -34,6 +38,70 @@ fn write_jacobians<const N: usize>(
         write_row_major(m, out);
         if slot_index == 0 {
             out[..N * N].iter_mut().for_each(|v| *v = -*v);
+        }
+    }
+}
+
+/// Writes `J_i = −m·T(Xi)` and `J_j = m·T(Xj)` (row-major) for the SE(2) chart `chart`.
+fn write_se2_jacobians(
+    jacobians: Option<JacobianSlots<'_, '_>>,
+    m: &Matrix3<f64>,
+    chart: Se2Chart,
+    xi: &SE2,
+    xj: &SE2,
+) {
+    match chart {
+        Se2Chart::Left => write_jacobians(jacobians, m),
+        Se2Chart::Right | Se2Chart::G2o => {
+            let Some(slots) = jacobians else {
+                return;
+            };
+            for (slot_index, slot) in slots.iter_mut().enumerate() {
+                let Some(out) = slot.as_deref_mut() else {
+                    continue;
+                };
+                if slot_index == 0 {
+                    write_row_major(&(-m * chart.left_from_chart(xi)), out);
+                } else {
+                    write_row_major(&(m * chart.left_from_chart(xj)), out);
+                }
+            }
+        }
+    }
+}
+
+/// The update of the SE(2) poses the Jacobians of [`Se2LogBetween`] and [`Se2G2oBetween`]
+/// are taken for (it must match the parameter blocks' manifold).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Se2Chart {
+    /// `X ← exp(δ)·X` ([`crate::solver::lie::SE2Manifold`]).
+    #[default]
+    Left,
+    /// `X ← X·exp(δ)` ([`crate::solver::lie::SE2RightManifold`], GTSAM's `Pose2::retract`).
+    Right,
+    /// `[x + δx, y + δy, θ + δθ]` ([`crate::solver::lie::SE2G2oManifold`], g2o's `VertexSE2`).
+    G2o,
+}
+
+impl Se2Chart {
+    /// `T(X)`: the left step equal (to first order) to the chart step δ at X.
+    fn left_from_chart(self, x: &SE2) -> Matrix3<f64> {
+        match self {
+            Se2Chart::Left => Matrix3::identity(),
+            // X·exp(δ) = exp(Ad(X)·δ)·X
+            Se2Chart::Right => x.adjoint(),
+            // exp([υ, ω])·X moves t by υ + ω·(−t_y, t_x), so υ = δt − δθ·(−t_y, t_x).
+            Se2Chart::G2o => Matrix3::new(
+                1.0,
+                0.0,
+                x.translation().y,
+                0.0,
+                1.0,
+                -x.translation().x,
+                0.0,
+                0.0,
+                1.0,
+            ),
         }
     }
 }
@@ -141,13 +209,20 @@ impl ResidualFunction for Se3G2oBetween {
 #[derive(Clone, Debug)]
 pub struct Se2LogBetween {
     measurement_inverse: SE2,
+    chart: Se2Chart,
 }
 
 impl Se2LogBetween {
-    /// A residual for measurement Z.
+    /// A residual for measurement Z, Jacobians for the left update ([`Se2Chart::Left`]).
     pub fn new(measurement: &SE2) -> Self {
+        Self::with_chart(measurement, Se2Chart::Left)
+    }
+
+    /// A residual for measurement Z with Jacobians for the poses' update `chart`.
+    pub fn with_chart(measurement: &SE2, chart: Se2Chart) -> Self {
         Self {
             measurement_inverse: measurement.inverse(),
+            chart,
         }
     }
 }
@@ -173,7 +248,7 @@ impl ResidualFunction for Se2LogBetween {
         }
         if jacobians.is_some() {
             let jj = right_jacobian_inverse * xj_inverse.adjoint();
-            write_jacobians(jacobians, &jj);
+            write_se2_jacobians(jacobians, &jj, self.chart, &xi, &xj_inverse.inverse());
         }
         true
     }
@@ -183,13 +258,20 @@ impl ResidualFunction for Se2LogBetween {
 #[derive(Clone, Debug)]
 pub struct Se2G2oBetween {
     measurement_inverse: SE2,
+    chart: Se2Chart,
 }
 
 impl Se2G2oBetween {
-    /// A residual for measurement Z.
+    /// A residual for measurement Z, Jacobians for the left update ([`Se2Chart::Left`]).
     pub fn new(measurement: &SE2) -> Self {
+        Self::with_chart(measurement, Se2Chart::Left)
+    }
+
+    /// A residual for measurement Z with Jacobians for the poses' update `chart`.
+    pub fn with_chart(measurement: &SE2, chart: Se2Chart) -> Self {
         Self {
             measurement_inverse: measurement.inverse(),
+            chart,
         }
     }
 }
@@ -226,7 +308,7 @@ impl ResidualFunction for Se2G2oBetween {
                 1.0,
             );
             let jj = d * xj_inverse.adjoint();
-            write_jacobians(jacobians, &jj);
+            write_se2_jacobians(jacobians, &jj, self.chart, &xi, &xj_inverse.inverse());
         }
         true
     }
@@ -235,7 +317,7 @@ impl ResidualFunction for Se2G2oBetween {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::solver::lie::{SE2Manifold, SE3Manifold};
+    use crate::solver::lie::{SE2G2oManifold, SE2Manifold, SE2RightManifold, SE3Manifold};
     use crate::solver::Manifold;
     use nalgebra::{DMatrix, Vector2, Vector6};
     use proptest::prelude::*;
@@ -299,6 +381,15 @@ mod tests {
         Ok(())
     }
 
+    /// Every SE(2) chart with the manifold whose update it differentiates.
+    fn se2_charts() -> [(Se2Chart, &'static dyn Manifold); 3] {
+        [
+            (Se2Chart::Left, &SE2Manifold),
+            (Se2Chart::Right, &SE2RightManifold),
+            (Se2Chart::G2o, &SE2G2oManifold),
+        ]
+    }
+
     fn se3_pose() -> impl Strategy<Value = SE3> {
         prop::array::uniform6(-1.5..1.5f64).prop_map(|v| {
             SE3::exp(&Vector6::new(
@@ -341,21 +432,25 @@ mod tests {
 
         #[test]
         fn se2_log_jacobians(xi in se2_pose(), xj in se2_pose(), z in se2_pose()) {
-            let f = Se2LogBetween::new(&z);
-            let r = check_jacobians(&f, &SE2Manifold, &xi.to_storage(), &xj.to_storage(), 1e-5);
             // Skip configurations where the error angle sits at the ±π cut.
             let e = (z.inverse() * xi.inverse() * xj).angle();
             prop_assume!(e.abs() < 3.0);
-            prop_assert!(r.is_ok(), "{:?}", r);
+            for (chart, manifold) in se2_charts() {
+                let f = Se2LogBetween::with_chart(&z, chart);
+                let r = check_jacobians(&f, manifold, &xi.to_storage(), &xj.to_storage(), 1e-5);
+                prop_assert!(r.is_ok(), "{:?}: {:?}", chart, r);
+            }
         }
 
         #[test]
         fn se2_g2o_jacobians(xi in se2_pose(), xj in se2_pose(), z in se2_pose()) {
             let e = (z.inverse() * xi.inverse() * xj).angle();
             prop_assume!(e.abs() < 3.0);
-            let f = Se2G2oBetween::new(&z);
-            let r = check_jacobians(&f, &SE2Manifold, &xi.to_storage(), &xj.to_storage(), 1e-5);
-            prop_assert!(r.is_ok(), "{:?}", r);
+            for (chart, manifold) in se2_charts() {
+                let f = Se2G2oBetween::with_chart(&z, chart);
+                let r = check_jacobians(&f, manifold, &xi.to_storage(), &xj.to_storage(), 1e-5);
+                prop_assert!(r.is_ok(), "{:?}: {:?}", chart, r);
+            }
         }
 
         #[test]
