@@ -9,6 +9,13 @@
 //! - [`ResidualConvention::G2o`]: g2o's own `EdgeSE3` (`[Δt, Δq.xyz]`) and `EdgeSE2`
 //!   (`[Δt, Δθ]`) errors with the information as stored; `chi2 = Σ eᵀΩe` is g2o's χ².
 //!
+//! Pose updates: 3-D poses use the engine's `exp(δ)·X` ([`SE3Manifold`]); 2-D poses use the
+//! update of the library each convention mirrors — GTSAM's `Pose2::retract` `X·exp(δ)`
+//! ([`SE2RightManifold`]) for `Log`, g2o's `VertexSE2` world-frame increment
+//! ([`SE2G2oManifold`]) for `G2o` — so that the iterates (not only the optimum) follow the
+//! reference from a poor start (MIT, ais2klinik, city10000: the g2o schedules reproduce real
+//! g2o's iterates).
+//!
 //! Gauge: the vertices of `FIX` lines are held fixed, else the first vertex of the file.
 //! Vertices without a `VERTEX_*` line are initialised by chaining edges breadth-first over a
 //! spanning tree (see [`PoseGraph::initialise_missing_vertices`]).
