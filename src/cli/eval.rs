@@ -224,8 +224,12 @@ fn prepare(args: &CommonArgs) -> Result<(Trajectory, Trajectory, EvalOptions), E
     let mut reference = eval::read_trajectory(&args.reference, reference_format)?;
     let mut estimate = eval::read_trajectory(&args.estimate, estimate_format)?;
     if let (Some(ref_times), Some(est_times)) = (&args.ref_times, &args.est_times) {
-        reference.set_stamps_from_times_file(ref_times)?;
-        estimate.set_stamps_from_times_file(est_times)?;
+        for (trajectory, times) in [(&mut reference, ref_times), (&mut estimate, est_times)] {
+            if !args.allow_unsorted {
+                refuse_decreasing_times(times)?;
+            }
+            trajectory.set_stamps_from_times_file(times)?;
+        }
     }
     let options = EvalOptions {
         alignment,
@@ -236,6 +240,21 @@ fn prepare(args: &CommonArgs) -> Result<(Trajectory, Trajectory, EvalOptions), E
         allow_unsorted: args.allow_unsorted,
     };
     Ok((reference, estimate, options))
+}
+
+/// Names the times file (and its line) whose stamps decrease: once the stamps are moved onto
+/// the trajectory, the evaluator could only name the pose file.
+fn refuse_decreasing_times(times: &Path) -> Result<(), EvalError> {
+    let (stamps, lines) = eval::read_times_file(times)?;
+    if let Some(index) = stamps.windows(2).position(|pair| pair[1] < pair[0]) {
+        return Err(EvalError::NonMonotonic {
+            path: times.to_path_buf(),
+            line: lines.get(index + 1).copied().unwrap_or(index + 2),
+            stamp: stamps[index + 1],
+            previous: stamps[index],
+        });
+    }
+    Ok(())
 }
 
 fn report(args: &CommonArgs, result: &Evaluation) -> anyhow::Result<()> {

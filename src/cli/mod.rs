@@ -4,6 +4,7 @@
 //! Exit status: 0 success, 1 failure of the work, 2 bad input (see [`BadInput`]).
 
 mod bench;
+mod checks;
 mod compare;
 mod config;
 mod dataset;

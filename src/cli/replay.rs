@@ -7,6 +7,7 @@
 use std::io::Write as _;
 use std::path::PathBuf;
 
+use anyhow::Context as _;
 use clap::Args;
 use serde::Serialize;
 
@@ -251,14 +252,19 @@ fn export_g2o(capture: &Capture, out: &PathBuf, json: bool) -> anyhow::Result<()
 
 /// Runs `slamopt replay`.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
+    if let Some(threads) = args.threads {
+        super::checks::thread_count("--threads", threads)?;
+    }
     let capture = Capture::read(&args.file)?;
+    let file = args.file.display().to_string();
+    // Errors in the capture's content (a field the task rejects, an index out of range) name
+    // the capture file.
     if let Some(out) = &args.export_g2o {
-        return export_g2o(&capture, out, args.json);
+        return export_g2o(&capture, out, args.json).with_context(|| file.clone());
     }
     if let Some(out) = &args.export_bal {
-        return export_bal(&capture, out, args.json);
+        return export_bal(&capture, out, args.json).with_context(|| file.clone());
     }
-    let file = args.file.display().to_string();
     let configs: Vec<TaskSolverConfig> = if args.all_methods {
         let on_ceres = args.backend == Some(Backend::Ceres);
         ALL_METHODS
@@ -284,7 +290,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     let mut rows = Vec::with_capacity(configs.len());
     for config in &configs {
-        let report = replay(&capture, config)?;
+        let report = replay(&capture, config).with_context(|| file.clone())?;
         let same_config = *config == capture.config;
         rows.push(ReplayRow::new(
             &report,

@@ -249,6 +249,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         args.sensor,
         args.seed,
     )?;
+    if let Some(out) = &args.out {
+        // Before the database is touched: a bad --out must not leave a failed run behind.
+        super::checks::output_folder("--out", out)?;
+    }
     let db_path = args.db.path();
     let mut store = Store::open(&db_path)?;
     let stale = store.mark_stale_runs(DEFAULT_STALE_AFTER_S)?;

@@ -6,7 +6,6 @@
 
 use std::io::Write as _;
 use std::path::PathBuf;
-use std::time::Duration;
 
 use clap::Args;
 use serde::Serialize;
@@ -83,9 +82,15 @@ struct BalSolveJson {
 
 /// Runs `slamopt solve bal`.
 pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
-    if args.threads == 0 {
-        return Err(super::BadInput("--threads 0: at least 1 thread is needed".into()).into());
-    }
+    super::checks::thread_count("--threads", args.threads)?;
+    let function_tolerance = args
+        .function_tolerance
+        .map(|ftol| super::checks::tolerance("--function-tolerance", ftol))
+        .transpose()?;
+    let max_time = args
+        .max_time
+        .map(|seconds| super::checks::time_budget("--max-time", seconds))
+        .transpose()?;
     if args.method == Method::SubspaceDogleg && args.schedule != Schedule::Ceres {
         return Err(super::BadInput(format!(
             "--method subspace-dogleg exists only with --schedule ceres (got {})",
@@ -107,11 +112,11 @@ pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
         .with_threads(args.threads);
     options.ceres = ceres;
     options.g2o_pose_only_dogleg_model = args.g2o_pose_only_dogleg;
-    if let Some(ftol) = args.function_tolerance {
+    if let Some(ftol) = function_tolerance {
         options.function_tolerance = ftol;
     }
-    if let Some(seconds) = args.max_time {
-        options.max_time = Some(Duration::from_secs_f64(seconds.max(0.0)));
+    if max_time.is_some() {
+        options.max_time = max_time;
     }
     let behind_initial = bal.behind_camera_count();
     let mut built = bal.to_problem()?;

@@ -141,10 +141,21 @@ struct SweepSpec {
     tags: Vec<String>,
 }
 
+/// Most concurrent worker processes `--jobs` may ask for: each holds open files and a
+/// database connection, and far more than the machine's cores only slows every run down.
+const MAX_JOBS: usize = 256;
+
 /// Runs `sweep`.
 pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     if args.jobs == 0 {
         return Err(BadInput("--jobs: must be at least 1".into()).into());
+    }
+    if args.jobs > MAX_JOBS {
+        return Err(BadInput(format!(
+            "--jobs {}: at most {MAX_JOBS} concurrent workers",
+            args.jobs
+        ))
+        .into());
     }
     let db_path = args.db.path();
     if let Some(id) = args.collect {

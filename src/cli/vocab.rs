@@ -95,6 +95,8 @@ pub struct InfoArgs {
 pub fn run(cmd: VocabCommand) -> anyhow::Result<()> {
     match cmd {
         VocabCommand::Train(args) => {
+            // Before the (long) training, not after it.
+            super::checks::output_file("--out", &args.out)?;
             let vocabulary = train(&args, &extract_descriptors)?;
             println!(
                 "wrote {}: k {}, levels {}, {} words, {} nodes, from {} images ({} descriptors)",
@@ -115,6 +117,7 @@ pub fn run(cmd: VocabCommand) -> anyhow::Result<()> {
 
 /// `vocab export`: reads any vocabulary file and writes it in the requested format.
 fn export(args: &ExportArgs) -> anyhow::Result<()> {
+    super::checks::output_file("--out", &args.out)?;
     let vocabulary = Vocabulary::load_any(&args.file)?;
     let text = match args.format {
         ExportFormat::Dbow2 => vocabulary.to_dbow2_text(),

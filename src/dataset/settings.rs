@@ -503,6 +503,24 @@ impl Settings {
                 format!("must be > 1, found {}", orb.scale_factor),
             ));
         }
+        // The ranges the ORB extractor accepts (`features::orb::OrbParams::validate`), checked
+        // here so that the settings file and field are named instead of a failed run.
+        if !(1.001..=4.0).contains(&orb.scale_factor) {
+            return Err(raw.bad(
+                "ORBextractor.scaleFactor",
+                format!("must be within 1.001..=4, found {}", orb.scale_factor),
+            ));
+        }
+        let orb_ranges = [
+            ("ORBextractor.nFeatures", orb.n_features, 1_000_000),
+            ("ORBextractor.nLevels", orb.n_levels, 32),
+            ("ORBextractor.iniThFAST", orb.ini_th_fast, 254),
+        ];
+        for (field, value, max) in orb_ranges {
+            if value > max {
+                return Err(raw.bad(field, format!("must be at most {max}, found {value}")));
+            }
+        }
         if orb.min_th_fast > orb.ini_th_fast {
             return Err(raw.bad(
                 "ORBextractor.minThFAST",
@@ -774,6 +792,18 @@ mod tests {
             (&format!("{base}Camera.RGB: 3\n"), "Camera.RGB"),
             (&format!("{base}DepthMapFactor: nan\n"), "DepthMapFactor"),
             (&format!("{base}Camera.width: 0\n"), "Camera.width"),
+            (
+                &format!("{base}ORBextractor.nLevels: 1000\n"),
+                "ORBextractor.nLevels",
+            ),
+            (
+                &format!("{base}ORBextractor.nFeatures: 5000000\n"),
+                "ORBextractor.nFeatures",
+            ),
+            (
+                &format!("{base}ORBextractor.scaleFactor: 9.0\n"),
+                "ORBextractor.scaleFactor",
+            ),
         ];
         for (text, field) in cases {
             let err = Settings::parse(Path::new("bad.yaml"), text).expect_err(field);

@@ -129,9 +129,22 @@ pub enum EvalError {
 }
 
 impl EvalError {
-    /// True when the error is caused by the input (files, options), false when the work
-    /// itself failed (writing an output file). The command line exits with 2 for bad input.
+    /// True when the error is caused by the input (files, options, an output path that cannot
+    /// be a file), false when the work itself failed. The command line exits with 2 for bad
+    /// input. A write error counts as bad input when the path itself is wrong (a folder, a missing
+    /// parent folder, no permission), not when the write failed midway (a full disk).
     pub fn is_bad_input(&self) -> bool {
-        !matches!(self, EvalError::Write { .. })
+        match self {
+            EvalError::Write { source, .. } => matches!(
+                source.kind(),
+                std::io::ErrorKind::NotFound
+                    | std::io::ErrorKind::PermissionDenied
+                    | std::io::ErrorKind::IsADirectory
+                    | std::io::ErrorKind::NotADirectory
+                    | std::io::ErrorKind::AlreadyExists
+                    | std::io::ErrorKind::ReadOnlyFilesystem
+            ),
+            _ => true,
+        }
     }
 }

@@ -190,6 +190,23 @@ impl BalProblem {
                 format!("header has {num_cameras} cameras and {num_points} points; both must be positive"),
             ));
         }
+        // Each observation takes 4 tokens, each camera 9 and each point 3, and every token
+        // takes at least 2 bytes (a character and a separator): a header announcing more than
+        // the text can hold is refused before anything is allocated for it.
+        let needed_tokens = num_observations
+            .saturating_mul(4)
+            .saturating_add(num_cameras.saturating_mul(CAMERA_SIZE))
+            .saturating_add(num_points.saturating_mul(POINT_SIZE));
+        if needed_tokens > text.len() / 2 + 1 {
+            return Err(tokens.error(
+                header_line,
+                format!(
+                    "the header declares {num_cameras} cameras, {num_points} points and {num_observations} observations \
+                     ({needed_tokens} values), more than the file's {} bytes can hold",
+                    text.len()
+                ),
+            ));
+        }
         let mut observations = Vec::with_capacity(num_observations);
         for k in 0..num_observations {
             let what = format!("observation {k} (`camera point x y`)");
@@ -646,6 +663,25 @@ mod tests {
         assert!(message.contains("observation 1"), "{message}");
         let (line, _) = parse_error(&SMALL.replacen("0.03", "nan", 1));
         assert_eq!(line, 8);
+    }
+
+    #[test]
+    fn huge_header_counts_are_refused_before_allocating() {
+        // 10^12 observations (or cameras, points) would need terabytes: the header line is named
+        // instead of an allocation failure.
+        let body = SMALL.split_once('\n').map_or("", |(_, rest)| rest);
+        for header in [
+            "2 3 1000000000000",
+            "1000000000000 3 4",
+            "2 1000000000000 4",
+        ] {
+            let (line, message) = parse_error(&format!("{header}\n{body}"));
+            assert_eq!(line, 1, "{message}");
+            assert!(message.contains("more than the file"), "{message}");
+        }
+        let (line, message) = parse_error(&format!("{} 1 1\n", usize::MAX));
+        assert_eq!(line, 1);
+        assert!(message.contains("more than the file"), "{message}");
     }
 
     #[test]

@@ -237,12 +237,20 @@ pub enum SynthError {
 }
 
 impl SynthError {
-    /// True for errors caused by the caller's options or paths (exit status 2).
+    /// True for errors caused by the caller's options or paths (exit status 2), including an
+    /// output folder that cannot be created where it was asked for (no permission, a file in
+    /// the way); not a write that fails midway (a full disk).
     pub fn is_bad_input(&self) -> bool {
-        matches!(
-            self,
-            SynthError::InvalidOption { .. } | SynthError::BadOutputDir { .. }
-        )
+        match self {
+            SynthError::InvalidOption { .. } | SynthError::BadOutputDir { .. } => true,
+            SynthError::Io { source, .. } => matches!(
+                source.kind(),
+                std::io::ErrorKind::PermissionDenied
+                    | std::io::ErrorKind::NotADirectory
+                    | std::io::ErrorKind::ReadOnlyFilesystem
+            ),
+            SynthError::Encode { .. } => false,
+        }
     }
 }
 
