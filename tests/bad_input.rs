@@ -237,7 +237,7 @@ fn bal_problems() {
         ),
         (
             "truncated",
-            BAL[..BAL.len() / 2].as_bytes().to_vec(),
+            BAL.as_bytes()[..BAL.len() / 2].to_vec(),
             "ends early",
         ),
         ("nan", with_line(BAL, 2, "1 0 nan 1.7e+02"), "problem.txt:3"),
@@ -331,11 +331,7 @@ fn trajectory_files_and_eval_options() {
         ),
         (
             "out_of_order",
-            with_line(
-                &valid,
-                3,
-                &valid.lines().nth(1).expect("line 2").to_string(),
-            ),
+            with_line(&valid, 3, valid.lines().nth(1).expect("line 2")),
             "estimate.txt:",
         ),
     ];
