@@ -627,6 +627,19 @@ fn experiment_configurations() {
         );
         assert_bad_input(&format!("{option} {value}"), &output, &[option]);
     }
+    let output = slamopt(
+        &[
+            "sweep-member",
+            "--sweep",
+            "999",
+            "--index",
+            "0",
+            "--db",
+            arg(&db),
+        ],
+        &dir,
+    );
+    assert_bad_input("sweep-member of no sweep", &output, &["--sweep 999"]);
     assert_eq!(
         row_counts(&db),
         before,

@@ -41,6 +41,14 @@ pub fn run(args: &SweepMemberArgs) -> anyhow::Result<()> {
         Some(root) => SweepFolder { root: root.clone() },
         None => SweepFolder::beside_db(&args.db.path(), args.sweep),
     };
+    if !folder.root.is_dir() {
+        return Err(super::BadInput(format!(
+            "--sweep {}: no sweep folder {} (check the sweep id, or pass --folder)",
+            args.sweep,
+            folder.root.display()
+        ))
+        .into());
+    }
     let cancel = CancelToken::new();
     {
         let cancel = cancel.clone();
