@@ -547,7 +547,7 @@ fn experiment_configurations() {
     let layout = tum_layout(&dir);
     let db = db_with_one_run(&dir, &layout);
     let before = row_counts(&db);
-    let cases: [(&str, &[u8], &str); 9] = [
+    let cases: [(&str, &[u8], &str); 10] = [
         ("empty", b"", "line 1"),
         ("binary", &[0xff, 0xfe, 0x00, 0x80], "UTF-8"),
         ("truncated", b"{\"tasks\": {\"pose\": {\"meth", "line 1"),
@@ -573,6 +573,11 @@ fn experiment_configurations() {
             "settings.pyramid_levels",
         ),
         ("deep", &[b'['; 5000], "recursion limit"),
+        (
+            "threads_huge",
+            b"{\"tasks\": {\"local_ba\": {\"threads\": 100000}}}",
+            "tasks.local_ba.threads",
+        ),
     ];
     for (name, content, needle) in cases {
         let path = dir.join(format!("{name}.json"));
@@ -777,6 +782,11 @@ fn capture_files_for_replay() {
             "unknown_task",
             valid.replacen("\"task\":\"local_ba\"", "\"task\":\"foo\"", 1),
             "unknown task",
+        ),
+        (
+            "threads_huge",
+            valid.replacen("\"threads\":1", "\"threads\":100000", 1),
+            "threads",
         ),
         (
             "task_of_another_input",

@@ -5,6 +5,8 @@
 use std::path::Path;
 use std::time::Duration;
 
+use slamopt::problems::{TaskConfigs, TaskKind};
+
 use super::BadInput;
 
 /// Most worker threads an option may ask for: far above any machine this runs on, and low
@@ -22,6 +24,20 @@ pub fn thread_count(flag: &str, threads: usize) -> Result<usize, BadInput> {
         )));
     }
     Ok(threads)
+}
+
+/// The per-task thread counts of a configuration read from `source`: each within
+/// `1..=MAX_THREADS` (a configuration asking for 100000 threads would spawn them all).
+pub fn task_threads(configs: &TaskConfigs, source: &str) -> Result<(), BadInput> {
+    for task in TaskKind::ALL {
+        let threads = configs.get(task).threads;
+        if threads > MAX_THREADS {
+            return Err(BadInput(format!(
+                "{source}: tasks.{task}.threads: at most {MAX_THREADS}, got {threads}"
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// A wall-clock budget in seconds given as `flag`: a finite number ≥ 0.

@@ -49,6 +49,7 @@ pub fn run(cmd: ConfigCommand) -> anyhow::Result<()> {
         ConfigCommand::Check(args) => {
             let config = ExperimentConfig::from_file(&args.file)?;
             config.check_dataset(&args.file.display().to_string())?;
+            super::checks::task_threads(&config.tasks, &args.file.display().to_string())?;
             let canonical = config.canonical();
             if args.json {
                 let canonical_value: serde_json::Value = serde_json::from_str(&canonical.json)?;

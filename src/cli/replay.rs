@@ -287,6 +287,15 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         config
             .validate(capture.task)
             .map_err(|e| super::BadInput(format!("{file}: {e}")))?;
+        if config.threads > super::checks::MAX_THREADS {
+            return Err(super::BadInput(format!(
+                "{file}: {}.threads: at most {}, got {} (override with --threads)",
+                capture.task,
+                super::checks::MAX_THREADS,
+                config.threads
+            ))
+            .into());
+        }
     }
     let mut rows = Vec::with_capacity(configs.len());
     for config in &configs {

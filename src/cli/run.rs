@@ -105,6 +105,7 @@ pub fn resolve_config(
     };
     let mut source_name =
         config_file.map_or_else(|| "command line".to_string(), |p| p.display().to_string());
+    super::checks::task_threads(&config.tasks, &source_name)?;
     if let Some(dir) = dataset {
         config.dataset = Some(dir.to_path_buf());
         source_name = "--dataset".into();
