@@ -602,7 +602,13 @@ fn experiment_configurations() {
         );
         assert_bad_input(&format!("run {name}"), &output, &[needle]);
     }
-    for grid in ["", "pose.method", "pose.method=xx", "nosuch.field=1"] {
+    for grid in [
+        "",
+        "pose.method",
+        "pose.method=xx",
+        "nosuch.field=1",
+        "local_ba.threads=1,100000",
+    ] {
         let output = slamopt(
             &[
                 "sweep",

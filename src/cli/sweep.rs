@@ -440,6 +440,9 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
     }
     let seed = args.seed.unwrap_or(base.seed);
     let configs = expand_sweep(&base, axes.as_deref(), &permute)?;
+    for config in &configs {
+        super::checks::task_threads(&config.tasks, "--grid")?;
+    }
     // The datasets, each checked and resolved (default dataset generated when needed).
     let dataset_dirs: Vec<PathBuf> = if args.datasets.is_empty() {
         let resolved = resolve_config(args.config.as_deref(), None, None, None)?;
