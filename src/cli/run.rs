@@ -105,6 +105,7 @@ pub fn resolve_config(
     };
     let mut source_name =
         config_file.map_or_else(|| "command line".to_string(), |p| p.display().to_string());
+    super::checks::task_threads(&config.tasks, &source_name)?;
     if let Some(dir) = dataset {
         config.dataset = Some(dir.to_path_buf());
         source_name = "--dataset".into();
@@ -249,6 +250,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         args.sensor,
         args.seed,
     )?;
+    if let Some(out) = &args.out {
+        // Before the database is touched: a bad --out must not leave a failed run behind.
+        super::checks::output_folder("--out", out)?;
+    }
     let db_path = args.db.path();
     let mut store = Store::open(&db_path)?;
     let stale = store.mark_stale_runs(DEFAULT_STALE_AFTER_S)?;

@@ -141,10 +141,21 @@ struct SweepSpec {
     tags: Vec<String>,
 }
 
+/// Most concurrent worker processes `--jobs` may ask for: each holds open files and a
+/// database connection, and far more than the machine's cores only slows every run down.
+const MAX_JOBS: usize = 256;
+
 /// Runs `sweep`.
 pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     if args.jobs == 0 {
         return Err(BadInput("--jobs: must be at least 1".into()).into());
+    }
+    if args.jobs > MAX_JOBS {
+        return Err(BadInput(format!(
+            "--jobs {}: at most {MAX_JOBS} concurrent workers",
+            args.jobs
+        ))
+        .into());
     }
     let db_path = args.db.path();
     if let Some(id) = args.collect {
@@ -429,6 +440,9 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
     }
     let seed = args.seed.unwrap_or(base.seed);
     let configs = expand_sweep(&base, axes.as_deref(), &permute)?;
+    for config in &configs {
+        super::checks::task_threads(&config.tasks, "--grid")?;
+    }
     // The datasets, each checked and resolved (default dataset generated when needed).
     let dataset_dirs: Vec<PathBuf> = if args.datasets.is_empty() {
         let resolved = resolve_config(args.config.as_deref(), None, None, None)?;
