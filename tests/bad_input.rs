@@ -191,6 +191,22 @@ fn g2o_pose_graphs() {
     assert_bad_input("missing", &output, &["missing.g2o"]);
     let output = slamopt(&["solve", "g2o", arg(&dir)], &dir);
     assert_bad_input("directory", &output, &[arg(&dir)]);
+    let grid = manifest().join("datasets/example/grid3d.g2o");
+    for (option, value) in [
+        ("--max-time", "inf"),
+        ("--max-time", "nan"),
+        ("--max-time", "-1"),
+        ("--function-tolerance", "nan"),
+        ("--function-tolerance", "-1"),
+        ("--threads", "0"),
+        ("--threads", "100000"),
+        ("--linear", "dense-schur"),
+        ("--linear", "sparse-schur"),
+    ] {
+        let given = format!("{option}={value}");
+        let output = slamopt(&["solve", "g2o", arg(&grid), &given], &dir);
+        assert_bad_input(&given, &output, &[option]);
+    }
 }
 
 /// A valid BAL file: 2 cameras, 3 points, 6 observations.
@@ -687,6 +703,32 @@ fn database_paths_that_are_not_databases() {
         fs::read(&not_db).expect("still there"),
         content,
         "file changed"
+    );
+    // Another application's SQLite database: refused, and not a byte of it written.
+    let foreign = dir.join("contacts.sqlite");
+    {
+        let conn = rusqlite::Connection::open(&foreign).expect("foreign db");
+        conn.execute_batch(
+            "CREATE TABLE contacts (name TEXT, phone TEXT); \
+             INSERT INTO contacts VALUES ('Ada', '1815');",
+        )
+        .expect("foreign schema");
+    }
+    let before = fs::read(&foreign).expect("foreign bytes");
+    for command in commands {
+        let mut args = command.to_vec();
+        args.extend(["--db", arg(&foreign)]);
+        let output = slamopt(&args, &dir);
+        assert_bad_input(
+            &format!("{command:?} on another application's database"),
+            &output,
+            &[arg(&foreign), "not a slamopt database"],
+        );
+    }
+    assert_eq!(
+        fs::read(&foreign).expect("foreign bytes"),
+        before,
+        "foreign db changed"
     );
 }
 

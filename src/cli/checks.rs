@@ -11,7 +11,7 @@ use super::BadInput;
 
 /// Most worker threads an option may ask for: far above any machine this runs on, and low
 /// enough that a typo (`--threads 100000`) cannot stall the process spawning threads.
-pub const MAX_THREADS: usize = 1024;
+pub const MAX_THREADS: usize = slamopt::problems::task::MAX_TASK_THREADS;
 
 /// A worker thread count given as `flag`: within `1..=MAX_THREADS`.
 pub fn thread_count(flag: &str, threads: usize) -> Result<usize, BadInput> {

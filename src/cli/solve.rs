@@ -201,9 +201,26 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
-    if args.threads == 0 {
-        return Err(super::BadInput("--threads 0: at least 1 thread is needed".into()).into());
+    super::checks::thread_count("--threads", args.threads)?;
+    if matches!(
+        args.linear,
+        LinearSolverKind::DenseSchur | LinearSolverKind::SparseSchur
+    ) {
+        return Err(super::BadInput(format!(
+            "--linear {}: a pose graph has no landmarks to eliminate; use dense-cholesky or \
+             sparse-cholesky",
+            args.linear
+        ))
+        .into());
     }
+    let function_tolerance = args
+        .function_tolerance
+        .map(|ftol| super::checks::tolerance("--function-tolerance", ftol))
+        .transpose()?;
+    let max_time = args
+        .max_time
+        .map(|seconds| super::checks::time_budget("--max-time", seconds))
+        .transpose()?;
     let (schedule, ceres) = backend_setup(
         args.backend,
         args.method,
@@ -216,11 +233,11 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         .with_max_iterations(args.max_iters)
         .with_threads(args.threads);
     options.ceres = ceres;
-    if let Some(ftol) = args.function_tolerance {
+    if let Some(ftol) = function_tolerance {
         options.function_tolerance = ftol;
     }
-    if let Some(seconds) = args.max_time {
-        options.max_time = Some(Duration::from_secs_f64(seconds.max(0.0)));
+    if max_time.is_some() {
+        options.max_time = max_time;
     }
     // The pose-graph reference is GTSAM: its Gauss-Newton stops when the error rises.
     options.stop_on_cost_increase = !args.always_step;

@@ -212,6 +212,10 @@ impl KernelKind {
     }
 }
 
+/// The most worker threads a task may ask for: each one is spawned, and a configuration
+/// asking for 100000 would stall the machine.
+pub const MAX_TASK_THREADS: usize = 1024;
+
 /// The solver configuration of one task. Every field is optional in JSON; an absent field means
 /// ORB-SLAM2's behaviour for the task (LM with the g2o schedule) or the schedule's default.
 /// Unknown fields and unknown names are errors, never silently ignored.
@@ -448,6 +452,12 @@ impl TaskSolverConfig {
         }
         if self.threads == 0 {
             return Err(err("threads", "must be at least 1".into()));
+        }
+        if self.threads > MAX_TASK_THREADS {
+            return Err(err(
+                "threads",
+                format!("at most {MAX_TASK_THREADS}, got {}", self.threads),
+            ));
         }
         Ok(())
     }
@@ -917,6 +927,19 @@ mod tests {
             config.validate(TaskKind::Sim3).unwrap_err().field,
             "sim3.tau"
         );
+        for (threads, valid) in [(0, false), (MAX_TASK_THREADS, true), (100_000, false)] {
+            let config = TaskSolverConfig {
+                threads,
+                ..TaskSolverConfig::default()
+            };
+            match config.validate(TaskKind::LocalBa) {
+                Ok(()) => assert!(valid, "{threads} threads accepted"),
+                Err(err) => {
+                    assert!(!valid, "{threads} threads refused: {err}");
+                    assert_eq!(err.field, "local_ba.threads");
+                }
+            }
+        }
         let config = TaskSolverConfig {
             backend: Backend::Ceres,
             ..TaskSolverConfig::default()

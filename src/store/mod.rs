@@ -238,6 +238,10 @@ impl Store {
             conn,
             path: path.to_path_buf(),
         };
+        store.refuse_foreign_database().map_err(|e| match e {
+            StoreError::Sqlite { source, .. } => open_error(source),
+            other => other,
+        })?;
         store.configure().map_err(|e| match e {
             StoreError::Sqlite { source, .. } => open_error(source),
             other => other,
@@ -258,6 +262,32 @@ impl Store {
             context: context.clone(),
             source,
         }
+    }
+
+    /// A SQLite file that has tables but no `schema_migrations` belongs to another
+    /// application: refused before anything (the journal mode, slamopt's tables) is written
+    /// into it. Reading the schema is also the first access to the file, so a file that is no
+    /// database at all fails here.
+    fn refuse_foreign_database(&self) -> Result<(), StoreError> {
+        let (tables, ours): (i64, i64) = self
+            .conn
+            .query_row(
+                "SELECT count(*), coalesce(sum(name = 'schema_migrations'), 0) \
+                 FROM sqlite_master WHERE type = 'table'",
+                [],
+                |row| Ok((row.get(0)?, row.get(1)?)),
+            )
+            .map_err(self.sql_error("reading the schema"))?;
+        if tables > 0 && ours == 0 {
+            return Err(StoreError::Open {
+                path: self.path.clone(),
+                reason: format!(
+                    "not a slamopt database ({tables} tables of another application and no \
+                     schema_migrations); give --db a new or a slamopt file"
+                ),
+            });
+        }
+        Ok(())
     }
 
     fn configure(&mut self) -> Result<(), StoreError> {
