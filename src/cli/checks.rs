@@ -50,6 +50,23 @@ pub fn time_budget(flag: &str, seconds: f64) -> Result<Duration, BadInput> {
     Duration::try_from_secs_f64(seconds).map_err(|err| BadInput(format!("{flag} {seconds}: {err}")))
 }
 
+/// The limits every `solve` command takes: `--threads`, `--function-tolerance` and
+/// `--max-time`, each checked (the tolerance and the budget as given, or `None`).
+pub fn solve_limits(
+    threads: usize,
+    function_tolerance: Option<f64>,
+    max_time: Option<f64>,
+) -> Result<(Option<f64>, Option<Duration>), BadInput> {
+    thread_count("--threads", threads)?;
+    let function_tolerance = function_tolerance
+        .map(|ftol| tolerance("--function-tolerance", ftol))
+        .transpose()?;
+    let max_time = max_time
+        .map(|seconds| time_budget("--max-time", seconds))
+        .transpose()?;
+    Ok((function_tolerance, max_time))
+}
+
 /// A tolerance given as `flag`: a finite number ≥ 0.
 pub fn tolerance(flag: &str, value: f64) -> Result<f64, BadInput> {
     if !value.is_finite() || value < 0.0 {

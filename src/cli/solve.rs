@@ -201,7 +201,6 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
-    super::checks::thread_count("--threads", args.threads)?;
     if matches!(
         args.linear,
         LinearSolverKind::DenseSchur | LinearSolverKind::SparseSchur
@@ -213,14 +212,8 @@ fn run_g2o(args: &G2oArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
-    let function_tolerance = args
-        .function_tolerance
-        .map(|ftol| super::checks::tolerance("--function-tolerance", ftol))
-        .transpose()?;
-    let max_time = args
-        .max_time
-        .map(|seconds| super::checks::time_budget("--max-time", seconds))
-        .transpose()?;
+    let (function_tolerance, max_time) =
+        super::checks::solve_limits(args.threads, args.function_tolerance, args.max_time)?;
     let (schedule, ceres) = backend_setup(
         args.backend,
         args.method,

@@ -82,15 +82,8 @@ struct BalSolveJson {
 
 /// Runs `slamopt solve bal`.
 pub fn run_bal(args: &BalArgs) -> anyhow::Result<()> {
-    super::checks::thread_count("--threads", args.threads)?;
-    let function_tolerance = args
-        .function_tolerance
-        .map(|ftol| super::checks::tolerance("--function-tolerance", ftol))
-        .transpose()?;
-    let max_time = args
-        .max_time
-        .map(|seconds| super::checks::time_budget("--max-time", seconds))
-        .transpose()?;
+    let (function_tolerance, max_time) =
+        super::checks::solve_limits(args.threads, args.function_tolerance, args.max_time)?;
     if args.method == Method::SubspaceDogleg && args.schedule != Schedule::Ceres {
         return Err(super::BadInput(format!(
             "--method subspace-dogleg exists only with --schedule ceres (got {})",
