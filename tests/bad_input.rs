@@ -5,6 +5,8 @@
 //! database as it was. Everything is built in a temporary folder from committed fixtures, so
 //! no test needs the shared data.
 
+mod support;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -782,10 +784,6 @@ fn vocabulary_files() {
 #[test]
 fn capture_files_for_replay() {
     use slamopt::problems::ba_synth::{SynthBa, SynthBaSpec};
-    use slamopt::problems::ba_types::LocalBaInput;
-    use slamopt::problems::capture::Capture;
-    use slamopt::problems::local_ba::LocalBaTask;
-    use slamopt::problems::{TaskControl, TaskSolverConfig};
 
     let dir = scratch("replay");
     let scene = SynthBa::generate(&SynthBaSpec {
@@ -796,16 +794,7 @@ fn capture_files_for_replay() {
         ..SynthBaSpec::default()
     })
     .start;
-    let input = LocalBaInput {
-        scene,
-        fix_first_keyframe: false,
-    };
-    let (_, _, capture) = Capture::solve_and_record::<LocalBaTask>(
-        &input,
-        &TaskSolverConfig::default(),
-        &TaskControl::default(),
-    )
-    .expect("synthetic local BA solves");
+    let capture = support::ba::recorded_local_ba(scene);
     let valid_path = dir.join("valid.json");
     capture.write(&valid_path).expect("capture written");
     let valid = fs::read_to_string(&valid_path).expect("capture text");

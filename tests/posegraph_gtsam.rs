@@ -341,6 +341,25 @@ fn assert_honest(label: &str, outcome: &Outcome, initial: f64, lowest: f64) {
     );
 }
 
+/// Solves `file` with each of `configs` and asserts each reaches `reference` to 1e-4.
+fn each_reaches(
+    dir: &std::path::Path,
+    file: &str,
+    convention: ResidualConvention,
+    configs: &[(Method, Schedule)],
+    reference: f64,
+) {
+    for &(method, schedule) in configs {
+        let outcome = solve_file(dir, file, convention, method, schedule);
+        assert_reaches(
+            &format!("{file} {convention} {method}/{schedule}"),
+            &outcome,
+            reference,
+            1e-4,
+        );
+    }
+}
+
 fn assert_reaches(label: &str, outcome: &Outcome, reference: f64, tolerance: f64) {
     let relative = (outcome.value - reference).abs() / reference;
     eprintln!(
@@ -374,20 +393,24 @@ fn mit_reaches_the_reference_optima_where_the_method_does() {
     let Some(dir) = data_dir() else { return };
     let gtsam = reference_error("MIT");
     let initial = reference_value("MIT", "lm", "initial_error");
-    for (method, schedule) in [
+    let gn_and_g2o_dogleg = [
         (Method::GaussNewton, Schedule::G2o),
         (Method::Dogleg, Schedule::G2o),
-    ] {
-        let log = solve_file(&dir, "MIT", ResidualConvention::Log, method, schedule);
-        assert_reaches(&format!("MIT log {method}/{schedule}"), &log, gtsam, 1e-4);
-        let g2o = solve_file(&dir, "MIT", ResidualConvention::G2o, method, schedule);
-        assert_reaches(
-            &format!("MIT g2o {method}/{schedule}"),
-            &g2o,
-            MIT_G2O_CHI2,
-            1e-4,
-        );
-    }
+    ];
+    each_reaches(
+        &dir,
+        "MIT",
+        ResidualConvention::Log,
+        &gn_and_g2o_dogleg,
+        gtsam,
+    );
+    each_reaches(
+        &dir,
+        "MIT",
+        ResidualConvention::G2o,
+        &gn_and_g2o_dogleg,
+        MIT_G2O_CHI2,
+    );
     let lm = solve_file(
         &dir,
         "MIT",
@@ -422,42 +445,26 @@ fn ais2klinik_reaches_the_reference_optima_where_the_method_does() {
     let Some(dir) = data_dir() else { return };
     let gtsam = reference_error("ais2klinik");
     let initial = reference_value("ais2klinik", "lm", "initial_error");
-    for (method, schedule) in [
-        (Method::LevenbergMarquardt, Schedule::Ceres),
-        (Method::GaussNewton, Schedule::G2o),
-    ] {
-        let outcome = solve_file(
-            &dir,
-            "ais2klinik",
-            ResidualConvention::Log,
-            method,
-            schedule,
-        );
-        assert_reaches(
-            &format!("ais2klinik log {method}/{schedule}"),
-            &outcome,
-            gtsam,
-            1e-4,
-        );
-    }
-    for (method, schedule) in [
-        (Method::Dogleg, Schedule::G2o),
-        (Method::GaussNewton, Schedule::G2o),
-    ] {
-        let outcome = solve_file(
-            &dir,
-            "ais2klinik",
-            ResidualConvention::G2o,
-            method,
-            schedule,
-        );
-        assert_reaches(
-            &format!("ais2klinik g2o {method}/{schedule}"),
-            &outcome,
-            AIS2KLINIK_G2O_CHI2,
-            1e-4,
-        );
-    }
+    each_reaches(
+        &dir,
+        "ais2klinik",
+        ResidualConvention::Log,
+        &[
+            (Method::LevenbergMarquardt, Schedule::Ceres),
+            (Method::GaussNewton, Schedule::G2o),
+        ],
+        gtsam,
+    );
+    each_reaches(
+        &dir,
+        "ais2klinik",
+        ResidualConvention::G2o,
+        &[
+            (Method::Dogleg, Schedule::G2o),
+            (Method::GaussNewton, Schedule::G2o),
+        ],
+        AIS2KLINIK_G2O_CHI2,
+    );
     let lm = solve_file(
         &dir,
         "ais2klinik",

@@ -3,15 +3,16 @@
 //! final cost bit for bit, `--export-bal` writes a BAL problem whose cost at the initial values
 //! equals the capture's, and bad files exit with status 2 naming the file.
 
+mod support;
+
 use std::path::PathBuf;
 use std::process::Command;
 
 use slamopt::problems::ba_synth::{SynthBa, SynthBaSpec};
-use slamopt::problems::ba_types::{GlobalBaInput, LocalBaInput};
+use slamopt::problems::ba_types::GlobalBaInput;
 use slamopt::problems::bal::BalProblem;
 use slamopt::problems::capture::Capture;
 use slamopt::problems::global_ba::GlobalBaTask;
-use slamopt::problems::local_ba::LocalBaTask;
 use slamopt::problems::{TaskControl, TaskSolverConfig};
 
 fn slamopt() -> Command {
@@ -36,16 +37,7 @@ fn synth() -> SynthBa {
 }
 
 fn local_ba_capture(name: &str) -> (PathBuf, Capture) {
-    let input = LocalBaInput {
-        scene: synth().start,
-        fix_first_keyframe: false,
-    };
-    let (_, _, capture) = Capture::solve_and_record::<LocalBaTask>(
-        &input,
-        &TaskSolverConfig::default(),
-        &TaskControl::default(),
-    )
-    .expect("synthetic local BA solves");
+    let capture = support::ba::recorded_local_ba(synth().start);
     let path = scratch(name);
     capture.write(&path).expect("capture written");
     (path, capture)

@@ -768,6 +768,21 @@ mod tests {
         out
     }
 
+    /// The FAST score map of `region` at `threshold` (a fresh buffer and scratch).
+    fn score_map(image: &[u8], w: usize, h: usize, region: Region, threshold: u8) -> Vec<u8> {
+        let mut scores = vec![0u8; w * h];
+        score_region(
+            image,
+            w,
+            h,
+            region,
+            threshold,
+            &mut scores,
+            &mut FastScratch::default(),
+        );
+        scores
+    }
+
     fn random_image(w: usize, h: usize, seed: u64, blocky: bool) -> Vec<u8> {
         let mut state = seed;
         let mut next = move || {
@@ -810,22 +825,13 @@ mod tests {
     fn scores_match_the_brute_force_score_without_suppression() {
         let (w, h) = (40, 30);
         let image = random_image(w, h, 9, false);
-        let mut scores = vec![0u8; w * h];
         let region = Region {
             x0: 3,
             x1: w - 3,
             y0: 3,
             y1: h - 3,
         };
-        score_region(
-            &image,
-            w,
-            h,
-            region,
-            10,
-            &mut scores,
-            &mut FastScratch::default(),
-        );
+        let scores = score_map(&image, w, h, region, 10);
         let mut corners = 0;
         for y in 3..h - 3 {
             for x in 3..w - 3 {
@@ -851,16 +857,7 @@ mod tests {
             y0: 3,
             y1: h - 3,
         };
-        let mut low = vec![0u8; w * h];
-        score_region(
-            &image,
-            w,
-            h,
-            region,
-            7,
-            &mut low,
-            &mut FastScratch::default(),
-        );
+        let low = score_map(&image, w, h, region, 7);
         for threshold in [7u8, 20, 40] {
             let mut corners = Vec::new();
             suppress_in_region(&low, w, region, threshold, &mut corners);
@@ -884,16 +881,7 @@ mod tests {
                 y0: 3,
                 y1: h - 3,
             };
-            let mut scores = vec![0u8; w * h];
-            score_region(
-                &image,
-                w,
-                h,
-                whole,
-                7,
-                &mut scores,
-                &mut FastScratch::default(),
-            );
+            let scores = score_map(&image, w, h, whole, 7);
             // Uneven cells, a gap between two columns, an empty row span.
             let columns = [(4, 20), (20, 41), (41, 60), (66, 93)];
             let rows = [(5, 19), (19, 19), (19, 50), (50, 79)];

@@ -877,18 +877,23 @@ mod tests {
         assert_eq!(round_half_even(-3.5), -4.0);
     }
 
-    #[test]
-    fn windowed_orientation_equals_the_row_by_row_moments() {
-        let (w, h) = (80, 70);
-        let mut state = 0x1234_5678_u64;
-        let pixels: Vec<u8> = (0..w * h)
+    /// `n` pseudo-random bytes: the top byte of a 64-bit LCG started at `seed`.
+    fn lcg_bytes(n: usize, seed: u64) -> Vec<u8> {
+        let mut state = seed;
+        (0..n)
             .map(|_| {
                 state = state
                     .wrapping_mul(6_364_136_223_846_793_005)
                     .wrapping_add(1);
                 (state >> 56) as u8
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn windowed_orientation_equals_the_row_by_row_moments() {
+        let (w, h) = (80, 70);
+        let pixels = lcg_bytes(w * h, 0x1234_5678);
         let image = ImageView::new(w, h, &pixels).expect("sized");
         let umax = patch_umax();
         let weights = CentroidWeights::new(&umax);
@@ -906,15 +911,7 @@ mod tests {
         // `extract_into_inlined` called from here is compiled for the baseline instruction
         // set; `extract` runs the best one of this CPU (AVX2 on most machines).
         let (w, h) = (320, 240);
-        let mut state = 0x9e37_79b9_u64;
-        let cells: Vec<u8> = (0..(w / 4) * (h / 4))
-            .map(|_| {
-                state = state
-                    .wrapping_mul(6_364_136_223_846_793_005)
-                    .wrapping_add(1);
-                (state >> 56) as u8
-            })
-            .collect();
+        let cells = lcg_bytes((w / 4) * (h / 4), 0x9e37_79b9);
         let pixels: Vec<u8> = (0..w * h)
             .map(|i| cells[(i / w / 4) * (w / 4) + (i % w) / 4])
             .collect();

@@ -2,7 +2,11 @@
 
 use std::sync::Arc;
 
+use slamopt::problems::ba_types::{BaScene, LocalBaInput};
 use slamopt::problems::bal::{BalObservation, BalProblem, BalReprojection};
+use slamopt::problems::capture::Capture;
+use slamopt::problems::local_ba::LocalBaTask;
+use slamopt::problems::{TaskControl, TaskSolverConfig};
 use slamopt::solver::{Euclidean, Information, Problem, RobustKernel};
 
 /// A deterministic pseudo-random generator in [-0.5, 0.5).
@@ -110,4 +114,20 @@ pub fn points_first(bal: &BalProblem, kernel: RobustKernel) -> Problem {
             .expect("residual");
     }
     problem
+}
+
+/// The capture of local BA on `scene` (no keyframe fixed beyond the scene's own) with the
+/// default configuration: a valid replay file for the replay and bad-input tests.
+pub fn recorded_local_ba(scene: BaScene) -> Capture {
+    let input = LocalBaInput {
+        scene,
+        fix_first_keyframe: false,
+    };
+    let (_, _, capture) = Capture::solve_and_record::<LocalBaTask>(
+        &input,
+        &TaskSolverConfig::default(),
+        &TaskControl::default(),
+    )
+    .expect("synthetic local BA solves");
+    capture
 }
