@@ -373,6 +373,54 @@ impl Drop for FrameReader {
 mod tests {
     use super::*;
 
+    /// A 64×48 colour gradient written as a JPEG file.
+    fn write_jpeg(path: &Path) {
+        let image = image::RgbImage::from_fn(64, 48, |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 5) as u8, 128])
+        });
+        image
+            .save_with_format(path, image::ImageFormat::Jpeg)
+            .expect("jpeg written");
+    }
+
+    #[test]
+    fn jpeg_frames_decode_and_a_truncated_one_names_its_file() {
+        let dir = std::env::temp_dir().join(format!("slamopt-jpeg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("frame.jpg");
+        write_jpeg(&path);
+        let grey = decode_grey(&path).expect("a JPEG frame decodes");
+        assert_eq!((grey.width, grey.height), (64, 48));
+        // Lossy, but close to OpenCV's grey of the gradient.
+        let expected = grey_from_rgb(4 * 32, 5 * 24, 128);
+        let got = grey.pixels[24 * 64 + 32];
+        assert!(got.abs_diff(expected) <= 6, "{got} vs {expected}");
+        let bytes = std::fs::read(&path).expect("read");
+        let truncated = dir.join("truncated.jpeg");
+        std::fs::write(&truncated, &bytes[..bytes.len() / 3]).expect("write");
+        let error = decode_grey(&truncated).expect_err("truncated JPEG");
+        assert!(error.to_string().contains("truncated.jpeg"), "{error}");
+        let garbage = dir.join("garbage.jpg");
+        std::fs::write(&garbage, [0xff, 0xd8, 0xff, 0x00, 0x13, 0x37]).expect("write");
+        let error = decode_grey(&garbage).expect_err("not a JPEG");
+        assert!(error.to_string().contains("garbage.jpg"), "{error}");
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn the_seven_scenes_jpeg_frames_decode() {
+        let data = std::env::var("SLAMOPT_DATA").unwrap_or_else(|_| "../shared/data".into());
+        let path = Path::new(&data).join("7scenes/kinect_office_600/rgb/1000.000000.jpg");
+        if !path.is_file() {
+            eprintln!("skipped: {} absent (set SLAMOPT_DATA)", path.display());
+            return;
+        }
+        let grey = decode_grey(&path).expect("7-Scenes colour frame");
+        assert_eq!((grey.width, grey.height), (640, 480));
+        let mean = grey.pixels.iter().map(|p| f64::from(*p)).sum::<f64>() / 307_200.0;
+        assert!((10.0..245.0).contains(&mean), "mean grey {mean}");
+    }
+
     #[test]
     fn grey_weights_match_opencv_fixed_point() {
         assert_eq!(grey_from_rgb(255, 255, 255), 255);
