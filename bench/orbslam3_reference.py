@@ -7,6 +7,10 @@ Usage (from the repository root, after `pip install pyorbslam3-0.1.1-...whl` and
 
     SLAMOPT_DATA=/work/shared/data python3 bench/orbslam3_reference.py rgbd --runs 5 --out /tmp/orb3
     SLAMOPT_DATA=/work/shared/data python3 bench/orbslam3_reference.py euroc-mono --out /tmp/orb3m
+    python3 bench/orbslam3_reference.py tum-layout --dataset DIR --sensor rgbd --runs 5 \
+        --vocabulary-file VOC.dbow2.txt --out /tmp/orb3t
+    python3 bench/orbslam3_reference.py tum-layout --dataset DIR --sensor mono --runs 5 \
+        --frames 300 --pace 1 --slamopt target/release/slamopt --out /tmp/orb3tm
 
 `rgbd` runs ORB-SLAM3 RGB-D on TUM fr1_rpy (the first --frames associated frames, default 200;
 ORB-SLAM3's Examples/RGB-D/TUM1.yaml settings; associate.py's association, max |dt| 0.02 s),
@@ -18,6 +22,25 @@ translational RPE (`eval rpe --delta 1`), plus path length and tracked-frame cou
 
 `euroc-mono` runs ORB-SLAM3 monocular on the EuRoC V1_01 micro excerpt (cam0, EuRoC.yaml
 intrinsics) and reports at which frame tracking first reaches OK (initialisation).
+
+`tum-layout` runs ORB-SLAM3 RGB-D (`--sensor rgbd`) or monocular (`--sensor mono`) on any folder
+in TUM RGB-D layout (`--dataset DIR` with rgb.txt, depth.txt, groundtruth.txt and an ORB-SLAM2
+style settings.yaml: Camera.fx ..., Camera.bf, ThDepth, DepthMapFactor), all frames unless
+--frames. The settings are converted to ORB-SLAM3's format (Camera1.*, Stereo.ThDepth,
+Stereo.b = bf / fx, RGBD.DepthMapFactor; mono: the same intrinsics). Colour frames may be PNG
+or JPEG; rgb and depth are associated as above. Per run it prints one JSON line: frames tracked
+OK, loops closed (ORB-SLAM3's "*Loop detected" lines; it calls CorrectLoop after each one
+without IMU), map merges ("*Merge detected"), maps ("Creation of new map with id:"), the first
+frame after which a loop was logged (the child prints `[frame N]` after each frame, so the
+log interleaves them with ORB-SLAM3's messages), keyframes in the final keyframe trajectory,
+and APE rmse of the camera and keyframe trajectories (rgbd SE(3) `-a`, mono Sim(3) `-a -s`),
+plus the tracking thread's time per frame and the number of frames that took longer than
+their stamp interval (the sequence then ran slower than --pace asks), then a markdown table
+of the medians over runs. RGB-D saves with SaveTrajectoryTUM /
+SaveKeyFrameTrajectoryTUM (as rgbd_tum); monocular with the EuRoC savers (SaveTrajectoryTUM
+refuses monocular; the EuRoC ones keep the map with most keyframes), stamps converted to s.
+`--vocabulary-file FILE` (any mode) uses a DBoW2 text vocabulary instead of exporting
+slamopt's synthetic one; `--slamopt BIN` is the binary used for `eval`.
 
 ORBvoc.txt cannot be downloaded here, so the vocabulary is slamopt's committed one
 (datasets/vocabulary/synthetic-orb-k10-l5.voc, trained on slamopt's ORB descriptors of the
@@ -133,6 +156,69 @@ Viewer.ViewpointY: -0.7
 Viewer.ViewpointZ: -1.8
 Viewer.ViewpointF: 500.0
 """
+
+
+def read_orbslam2_settings(path):
+    """`key: value` pairs of an ORB-SLAM2 style settings.yaml (flat, scalars only)."""
+    values = {}
+    for line in open(path):
+        line = line.split("#")[0].strip()
+        if not line or line.startswith("%") or ":" not in line:
+            continue
+        key, _, value = line.partition(":")
+        values[key.strip()] = value.strip().strip('"')
+    return values
+
+
+def tum_layout_settings(settings_yaml, sensor):
+    """ORB-SLAM3 settings (new format, as TUM1_SETTINGS) from an ORB-SLAM2 style settings.yaml.
+
+    ORB-SLAM3's Settings aborts on an integer where it expects a real and vice versa, so reals
+    are always written with a decimal point and the integer keys as integers."""
+    values = read_orbslam2_settings(settings_yaml)
+
+    def real(key, default=None):
+        if key not in values:
+            if default is None:
+                raise SystemExit(f"{settings_yaml}: {key} missing")
+            return repr(float(default))
+        return repr(float(values[key]))
+
+    def integer(key, default=None):
+        if key not in values:
+            if default is None:
+                raise SystemExit(f"{settings_yaml}: {key} missing")
+            return str(int(default))
+        return str(int(round(float(values[key]))))
+
+    lines = ["%YAML:1.0", 'File.version: "1.0"', 'Camera.type: "PinHole"']
+    for name in ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"]:
+        lines.append(f"Camera1.{name}: {real('Camera.' + name, 0.0 if name[0] in 'kp' else None)}")
+    if float(values.get("Camera.k3", 0.0)) != 0.0:
+        lines.append(f"Camera1.k3: {real('Camera.k3')}")
+    lines += [
+        f"Camera.width: {integer('Camera.width')}",
+        f"Camera.height: {integer('Camera.height')}",
+        f"Camera.fps: {integer('Camera.fps', 30)}",
+        f"Camera.RGB: {integer('Camera.RGB', 1)}",
+    ]
+    if sensor == "rgbd":
+        baseline = float(values["Camera.bf"]) / float(values["Camera.fx"])
+        lines += [
+            f"Stereo.ThDepth: {real('ThDepth')}",
+            f"Stereo.b: {baseline!r}",
+            f"RGBD.DepthMapFactor: {real('DepthMapFactor')}",
+        ]
+    lines += [
+        f"ORBextractor.nFeatures: {integer('ORBextractor.nFeatures', 1000)}",
+        f"ORBextractor.scaleFactor: {real('ORBextractor.scaleFactor', 1.2)}",
+        f"ORBextractor.nLevels: {integer('ORBextractor.nLevels', 8)}",
+        f"ORBextractor.iniThFAST: {integer('ORBextractor.iniThFAST', 20)}",
+        f"ORBextractor.minThFAST: {integer('ORBextractor.minThFAST', 7)}",
+    ]
+    # The viewer is off, but ORB-SLAM3's Settings reads (and type-checks) these keys anyway.
+    lines += [l for l in TUM1_SETTINGS.splitlines() if l.startswith("Viewer.")]
+    return "\n".join(lines) + "\n"
 
 
 def export_vocabulary_dbow2(source, target, max_levels=None):
@@ -293,6 +379,209 @@ def single_euroc_mono_run(args):
         slam.save_keyframe_trajectory_euroc(args.trajectory + ".keyframes")
 
 
+def single_tum_layout_run(args):
+    """One ORB-SLAM3 run (RGB-D or monocular) on a TUM-layout folder, in this process.
+
+    Prints `[frame N] STATE` (unbuffered) after each frame so that the log interleaves the frame
+    indices with ORB-SLAM3's own messages (loop closing runs in its own thread)."""
+    import ctypes
+
+    import cv2
+    import pyorbslam3
+
+    # Make C stdio (ORB-SLAM3's cout) unbuffered too: its lines and ours keep their order.
+    try:
+        libc = ctypes.CDLL(None)
+        libc.setvbuf(ctypes.c_void_p.in_dll(libc, "stdout"), None, 2, 0)  # _IONBF
+    except (OSError, ValueError, AttributeError):
+        pass
+    root = args.dataset
+    rgb = read_file_list(os.path.join(root, "rgb.txt"))
+    if args.sensor == "rgbd":
+        depth = read_file_list(os.path.join(root, "depth.txt"))
+        pairs = associate(rgb, depth)
+    else:
+        pairs = [(t, None) for t in sorted(rgb)]
+    if args.frames is not None:
+        pairs = pairs[: args.frames]
+    sensor = pyorbslam3.Sensor.RGBD if args.sensor == "rgbd" else pyorbslam3.Sensor.MONOCULAR
+    slam = pyorbslam3.Slam(args.vocabulary, args.settings, sensor, use_viewer=False)
+    print(f"[start] {len(pairs)} frames", flush=True)
+    frames = []
+    for index, (t_rgb, t_depth) in enumerate(pairs):
+        started = time.time()
+        # As rgbd_tum / mono_tum: imread unchanged (colour, BGR order; ORB-SLAM converts with
+        # Camera.RGB), depth unchanged (uint16, ORB-SLAM scales by 1/DepthMapFactor).
+        image = cv2.imread(os.path.join(root, rgb[t_rgb][0]), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise SystemExit(f"{root}: cannot read {rgb[t_rgb][0]}")
+        if args.sensor == "rgbd":
+            depth_image = cv2.imread(os.path.join(root, depth[t_depth][0]), cv2.IMREAD_UNCHANGED)
+            if depth_image is None:
+                raise SystemExit(f"{root}: cannot read {depth[t_depth][0]}")
+            tracking = time.time()
+            result = slam.track_rgbd(image, depth_image.astype("float32"), t_rgb)
+        else:
+            tracking = time.time()
+            result = slam.track_monocular(image, t_rgb)
+        track_ms = 1000.0 * (time.time() - tracking)
+        changed = bool(slam.map_changed())
+        frames.append({"frame": index, "stamp": t_rgb, "state": result.state.name,
+                       "tracked": result.num_tracked_points, "map_changed": changed,
+                       "track_ms": round(track_ms, 2),
+                       "frame_ms": round(1000.0 * (time.time() - started), 2)})
+        print(f"[frame {index}] {result.state.name}{' map_changed' if changed else ''}", flush=True)
+        if index + 1 < len(pairs):  # as rgbd_tum / mono_tum: wait for the next stamp
+            interval = args.pace * (pairs[index + 1][0] - t_rgb)
+            spent = time.time() - started
+            if spent < interval:
+                time.sleep(interval - spent)
+    print("[end]", flush=True)
+    slam.shutdown()
+    with open(args.trajectory + ".frames.jsonl", "w") as out:
+        for frame in frames:
+            out.write(json.dumps(frame) + "\n")
+    if args.sensor == "rgbd":
+        slam.save_trajectory_tum(args.trajectory)
+        slam.save_keyframe_trajectory_tum(args.trajectory + ".keyframes")
+    elif any(frame["state"] == "OK" for frame in frames):
+        # SaveTrajectoryTUM refuses monocular; the EuRoC savers (largest map, stamps in ns)
+        # crash on a map without keyframes.
+        slam.save_trajectory_euroc(args.trajectory + ".euroc")
+        slam.save_keyframe_trajectory_euroc(args.trajectory + ".keyframes.euroc")
+        euroc_to_tum(args.trajectory + ".euroc", args.trajectory)
+        euroc_to_tum(args.trajectory + ".keyframes.euroc", args.trajectory + ".keyframes")
+    print("[saved]", flush=True)
+
+
+def euroc_to_tum(source, target):
+    """ORB-SLAM3's SaveTrajectoryEuRoC output (`ns tx ty tz qx qy qz qw`) -> TUM (stamps in s)."""
+    with open(target, "w") as out:
+        for line in open(source):
+            fields = line.replace(",", " ").split()
+            if len(fields) == 8 and not line.startswith("#"):
+                out.write(f"{float(fields[0]) * 1e-9:.6f} {' '.join(fields[1:])}\n")
+
+
+# ORB-SLAM3 messages counted in a tum-layout run's log (verified with `strings` on the wheel's
+# _core*.so; LoopClosing::Run prints "*Loop detected" and, without IMU, always calls
+# CorrectLoop after it; "*Merge detected" precedes MergeLocal). Both are VERBOSITY_QUIET, so
+# always printed; the VERBOSITY_NORMAL ones ("Starting Global Bundle Adjustment", "TRACK LOST.
+# TRYING TO RELOCALIZE") do not appear in this wheel's output, hence are not counted.
+LOG_MESSAGES = {
+    "loops": "*Loop detected",
+    "bad_loops": "BAD LOOP!!!",  # IMU only: a detected loop rejected by the yaw/pitch check
+    "merges": "*Merge detected",
+    "maps": "Creation of new map with id:",  # the Atlas's maps (1 = never lost for good)
+    # Lost with too few keyframes (mono < 10): the map is discarded and its frames set to lost.
+    "map_resets": "Reseting active map",
+}
+
+
+def count_log_messages(log):
+    """Counts of LOG_MESSAGES, plus the last `[frame N]` before the first loop / merge line."""
+    counts = {key: 0 for key in LOG_MESSAGES}
+    last_frame = None
+    first = {"first_loop_after_frame": None, "first_merge_after_frame": None}
+    for line in open(log, errors="replace"):
+        if line.startswith("[frame "):
+            last_frame = int(line[7:].split("]")[0])
+            continue
+        for key, message in LOG_MESSAGES.items():
+            if message in line:
+                counts[key] += 1
+                if key == "loops" and first["first_loop_after_frame"] is None:
+                    first["first_loop_after_frame"] = -1 if last_frame is None else last_frame
+                if key == "merges" and first["first_merge_after_frame"] is None:
+                    first["first_merge_after_frame"] = -1 if last_frame is None else last_frame
+    counts.update(first)
+    return counts
+
+
+def count_poses(trajectory):
+    if not os.path.exists(trajectory):
+        return 0
+    return sum(1 for l in open(trajectory) if l.strip() and not l.startswith("#"))
+
+
+def run_tum_layout(args, vocabulary):
+    """Parent side of `tum-layout`: settings, one child per run, evaluation, median table."""
+    for name in ["rgb.txt", "groundtruth.txt", "settings.yaml"] + (
+        ["depth.txt"] if args.sensor == "rgbd" else []
+    ):
+        if not os.path.exists(os.path.join(args.dataset, name)):
+            raise SystemExit(f"{args.dataset}: {name} missing")
+    settings = os.path.join(args.out, f"settings-{args.sensor}.yaml")
+    open(settings, "w").write(
+        tum_layout_settings(os.path.join(args.dataset, "settings.yaml"), args.sensor)
+    )
+    groundtruth = os.path.join(args.dataset, "groundtruth.txt")
+    align = ["-a"] if args.sensor == "rgbd" else ["-a", "-s"]
+    rows = []
+    for run in range(args.runs):
+        trajectory = os.path.join(args.out, f"run{run}.txt")
+        for stale in [trajectory, trajectory + ".keyframes", trajectory + ".frames.jsonl"]:
+            if os.path.exists(stale):
+                os.remove(stale)
+        command = [sys.executable, os.path.abspath(__file__), "tum-layout", "--single-run",
+                   "--dataset", args.dataset, "--sensor", args.sensor, "--pace", str(args.pace),
+                   "--vocabulary", vocabulary, "--settings", settings, "--trajectory", trajectory]
+        if args.frames is not None:
+            command += ["--frames", str(args.frames)]
+        started = time.time()
+        with open(trajectory + ".log", "w") as log:
+            child = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT)
+        seconds = time.time() - started
+        row = {"run": run, "exit": child.returncode, "seconds": round(seconds, 1)}
+        row.update(count_log_messages(trajectory + ".log"))
+        if os.path.exists(trajectory + ".frames.jsonl"):
+            frames = [json.loads(l) for l in open(trajectory + ".frames.jsonl")]
+            row["frames"] = len(frames)
+            row["tracked"] = sum(f["state"] == "OK" for f in frames)
+            row["first_ok"] = next((f["frame"] for f in frames if f["state"] == "OK"), None)
+            row["lost_frames"] = sum(f["state"] in ("LOST", "RECENTLY_LOST") for f in frames)
+            row["first_map_changed"] = next((f["frame"] for f in frames if f["map_changed"]), None)
+            # Tracking thread time per frame (local mapping / loop closing run alongside): the
+            # frames that took longer than the stamp interval slowed the sequence below --pace.
+            times = sorted(f["track_ms"] for f in frames)
+            row["track_ms_median"] = round(statistics.median(times), 1)
+            row["track_ms_p90"] = round(times[int(0.9 * (len(times) - 1))], 1)
+            row["frames_over_interval"] = sum(
+                1000.0 * args.pace * (b["stamp"] - a["stamp"]) < a["frame_ms"]
+                for a, b in zip(frames, frames[1:]))
+            row["sequence_s"] = round(frames[-1]["stamp"] - frames[0]["stamp"], 1)
+        row["poses"] = count_poses(trajectory)
+        row["keyframes"] = count_poses(trajectory + ".keyframes")
+        for key, path in [("ape", trajectory), ("ape_kf", trajectory + ".keyframes")]:
+            row[key] = None
+            if count_poses(path) >= 3:
+                try:
+                    row[key] = slamopt_number(
+                        [args.slamopt, "eval", "ape", "tum", groundtruth, path] + align, "rmse")
+                except RuntimeError as error:
+                    row[key + "_error"] = str(error).splitlines()[-1][:200]
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+
+    def median(key):
+        values = [r[key] for r in rows if r.get(key) is not None]
+        return statistics.median(values) if values else None
+
+    def show(value, digits):
+        return "–" if value is None else f"{value:.{digits}f}"
+
+    kind = "SE(3)" if args.sensor == "rgbd" else "Sim(3)"
+    print(f"\nORB-SLAM3 {args.sensor} on {args.dataset}: median of {len(rows)} runs "
+          f"(pace {args.pace}, {os.path.basename(vocabulary)})\n")
+    print(f"| runs | APE {kind} rmse (camera) | APE {kind} rmse (keyframes) | loops | merges "
+          f"| tracked OK | frames | keyframes |")
+    print("|---|---|---|---|---|---|---|---|")
+    print(f"| {len(rows)} | {show(median('ape'), 4)} m | {show(median('ape_kf'), 4)} m | "
+          f"{show(median('loops'), 1)} | {show(median('merges'), 1)} | "
+          f"{show(median('tracked'), 1)} | {show(median('frames'), 0)} | "
+          f"{show(median('keyframes'), 1)} |")
+
+
 def slamopt_number(command, key):
     """Runs a `slamopt eval` command and returns the value of `key` (e.g. rmse, scale)."""
     output = subprocess.run(command, capture_output=True, text=True)
@@ -344,10 +633,19 @@ def gt_path_length(groundtruth, trajectory):
 
 
 def main():
+    global SLAMOPT
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("mode", choices=["rgbd", "euroc-mono"])
+    parser.add_argument("mode", choices=["rgbd", "euroc-mono", "tum-layout"])
     parser.add_argument("--runs", type=int, default=5)
-    parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--frames", type=int, default=None,
+                        help="first N associated frames (rgbd: default 200; tum-layout: all)")
+    parser.add_argument("--dataset", help="tum-layout: folder with rgb.txt, depth.txt, "
+                        "groundtruth.txt and an ORB-SLAM2 style settings.yaml")
+    parser.add_argument("--sensor", choices=["rgbd", "mono"], default="rgbd",
+                        help="tum-layout: ORB-SLAM3 RGB-D or monocular")
+    parser.add_argument("--vocabulary-file", default=None,
+                        help="DBoW2 text vocabulary to use instead of exporting slamopt's synthetic one")
+    parser.add_argument("--slamopt", default=SLAMOPT, help="slamopt binary used for `eval`")
     parser.add_argument("--out", default="/tmp/orbslam3_reference")
     parser.add_argument("--data", default=os.environ.get("SLAMOPT_DATA", os.path.join(REPO, "..", "shared", "data")))
     parser.add_argument("--euroc-sequence", default="V1_01_easy_micro")
@@ -362,18 +660,32 @@ def main():
     parser.add_argument("--settings", help=argparse.SUPPRESS)
     parser.add_argument("--trajectory", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    SLAMOPT = args.slamopt
+    if args.frames is None and args.mode != "tum-layout":
+        args.frames = 200  # rgbd's default (euroc-mono ignores it)
 
     if args.single_run:
-        (single_rgbd_run if args.mode == "rgbd" else single_euroc_mono_run)(args)
+        {"rgbd": single_rgbd_run, "euroc-mono": single_euroc_mono_run,
+         "tum-layout": single_tum_layout_run}[args.mode](args)
         return
 
-    if not os.path.isdir(args.data):
+    if args.mode == "tum-layout":
+        if not args.dataset or not os.path.isdir(args.dataset):
+            raise SystemExit(f"tum-layout needs --dataset DIR (got {args.dataset})")
+    elif not os.path.isdir(args.data):
         print(f"skipped: data folder {args.data} absent (set SLAMOPT_DATA)")
         return
     os.makedirs(args.out, exist_ok=True)
-    vocabulary = os.path.join(args.out, "synthetic-orb-k10-l5.dbow2.txt")
-    nodes, words = export_vocabulary_dbow2(VOCABULARY, vocabulary, args.vocabulary_levels)
-    print(f"vocabulary: {nodes} nodes, {words} words -> {vocabulary}")
+    if args.vocabulary_file:
+        vocabulary = os.path.abspath(args.vocabulary_file)
+        print(f"vocabulary: {vocabulary}")
+    else:
+        vocabulary = os.path.join(args.out, "synthetic-orb-k10-l5.dbow2.txt")
+        nodes, words = export_vocabulary_dbow2(VOCABULARY, vocabulary, args.vocabulary_levels)
+        print(f"vocabulary: {nodes} nodes, {words} words -> {vocabulary}")
+    if args.mode == "tum-layout":
+        run_tum_layout(args, vocabulary)
+        return
     settings = os.path.join(args.out, "settings.yaml")
     if args.mode == "rgbd":
         open(settings, "w").write(TUM1_SETTINGS)
