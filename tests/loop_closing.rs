@@ -68,7 +68,7 @@ fn run(sequence: &Sequence, groundtruth: &Path, config: &SystemConfig) -> Run {
     let outputs = run_sequence(
         sequence,
         &sequence.settings_for(config.sensor),
-        support::slam::vocabulary_arc(),
+        support::slam::vocabulary_for(&sequence.root),
         config,
         &mut |event| {
             if let ProgressEvent::Loop(event) = event {

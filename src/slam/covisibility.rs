@@ -1,9 +1,12 @@
 //! The covisibility graph and the spanning tree of the map, as ORB-SLAM2's
 //! `KeyFrame::UpdateConnections` and `KeyFrame::SetBadFlag` maintain them.
 //!
-//! Deviation: ORB-SLAM2 stores *all* covisible keyframes in `mConnectedKeyFrameWeights` of the
-//! updated keyframe but only the ≥ 15 (or single best) ones on the other side; here both sides
-//! hold exactly the kept edges, so the graph is symmetric.
+//! The covisibility edges ([`crate::slam::keyframe::KeyFrame::connections`]: weight ≥ 15, or
+//! the single best) are kept symmetric on both sides. ORB-SLAM2 also stores *every* keyframe
+//! sharing a map point in the updated keyframe's `mConnectedKeyFrameWeights`, which its
+//! `GetConnectedKeyFrames()` returns to loop detection (candidate exclusion, consistency
+//! groups) and loop correction (new links); that set is kept as well
+//! ([`crate::slam::keyframe::KeyFrame::connected_keyframes`]).
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -61,6 +64,7 @@ impl Map {
         }
         let kf = self.keyframe_mut(keyframe)?;
         kf.connections = kept;
+        kf.shared_point_counts = counter;
         kf.update_best_covisibles();
         if kf.first_connection && keyframe.0 != 0 {
             kf.first_connection = false;
@@ -86,7 +90,7 @@ impl Map {
             kf.to_be_erased = true;
             return Ok(false);
         }
-        let connected: Vec<KeyFrameId> = kf.connections.keys().copied().collect();
+        let connected: Vec<KeyFrameId> = kf.connected_keyframes().collect();
         let observed: Vec<_> = kf.map_points.iter().flatten().copied().collect();
         let loop_edges: Vec<KeyFrameId> = kf.loop_edges.iter().copied().collect();
         for other in connected {
@@ -106,6 +110,7 @@ impl Map {
         }
         let kf = self.keyframe_mut(keyframe)?;
         kf.connections.clear();
+        kf.shared_point_counts.clear();
         kf.ordered_connections.clear();
         kf.loop_edges.clear();
         let parent = kf.parent;

@@ -144,6 +144,9 @@ pub struct KeyFrame {
     pub(crate) loop_edges: BTreeSet<KeyFrameId>,
     pub(crate) connections: BTreeMap<KeyFrameId, usize>,
     pub(crate) ordered_connections: Vec<(KeyFrameId, usize)>,
+    /// ORB-SLAM2's `mConnectedKeyFrameWeights`: every keyframe sharing at least one map point
+    /// at this keyframe's last `UpdateConnections`, plus the edges others added to it.
+    pub(crate) shared_point_counts: BTreeMap<KeyFrameId, usize>,
     pub(crate) first_connection: bool,
     pub(crate) parent: Option<KeyFrameId>,
     pub(crate) children: BTreeSet<KeyFrameId>,
@@ -186,6 +189,7 @@ impl KeyFrame {
             loop_edges: BTreeSet::new(),
             connections: BTreeMap::new(),
             ordered_connections: Vec::new(),
+            shared_point_counts: BTreeMap::new(),
             first_connection: true,
             parent: None,
             children: BTreeSet::new(),
@@ -269,6 +273,19 @@ impl KeyFrame {
         &self.connections
     }
 
+    /// ORB-SLAM2's `GetConnectedKeyFrames()`: every keyframe that shared at least one map
+    /// point with this one at its last connection update (or linked itself to it since), a
+    /// superset of the covisibility edges ([`KeyFrame::connections`], weight ≥ 15). Loop
+    /// detection excludes these from the candidates and groups a candidate with them.
+    pub fn connected_keyframes(&self) -> impl Iterator<Item = KeyFrameId> + '_ {
+        self.shared_point_counts
+            .keys()
+            .chain(self.connections.keys())
+            .copied()
+            .collect::<BTreeSet<_>>()
+            .into_iter()
+    }
+
     /// Covisible keyframes, strongest first (`GetVectorCovisibleKeyFrames`).
     pub fn covisibles(&self) -> impl Iterator<Item = KeyFrameId> + '_ {
         self.ordered_connections.iter().map(|(id, _)| *id)
@@ -296,11 +313,13 @@ impl KeyFrame {
     /// Sets the connection weight to `other` and re-sorts (`AddConnection`).
     pub(crate) fn add_connection(&mut self, other: KeyFrameId, weight: usize) {
         self.connections.insert(other, weight);
+        self.shared_point_counts.insert(other, weight);
         self.update_best_covisibles();
     }
 
     /// Removes the connection to `other` (`EraseConnection`).
     pub(crate) fn erase_connection(&mut self, other: KeyFrameId) {
+        self.shared_point_counts.remove(&other);
         if self.connections.remove(&other).is_some() {
             self.update_best_covisibles();
         }

@@ -84,6 +84,19 @@ impl KeyFrameDatabase {
     }
 }
 
+/// What a candidate search found: the candidates and, for explaining a miss, the best-scoring
+/// keyframe among those scored (whether or not it reached the minimum score).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CandidateSearch {
+    /// The candidates, in ORB-SLAM2's order.
+    pub candidates: Vec<KeyFrameId>,
+    /// The highest BoW score among the scored keyframes (more than 0.8 of the most shared
+    /// words), with its keyframe.
+    pub best_scored: Option<(KeyFrameId, f64)>,
+    /// How many keyframes were scored.
+    pub scored: usize,
+}
+
 /// The shared part of both searches: score the keyframes with ≥ 0.8·max common words, group
 /// each with its 10 best covisibles, keep the best keyframe of every group whose accumulated
 /// score exceeds 0.75 of the best group's.
@@ -93,11 +106,12 @@ fn candidates_from_scores(
     order: &[KeyFrameId],
     words: &HashMap<KeyFrameId, usize>,
     min_score: Option<f64>,
-) -> Vec<KeyFrameId> {
+) -> CandidateSearch {
     let max_common = order.iter().map(|k| words[k]).max().unwrap_or(0);
     let min_common = (max_common as f64 * 0.8) as usize;
     let mut scores: HashMap<KeyFrameId, f64> = HashMap::new();
     let mut scored: Vec<(f64, KeyFrameId)> = Vec::new();
+    let mut best_scored: Option<(KeyFrameId, f64)> = None;
     for kf_id in order {
         if words[kf_id] <= min_common {
             continue;
@@ -107,12 +121,20 @@ fn candidates_from_scores(
         };
         let score = bow.score(&kf.bow);
         scores.insert(*kf_id, score);
+        if best_scored.is_none_or(|(_, best)| score > best) {
+            best_scored = Some((*kf_id, score));
+        }
         if min_score.is_none_or(|m| score >= m) {
             scored.push((score, *kf_id));
         }
     }
+    let mut search = CandidateSearch {
+        candidates: Vec::new(),
+        best_scored,
+        scored: scores.len(),
+    };
     if scored.is_empty() {
-        return Vec::new();
+        return search;
     }
     let mut groups: Vec<(f64, KeyFrameId)> = Vec::new();
     let mut best_accumulated = min_score.unwrap_or(0.0);
@@ -139,13 +161,12 @@ fn candidates_from_scores(
     }
     let retain = 0.75 * best_accumulated;
     let mut seen = BTreeSet::new();
-    let mut result = Vec::new();
     for (accumulated, kf_id) in groups {
         if accumulated > retain && seen.insert(kf_id) {
-            result.push(kf_id);
+            search.candidates.push(kf_id);
         }
     }
-    result
+    search
 }
 
 impl Map {
@@ -156,12 +177,38 @@ impl Map {
         keyframe: KeyFrameId,
         min_score: f64,
     ) -> Result<Vec<KeyFrameId>, MapError> {
+        Ok(self
+            .search_loop_candidates(keyframe, min_score, None)?
+            .candidates)
+    }
+
+    /// [`Map::detect_loop_candidates`] with the best-scoring keyframe. "Connected" is
+    /// ORB-SLAM2's `GetConnectedKeyFrames()`: every keyframe sharing a map point with it
+    /// ([`crate::slam::keyframe::KeyFrame::connected_keyframes`]), not only the covisibility
+    /// edges of weight ≥ 15.
+    ///
+    /// `revisit_after_s` (a departure from ORB-SLAM2, `None` by default): connected keyframes
+    /// whose time stamp is at least that many seconds before the keyframe's stay candidates,
+    /// so that a revisit tracking has already tied to the old map can still close a loop.
+    pub fn search_loop_candidates(
+        &self,
+        keyframe: KeyFrameId,
+        min_score: f64,
+        revisit_after_s: Option<f64>,
+    ) -> Result<CandidateSearch, MapError> {
         let kf = self.keyframe(keyframe)?;
-        let mut excluded: BTreeSet<KeyFrameId> = kf.connections.keys().copied().collect();
+        let recent = |other: &KeyFrameId| {
+            revisit_after_s.is_none_or(|gap| {
+                self.keyframe(*other)
+                    .map_or(true, |o| kf.timestamp - o.timestamp < gap)
+            })
+        };
+        let mut excluded: BTreeSet<KeyFrameId> =
+            kf.connected_keyframes().filter(|k| recent(k)).collect();
         excluded.insert(keyframe);
         let (order, words) = self.database.sharing_words(self, &kf.bow, &excluded);
         if order.is_empty() {
-            return Ok(Vec::new());
+            return Ok(CandidateSearch::default());
         }
         Ok(candidates_from_scores(
             self,
@@ -178,6 +225,6 @@ impl Map {
         if order.is_empty() {
             return Vec::new();
         }
-        candidates_from_scores(self, bow, &order, &words, None)
+        candidates_from_scores(self, bow, &order, &words, None).candidates
     }
 }

@@ -57,8 +57,8 @@ use crate::problems::sim3::Sim3Maps;
 use crate::problems::task::{TaskControl, TaskKind, TaskOutcome, TaskReport};
 use crate::slam::keyframe::KeyFrameId;
 use crate::slam::loop_detection::{
-    LoopClosingError, LoopDetection, LoopDetector, LoopDetectorParams, LoopMatch,
-    COVISIBILITY_CONSISTENCY,
+    LoopClosingError, LoopDetection, LoopDetectionOptions, LoopDetector, LoopDetectorParams,
+    LoopDiagnosis, LoopMatch,
 };
 use crate::slam::map::{Map, MapError};
 use crate::slam::map_ba::BaMapping;
@@ -85,6 +85,8 @@ pub struct LoopClosingParams {
     pub global_ba_iterations: usize,
     /// Run the `rotation_graph` task as the essential graph's initialiser.
     pub rotation_graph: bool,
+    /// Consistency threshold and revisit gap of the detector (ORB-SLAM2's by default).
+    pub detection: LoopDetectionOptions,
     /// Sim(3) maps of the essential graph input. Default [`Sim3Maps::Exact`]: g2o's bundled
     /// maps carry a small-angle bug that stalls monocular graphs (see
     /// [`crate::problems::pose_graph_tasks`]); choose [`Sim3Maps::G2o`] for bit-level
@@ -102,6 +104,7 @@ impl LoopClosingParams {
             seed,
             global_ba_iterations: LOOP_GLOBAL_BA_ITERATIONS,
             rotation_graph: false,
+            detection: LoopDetectionOptions::default(),
             sim3_maps: Sim3Maps::Exact,
         }
     }
@@ -135,6 +138,11 @@ pub struct LoopEvent {
     pub verified_attempts: usize,
     /// The conclusion.
     pub outcome: LoopOutcome,
+    /// What the loop detector saw for this keyframe (best candidate, scores, consistency,
+    /// the stage that rejected it); absent when the detector did not run (loop closing off,
+    /// keyframe erased).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnosis: Option<LoopDiagnosis>,
     /// Why nothing was closed (for `no-candidates` and `rejected`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -177,6 +185,7 @@ impl LoopEvent {
             consistent: 0,
             verified_attempts: 0,
             outcome: LoopOutcome::NoCandidates,
+            diagnosis: None,
             reason: None,
             loop_keyframe: None,
             inliers: 0,
@@ -261,7 +270,8 @@ impl LoopCloser {
         let detector = LoopDetector::new(LoopDetectorParams {
             fix_scale: params.fix_scale,
             seed: params.seed,
-            covisibility_consistency: COVISIBILITY_CONSISTENCY,
+            covisibility_consistency: params.detection.consistency,
+            revisit_after_s: params.detection.revisit_after_s,
         });
         LoopCloser {
             params,
@@ -344,6 +354,7 @@ impl LoopCloser {
         }
         let calls_before = tasks.calls().len();
         let detection = self.detector.detect(map, keyframe, tasks)?;
+        event.diagnosis = Some(self.detector.diagnosis().clone());
         let mut sim3_calls = 0;
         for call in &tasks.calls()[calls_before..] {
             if call.report.task == TaskKind::Sim3 {
@@ -525,12 +536,8 @@ impl LoopCloser {
             }
             let previous: BTreeSet<KeyFrameId> = map.keyframe(*keyframe)?.covisibles().collect();
             map.update_connections(*keyframe)?;
-            let mut links: BTreeSet<KeyFrameId> = map
-                .keyframe(*keyframe)?
-                .connections()
-                .keys()
-                .copied()
-                .collect();
+            let mut links: BTreeSet<KeyFrameId> =
+                map.keyframe(*keyframe)?.connected_keyframes().collect();
             links.retain(|k| !previous.contains(k) && !neighbourhood_set.contains(k));
             loop_connections.insert(*keyframe, links);
         }

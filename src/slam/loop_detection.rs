@@ -7,6 +7,7 @@
 
 use std::collections::BTreeSet;
 
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::geometry::{PinholeCamera, Sim3};
@@ -37,8 +38,55 @@ pub const MIN_SIM3_INLIERS: usize = 20;
 /// The loop is accepted with this many matches after the search by projection.
 pub const MIN_PROJECTION_MATCHES: usize = 40;
 
+/// The loop-detection choices a run configures (configuration key `loop_detection`); the
+/// default is ORB-SLAM2's behaviour.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoopDetectionOptions {
+    /// Consecutive keyframes whose candidate groups must overlap before a candidate is
+    /// verified (ORB-SLAM2's `mnCovisibilityConsistencyTh`, 3).
+    pub consistency: usize,
+    /// Departure from ORB-SLAM2, off (`None`) by default: keyframes connected to the current
+    /// one (sharing map points) but at least this many seconds older stay loop candidates.
+    /// ORB-SLAM2 excludes every connected keyframe, so a revisit that tracking already tied
+    /// to the old map (common in small hand-held RGB-D scenes) never closes a loop.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub revisit_after_s: Option<f64>,
+}
+
+impl Default for LoopDetectionOptions {
+    fn default() -> Self {
+        LoopDetectionOptions {
+            consistency: COVISIBILITY_CONSISTENCY,
+            revisit_after_s: None,
+        }
+    }
+}
+
+impl LoopDetectionOptions {
+    /// Whether these are ORB-SLAM2's choices.
+    pub fn is_default(&self) -> bool {
+        *self == LoopDetectionOptions::default()
+    }
+
+    /// Checks the values: consistency ≥ 1, a finite positive revisit gap.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.consistency == 0 {
+            return Err("consistency must be at least 1".into());
+        }
+        if let Some(gap) = self.revisit_after_s {
+            if !(gap.is_finite() && gap > 0.0) {
+                return Err(format!(
+                    "revisit_after_s must be a positive number of seconds, got {gap}"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Parameters of the loop detector.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct LoopDetectorParams {
     /// Keep the Sim3 scale at 1 (RGB-D and stereo: `sensor != Monocular`).
     pub fix_scale: bool,
@@ -46,6 +94,8 @@ pub struct LoopDetectorParams {
     pub seed: u64,
     /// Consecutive keyframes a candidate group must be seen in (ORB-SLAM2: 3).
     pub covisibility_consistency: usize,
+    /// See [`LoopDetectionOptions::revisit_after_s`] (ORB-SLAM2: `None`).
+    pub revisit_after_s: Option<f64>,
 }
 
 impl Default for LoopDetectorParams {
@@ -55,6 +105,7 @@ impl Default for LoopDetectorParams {
             fix_scale: false,
             seed: 0,
             covisibility_consistency: COVISIBILITY_CONSISTENCY,
+            revisit_after_s: None,
         }
     }
 }
@@ -107,6 +158,111 @@ pub enum LoopDetection {
         /// The verified loop.
         loop_match: LoopMatch,
     },
+}
+
+/// How far a keyframe got through loop detection: the stage that rejected its best candidate,
+/// in the order of `DetectLoop` / `ComputeSim3`.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum LoopStage {
+    /// Fewer than 10 keyframes since the map start or the last loop: not queried.
+    #[default]
+    TooEarly,
+    /// Every keyframe sharing a word with it is connected to it (shares map points), or none
+    /// shares a word: nothing to score.
+    AllConnected,
+    /// No keyframe (group) scored at least the covisibles' minimum BoW score.
+    Score,
+    /// Candidates, but none whose covisibility group was seen in enough consecutive
+    /// keyframes.
+    Consistency,
+    /// Consistent candidates, none with 20 BoW matches.
+    BowMatches,
+    /// The Sim3 RANSACs found no hypothesis.
+    Sim3Ransac,
+    /// The `sim3` task kept fewer than 20 inliers (or failed).
+    Sim3Inliers,
+    /// The search by projection matched fewer than 40 points.
+    ProjectionMatches,
+    /// Verified: the loop is corrected.
+    Accepted,
+}
+
+impl LoopStage {
+    /// The kebab-case name (as in JSON).
+    pub fn name(self) -> &'static str {
+        match self {
+            LoopStage::TooEarly => "too-early",
+            LoopStage::AllConnected => "all-connected",
+            LoopStage::Score => "score",
+            LoopStage::Consistency => "consistency",
+            LoopStage::BowMatches => "bow-matches",
+            LoopStage::Sim3Ransac => "sim3-ransac",
+            LoopStage::Sim3Inliers => "sim3-inliers",
+            LoopStage::ProjectionMatches => "projection-matches",
+            LoopStage::Accepted => "accepted",
+        }
+    }
+
+    /// Every stage, in order.
+    pub const ALL: [LoopStage; 9] = [
+        LoopStage::TooEarly,
+        LoopStage::AllConnected,
+        LoopStage::Score,
+        LoopStage::Consistency,
+        LoopStage::BowMatches,
+        LoopStage::Sim3Ransac,
+        LoopStage::Sim3Inliers,
+        LoopStage::ProjectionMatches,
+        LoopStage::Accepted,
+    ];
+}
+
+/// Why one keyframe did (or did not) close a loop: what `DetectLoop` and `ComputeSim3` saw.
+/// Time stamps let an evaluator compare the keyframe and its best candidate with the ground
+/// truth.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LoopDiagnosis {
+    /// Time stamp of the keyframe.
+    pub timestamp: f64,
+    /// The stage that rejected it ([`LoopStage::Accepted`] for a loop).
+    pub stage: LoopStage,
+    /// The lowest BoW score between the keyframe and its covisibles (`minScore`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_score: Option<f64>,
+    /// Keyframes the database scored (sharing > 0.8 of the most shared words, not connected).
+    pub scored: usize,
+    /// The best-scoring of them (id), whether or not it reached `min_score`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_candidate: Option<u32>,
+    /// Its time stamp.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_candidate_timestamp: Option<f64>,
+    /// Its BoW score.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_score: Option<f64>,
+    /// Candidates after the covisibility accumulation (`DetectLoopCandidates`).
+    pub candidates: usize,
+    /// The highest consistency counter of this keyframe's candidate groups (a candidate goes
+    /// on to `ComputeSim3` when it reaches the threshold).
+    pub consistency: usize,
+    /// The threshold (`mnCovisibilityConsistencyTh`).
+    pub consistency_required: usize,
+    /// Candidates that reached `ComputeSim3`.
+    pub consistent: usize,
+    /// Most BoW matches of a consistent candidate.
+    pub best_bow_matches: usize,
+    /// Sim3 RANSAC hypotheses found.
+    pub ransac_hypotheses: usize,
+    /// Most inliers the `sim3` task kept.
+    pub best_sim3_inliers: usize,
+    /// Matches after the search by projection (0 when not reached).
+    pub projection_matches: usize,
+    /// The candidate that went farthest through verification (id).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verified_candidate: Option<u32>,
 }
 
 /// Errors of loop closing (detection and correction).
@@ -187,6 +343,7 @@ pub struct LoopDetector {
     params: LoopDetectorParams,
     consistent_groups: Vec<ConsistentGroup>,
     last_loop_keyframe: KeyFrameId,
+    diagnosis: LoopDiagnosis,
 }
 
 /// A candidate of `ComputeSim3` with its BoW matches and RANSAC.
@@ -368,7 +525,13 @@ impl LoopDetector {
             params,
             consistent_groups: Vec::new(),
             last_loop_keyframe: KeyFrameId(0),
+            diagnosis: LoopDiagnosis::default(),
         }
+    }
+
+    /// What the last [`LoopDetector::detect`] saw (see [`LoopDiagnosis`]).
+    pub fn diagnosis(&self) -> &LoopDiagnosis {
+        &self.diagnosis
     }
 
     /// The parameters.
@@ -395,6 +558,11 @@ impl LoopDetector {
         keyframe: KeyFrameId,
         tasks: &mut TaskRunner,
     ) -> Result<LoopDetection, LoopClosingError> {
+        self.diagnosis = LoopDiagnosis {
+            timestamp: map.keyframe(keyframe)?.timestamp,
+            consistency_required: self.params.covisibility_consistency,
+            ..LoopDiagnosis::default()
+        };
         map.set_not_erase(keyframe)?;
         if keyframe.0 < self.last_loop_keyframe.0 + MIN_KEYFRAMES_SINCE_LOOP {
             map.set_erase(keyframe)?;
@@ -409,22 +577,33 @@ impl LoopDetector {
                 min_score = min_score.min(current.bow.score(&other.bow));
             }
         }
-        let candidates = map.detect_loop_candidates(keyframe, min_score)?;
+        let search =
+            map.search_loop_candidates(keyframe, min_score, self.params.revisit_after_s)?;
+        self.diagnosis.min_score = Some(min_score);
+        self.diagnosis.scored = search.scored;
+        if let Some((best, score)) = search.best_scored {
+            self.diagnosis.best_candidate = Some(best.0);
+            self.diagnosis.best_candidate_timestamp = map.keyframe(best).ok().map(|k| k.timestamp);
+            self.diagnosis.best_score = Some(score);
+        }
+        let candidates = search.candidates;
+        self.diagnosis.candidates = candidates.len();
         if candidates.is_empty() {
             self.consistent_groups.clear();
             map.set_erase(keyframe)?;
+            self.diagnosis.stage = if search.scored == 0 {
+                LoopStage::AllConnected
+            } else {
+                LoopStage::Score
+            };
             return Ok(LoopDetection::NoCandidates {
                 reason: "no keyframe-database candidate above the covisibles' minimum score",
             });
         }
         let mut groups = Vec::with_capacity(candidates.len());
         for candidate in &candidates {
-            let mut group: BTreeSet<KeyFrameId> = map
-                .keyframe(*candidate)?
-                .connections()
-                .keys()
-                .copied()
-                .collect();
+            let mut group: BTreeSet<KeyFrameId> =
+                map.keyframe(*candidate)?.connected_keyframes().collect();
             group.insert(*candidate);
             groups.push(group);
         }
@@ -434,8 +613,11 @@ impl LoopDetector {
             &groups,
             self.params.covisibility_consistency,
         );
+        self.diagnosis.consistency = groups.iter().map(|g| g.consistency).max().unwrap_or(0);
+        self.diagnosis.consistent = consistent.len();
         self.consistent_groups = groups;
         if consistent.is_empty() {
+            self.diagnosis.stage = LoopStage::Consistency;
             map.set_erase(keyframe)?;
             return Ok(LoopDetection::Rejected {
                 candidates: candidates.len(),
@@ -499,6 +681,7 @@ impl LoopDetector {
         }
         let mut rng = SeededRng::stream(self.params.seed, u64::from(keyframe.0));
         let mut active = states.iter().filter(|s| s.ransac.is_some()).count();
+        let ransac_candidates = active;
         let mut found: Option<(KeyFrameId, Sim3, Vec<Option<MapPointId>>, usize)> = None;
         'rounds: while active > 0 {
             for state in states.iter_mut() {
@@ -569,6 +752,16 @@ impl LoopDetector {
                 break 'rounds;
             }
         }
+        self.diagnosis.best_bow_matches = tally.best_bow_matches;
+        self.diagnosis.ransac_hypotheses = tally.ransac_hypotheses;
+        self.diagnosis.best_sim3_inliers = tally.best_inliers;
+        self.diagnosis.stage = if ransac_candidates == 0 {
+            LoopStage::BowMatches
+        } else if tally.ransac_hypotheses == 0 {
+            LoopStage::Sim3Ransac
+        } else {
+            LoopStage::Sim3Inliers
+        };
         let Some((loop_keyframe, s12, mut current_matches, inliers)) = found else {
             for candidate in consistent {
                 release(map, *candidate)?;
@@ -605,6 +798,13 @@ impl LoopDetector {
             LOOP_PROJECTION_RADIUS,
         )?;
         let matched_points = current_matches.iter().flatten().count();
+        self.diagnosis.verified_candidate = Some(loop_keyframe.0);
+        self.diagnosis.projection_matches = matched_points;
+        self.diagnosis.stage = if matched_points >= MIN_PROJECTION_MATCHES {
+            LoopStage::Accepted
+        } else {
+            LoopStage::ProjectionMatches
+        };
         if matched_points >= MIN_PROJECTION_MATCHES {
             for candidate in consistent {
                 if *candidate != loop_keyframe {
@@ -804,6 +1004,7 @@ mod tests {
             fix_scale,
             seed: 7,
             covisibility_consistency: COVISIBILITY_CONSISTENCY,
+            revisit_after_s: None,
         }
     }
 

@@ -20,6 +20,7 @@ use super::keymap::KeyBinding;
 use super::plot::{sparkline_text, PlotPlane, PlotSeries, TrajectoryPlot};
 use crate::problems::TaskKind;
 use crate::slam::loop_closing::LoopOutcome;
+use crate::slam::loop_detection::{LoopDiagnosis, LoopStage};
 use crate::slam::system::ProgressEvent;
 use crate::slam::tracking::TrackingState;
 use crate::store::RunStatus;
@@ -94,6 +95,10 @@ pub struct LiveRun {
     pub loops: usize,
     /// Frames tracking lost.
     pub lost_events: usize,
+    /// Keyframes per loop-detection stage that stopped them (`accepted` for loops).
+    pub loop_stages: BTreeMap<LoopStage, usize>,
+    /// What the loop detector saw for the last keyframe it was queried for.
+    pub last_loop_query: Option<(u32, LoopDiagnosis)>,
     /// Time spent per task so far, ms, and calls.
     pub task_ms: BTreeMap<TaskKind, (f64, usize)>,
     /// Camera positions of tracked frames.
@@ -134,6 +139,8 @@ impl LiveRun {
             map_points: 0,
             loops: 0,
             lost_events: 0,
+            loop_stages: BTreeMap::new(),
+            last_loop_query: None,
             task_ms: BTreeMap::new(),
             trajectory: Vec::new(),
             ground_truth: Vec::new(),
@@ -202,10 +209,55 @@ impl LiveRun {
                 if event.outcome == LoopOutcome::Closed {
                     self.loops += 1;
                 }
+                if let Some(diagnosis) = &event.diagnosis {
+                    *self.loop_stages.entry(diagnosis.stage).or_insert(0) += 1;
+                    if diagnosis.stage != LoopStage::TooEarly {
+                        self.last_loop_query = Some((event.keyframe, diagnosis.clone()));
+                    }
+                }
             }
             ProgressEvent::Finished { .. } => {}
         }
     }
+}
+
+/// `loop detector: score 12 · consistency 3 · accepted 1`: keyframes per stage that stopped
+/// them, in stage order, stages without keyframes left out.
+pub fn loop_stages_line(stages: &BTreeMap<LoopStage, usize>) -> String {
+    let parts: Vec<String> = stages
+        .iter()
+        .filter(|(_, count)| **count > 0)
+        .map(|(stage, count)| format!("{} {count}", stage.name()))
+        .collect();
+    format!("loop detector: {}", parts.join(" · "))
+}
+
+/// `kf 46: best kf 23 score 0.023 (min 0.017) · consistency 3/3 · stopped at bow-matches
+/// (11 < 20)`: one queried keyframe's diagnosis in a line.
+pub fn loop_query_line(keyframe: u32, d: &LoopDiagnosis) -> String {
+    let best = match (d.best_candidate, d.best_score) {
+        (Some(candidate), Some(score)) => format!(
+            "best kf {candidate} score {score:.3} (min {:.3})",
+            d.min_score.unwrap_or(0.0)
+        ),
+        _ => "no unconnected keyframe shares a word".to_string(),
+    };
+    let detail = match d.stage {
+        LoopStage::BowMatches => format!(" ({} BoW matches < 20)", d.best_bow_matches),
+        LoopStage::Sim3Inliers => format!(" ({} inliers < 20)", d.best_sim3_inliers),
+        LoopStage::ProjectionMatches => format!(" ({} matches < 40)", d.projection_matches),
+        _ => String::new(),
+    };
+    format!(
+        "kf {keyframe}: {best} · consistency {}/{} · {}{detail}",
+        d.consistency,
+        d.consistency_required,
+        if d.stage == LoopStage::Accepted {
+            "accepted".to_string()
+        } else {
+            format!("stopped at {}", d.stage.name())
+        }
+    )
 }
 
 /// A run the database says is running (for re-attaching).
@@ -950,6 +1002,15 @@ pub fn render_runs(state: &RunsState, frame: &mut Frame, area: Rect) {
             Style::default().fg(Color::Cyan),
         )),
     ];
+    if !run.loop_stages.is_empty() {
+        stats.push(Line::from(loop_stages_line(&run.loop_stages)));
+    }
+    if let Some((keyframe, diagnosis)) = &run.last_loop_query {
+        stats.push(Line::from(Span::styled(
+            loop_query_line(*keyframe, diagnosis),
+            Style::default().fg(Color::DarkGray),
+        )));
+    }
     for (task, (ms, calls)) in &run.task_ms {
         stats.push(Line::from(format!(
             "{:<16}{:>5} calls {:>9.1} ms",
@@ -1266,6 +1327,20 @@ mod tests {
                 consistent: 1,
                 verified_attempts: 1,
                 outcome,
+                diagnosis: Some(LoopDiagnosis {
+                    stage: if outcome == LoopOutcome::Closed {
+                        LoopStage::Accepted
+                    } else {
+                        LoopStage::BowMatches
+                    },
+                    best_candidate: Some(1),
+                    best_score: Some(0.0234),
+                    min_score: Some(0.017),
+                    consistency: 3,
+                    consistency_required: 3,
+                    best_bow_matches: 11,
+                    ..LoopDiagnosis::default()
+                }),
                 reason: None,
                 loop_keyframe: Some(1),
                 inliers: 40,
@@ -1287,6 +1362,25 @@ mod tests {
             });
         }
         assert_eq!(state.runs[0].loops, 1, "only a closed loop counts");
+        assert_eq!(
+            loop_stages_line(&state.runs[0].loop_stages),
+            "loop detector: bow-matches 1 · accepted 1"
+        );
+        let (keyframe, diagnosis) = state.runs[0].last_loop_query.clone().expect("queried");
+        assert_eq!(
+            loop_query_line(keyframe, &diagnosis),
+            "kf 12: best kf 1 score 0.023 (min 0.017) · consistency 3/3 · accepted"
+        );
+        let rejected = LoopDiagnosis {
+            stage: LoopStage::BowMatches,
+            ..diagnosis
+        };
+        assert!(
+            loop_query_line(12, &rejected)
+                .ends_with("stopped at bow-matches (11 BoW matches < 20)"),
+            "{}",
+            loop_query_line(12, &rejected)
+        );
         assert_eq!(
             state.runs[0].task_ms.get(&TaskKind::EssentialGraph),
             Some(&(500.0, 1))
