@@ -130,6 +130,7 @@ fn desk_params(sensor: Sensor) -> TrackingParams {
         seed: 7,
         two_view: Default::default(),
         visual_odometry_points: false,
+        options: Default::default(),
     }
 }
 

@@ -30,6 +30,8 @@ fn provenance() -> Provenance {
         dataset_hash: Some("1234".into()),
         sensor: Some("rgbd".into()),
         seed: Some(u64::MAX),
+        vocabulary: Some("builtin:real".into()),
+        vocabulary_hash: Some("0123456789abcdef".into()),
     }
 }
 
@@ -80,14 +82,14 @@ fn migrations_apply_on_an_empty_db_and_are_idempotent() {
     let path = temp_db("migrate");
     {
         let store = Store::open(&path).expect("create");
-        assert_eq!(store.schema_version().expect("version"), 2);
-        assert_eq!(store.count_rows("schema_migrations").expect("count"), 2);
+        assert_eq!(store.schema_version().expect("version"), 3);
+        assert_eq!(store.count_rows("schema_migrations").expect("count"), 3);
     }
     for _ in 0..2 {
         let mut store = Store::open_existing(&path).expect("reopen");
         store.migrate().expect("again");
-        assert_eq!(store.schema_version().expect("version"), 2);
-        assert_eq!(store.count_rows("schema_migrations").expect("count"), 2);
+        assert_eq!(store.schema_version().expect("version"), 3);
+        assert_eq!(store.count_rows("schema_migrations").expect("count"), 3);
         assert_eq!(store.integrity_check().expect("check"), "ok");
     }
 }

@@ -64,6 +64,11 @@ pub struct RunArgs {
     /// Seed (overrides the configuration's).
     #[arg(long)]
     seed: Option<u64>,
+    /// Bag-of-words vocabulary (overrides the configuration's `vocabulary`): a file in
+    /// slamopt's binary format or DBoW2's text format (ORBvoc.txt), or `builtin:real` (the
+    /// default, trained on real images) / `builtin:synthetic`.
+    #[arg(long, value_name = "FILE")]
+    vocabulary: Option<String>,
     /// Output folder of the run (default: runs/<id>/ beside the database).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
@@ -98,6 +103,7 @@ pub fn resolve_config(
     dataset: Option<&Path>,
     sensor: Option<SensorArg>,
     seed: Option<u64>,
+    vocabulary: Option<&str>,
 ) -> anyhow::Result<ExperimentConfig> {
     let mut config = match config_file {
         Some(path) => ExperimentConfig::from_file(path)?,
@@ -115,6 +121,10 @@ pub fn resolve_config(
     }
     if let Some(seed) = seed {
         config.seed = seed;
+    }
+    if let Some(vocabulary) = vocabulary {
+        config.vocabulary = Some(vocabulary.to_string());
+        config.check_vocabulary("--vocabulary")?;
     }
     if config.dataset.is_none() && !default_dataset_dir().join("synth.json").is_file() {
         let options = default_options();
@@ -249,6 +259,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         args.dataset.as_deref(),
         args.sensor,
         args.seed,
+        args.vocabulary.as_deref(),
     )?;
     if let Some(out) = &args.out {
         // Before the database is touched: a bad --out must not leave a failed run behind.

@@ -442,10 +442,11 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
     let configs = expand_sweep(&base, axes.as_deref(), &permute)?;
     for config in &configs {
         super::checks::task_threads(&config.tasks, "--grid")?;
+        config.check_vocabulary("--grid")?;
     }
     // The datasets, each checked and resolved (default dataset generated when needed).
     let dataset_dirs: Vec<PathBuf> = if args.datasets.is_empty() {
-        let resolved = resolve_config(args.config.as_deref(), None, None, None)?;
+        let resolved = resolve_config(args.config.as_deref(), None, None, None, None)?;
         resolved.dataset.into_iter().collect()
     } else {
         args.datasets

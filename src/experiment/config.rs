@@ -13,6 +13,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::problems::{Backend, TaskConfigs, TaskKind, TaskSolverConfig};
+pub use crate::slam::loop_detection::LoopDetectionOptions;
+pub use crate::slam::tracking::TrackingOptions;
 use crate::solver::{Method, Schedule};
 
 /// Which sensor configuration a run uses.
@@ -84,6 +86,19 @@ pub struct ExperimentConfig {
     /// false; written only when true).
     #[serde(skip_serializing_if = "is_false")]
     pub rotation_graph: bool,
+    /// The bag-of-words vocabulary: absent for the default (`builtin:real`), `builtin:NAME`
+    /// for another built-in one, else a file in slamopt's binary or DBoW2's text format
+    /// ([`crate::slam::vocabularies`]). Written only when set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vocabulary: Option<String>,
+    /// Loop-detection choices (`{"consistency": 3, "revisit_after_s": null}` =
+    /// ORB-SLAM2's, the default; written only when different).
+    #[serde(skip_serializing_if = "LoopDetectionOptions::is_default")]
+    pub loop_detection: LoopDetectionOptions,
+    /// Tracking choices (`{"mono_init_min_points": 100}` = ORB-SLAM2's, the default; written
+    /// only when different).
+    #[serde(skip_serializing_if = "TrackingOptions::is_default")]
+    pub tracking: TrackingOptions,
 }
 
 impl Default for ExperimentConfig {
@@ -98,6 +113,9 @@ impl Default for ExperimentConfig {
             tasks: TaskConfigs::default(),
             loop_closing: true,
             rotation_graph: false,
+            vocabulary: None,
+            loop_detection: LoopDetectionOptions::default(),
+            tracking: TrackingOptions::default(),
         }
     }
 }
@@ -330,6 +348,12 @@ impl ExperimentConfig {
         self.tasks.validate().map_err(|e| {
             ConfigFileError::invalid(source_name, format!("tasks.{}", e.field), e.reason)
         })?;
+        self.loop_detection
+            .validate()
+            .map_err(|reason| ConfigFileError::invalid(source_name, "loop_detection", reason))?;
+        self.tracking
+            .validate()
+            .map_err(|reason| ConfigFileError::invalid(source_name, "tracking", reason))?;
         let s = &self.settings;
         if s.orb_features == Some(0) {
             return Err(ConfigFileError::invalid(
@@ -377,6 +401,25 @@ impl ExperimentConfig {
             }
         }
         Ok(())
+    }
+
+    /// Checks that the vocabulary names a built-in one or an existing file (a separate step,
+    /// as for the dataset).
+    pub fn check_vocabulary(&self, source_name: &str) -> Result<(), ConfigFileError> {
+        use crate::slam::vocabularies::VocabularySource;
+        match VocabularySource::parse(self.vocabulary.as_deref()) {
+            Err(error) => Err(ConfigFileError::invalid(
+                source_name,
+                "vocabulary",
+                error.to_string(),
+            )),
+            Ok(VocabularySource::File(path)) if !path.is_file() => Err(ConfigFileError::invalid(
+                source_name,
+                "vocabulary",
+                format!("{} is not a file", path.display()),
+            )),
+            Ok(_) => Ok(()),
+        }
     }
 
     /// Checks that the dataset folder exists (a separate step: a configuration may be written
@@ -824,6 +867,67 @@ pub fn expand_sweep(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn vocabulary_and_loop_detection_are_optional_and_hashed_only_when_set() {
+        let old = ExperimentConfig::from_json_str(r#"{"seed": 3}"#, "old.json").expect("parses");
+        let canonical: Value = serde_json::from_str(&old.canonical().json).expect("JSON");
+        assert!(canonical.get("vocabulary").is_none());
+        assert!(canonical.get("loop_detection").is_none());
+        assert!(old.loop_detection.is_default());
+        let set = ExperimentConfig::from_json_str(
+            r#"{"vocabulary": "builtin:synthetic", "loop_detection": {"revisit_after_s": 5}}"#,
+            "set.json",
+        )
+        .expect("parses");
+        assert_eq!(set.vocabulary.as_deref(), Some("builtin:synthetic"));
+        assert_eq!(set.loop_detection.revisit_after_s, Some(5.0));
+        assert_eq!(set.loop_detection.consistency, 3);
+        assert_ne!(set.canonical().hash, old.canonical().hash);
+        set.check_vocabulary("set.json")
+            .expect("a built-in vocabulary");
+        let grid = parse_grid("vocabulary=builtin:real,builtin:synthetic").expect("grid");
+        let configs = expand_sweep(&old, Some(&grid), &[]).expect("expands");
+        assert_eq!(configs.len(), 2);
+        assert_ne!(configs[0].canonical().hash, configs[1].canonical().hash);
+    }
+
+    #[test]
+    fn bad_vocabulary_and_loop_detection_values_name_their_field() {
+        let missing = ExperimentConfig::from_json_str(
+            r#"{"vocabulary": "/nonexistent/ORBvoc.txt"}"#,
+            "c.json",
+        )
+        .expect("parses");
+        let error = missing
+            .check_vocabulary("c.json")
+            .expect_err("missing file");
+        let text = error.to_string();
+        assert!(
+            text.contains("c.json: vocabulary") && text.contains("ORBvoc.txt"),
+            "{text}"
+        );
+        let unknown = ExperimentConfig::from_json_str(r#"{"vocabulary": "builtin:x"}"#, "c.json")
+            .expect("parses");
+        assert!(unknown.check_vocabulary("c.json").is_err());
+        for (text, field) in [
+            (
+                r#"{"loop_detection": {"consistency": 0}}"#,
+                "loop_detection",
+            ),
+            (
+                r#"{"loop_detection": {"revisit_after_s": -1}}"#,
+                "loop_detection",
+            ),
+            (r#"{"loop_detection": {"gap": 1}}"#, "loop_detection"),
+            (r#"{"tracking": {"mono_init_min_points": 0}}"#, "tracking"),
+        ] {
+            let error = ExperimentConfig::from_json_str(text, "c.json")
+                .and_then(|c| c.validate("c.json").map(|_| c))
+                .expect_err(text);
+            assert!(error.to_string().contains(field), "{text}: {error}");
+        }
+    }
 
     #[test]
     fn loop_closing_defaults_on_and_keeps_the_canonical_form_of_older_configurations() {

@@ -9,6 +9,7 @@
 
 pub mod config;
 pub mod default_dataset;
+pub mod loop_report;
 pub mod metrics;
 pub mod provenance;
 pub mod report;

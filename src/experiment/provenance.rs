@@ -37,6 +37,8 @@ pub fn collect(
         dataset_hash: dataset.and_then(|d| dataset_content_hash(d).ok()),
         sensor,
         seed,
+        vocabulary: None,
+        vocabulary_hash: None,
     }
 }
 

@@ -108,10 +108,37 @@ pub fn run_json(store: &Store, run: &RunRecord) -> Result<Value, StoreError> {
         "created_at": format_utc(run.created_at),
         "started_at": run.started_at.map(format_utc),
         "finished_at": run.finished_at.map(format_utc),
+        "loop_detection": loop_detection(run),
         "provenance": run.provenance,
         "tags": store.tags(run.id)?,
         "notes": notes,
     }))
+}
+
+/// The `loop_detection` summary of a run from its folder's `loops.json` (`null` when the run
+/// has none; `{"error": ...}` when the file is unreadable).
+fn loop_detection(run: &RunRecord) -> Value {
+    let Some(dir) = run.out_dir.as_deref() else {
+        return Value::Null;
+    };
+    match super::loop_report::read_loop_file(std::path::Path::new(dir)) {
+        Ok(Some(events)) => {
+            let mut value =
+                serde_json::to_value(super::loop_report::summarize(&events)).unwrap_or(Value::Null);
+            if let Some(object) = value.as_object_mut() {
+                object.insert(
+                    "file".into(),
+                    json!(std::path::Path::new(dir)
+                        .join(super::loop_report::LOOP_FILE)
+                        .display()
+                        .to_string()),
+                );
+            }
+            value
+        }
+        Ok(None) => Value::Null,
+        Err(error) => json!({"error": error.to_string()}),
+    }
 }
 
 /// The columns of a history row (table and CSV).

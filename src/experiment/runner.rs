@@ -20,6 +20,8 @@ use std::sync::{Arc, Mutex};
 
 use serde::de::DeserializeOwned;
 
+use crate::slam::vocabularies::VocabularySource;
+
 use super::config::{ConfigFileError, ExperimentConfig, SensorChoice};
 use super::provenance;
 use crate::store::{NewRun, RunKind, RunStatus, Store, StoreError, SweepMemberRecord, SweepStatus};
@@ -153,12 +155,21 @@ pub fn prepare_run(
 ) -> Result<PreparedRun, RunnerError> {
     let canonical = config.canonical();
     let config_id = store.insert_config(&canonical.hash, &canonical.json)?;
-    let provenance = provenance::collect(
+    let mut provenance = provenance::collect(
         config.dataset.as_deref(),
         Some(canonical.hash.clone()),
         Some(sensor_name(config.sensor).to_string()),
         Some(config.seed),
     );
+    // A vocabulary that cannot be read now fails the run in its worker, which records why.
+    if let Ok(identity) =
+        VocabularySource::for_dataset(config.vocabulary.as_deref(), config.dataset.as_deref())
+            .map_err(|e| e.to_string())
+            .and_then(|source| source.identity().map_err(|e| e.to_string()))
+    {
+        provenance.vocabulary = Some(identity.name);
+        provenance.vocabulary_hash = Some(identity.hash);
+    }
     let name = request
         .name
         .clone()
@@ -216,6 +227,14 @@ pub fn resolve_config(
             progress,
         )?,
     };
+    config.check_vocabulary(source_name)?;
+    if let Ok(VocabularySource::File(path)) = VocabularySource::parse(config.vocabulary.as_deref())
+    {
+        // The worker runs in another folder: record the file by its absolute path.
+        if let Ok(absolute) = std::fs::canonicalize(&path) {
+            config.vocabulary = Some(absolute.display().to_string());
+        }
+    }
     let dataset_dir = std::fs::canonicalize(&dataset_dir).unwrap_or(dataset_dir);
     let (_, sensor) = super::worker::open_for_sensor(&dataset_dir, config.sensor, source_name)?;
     config.dataset = Some(dataset_dir);

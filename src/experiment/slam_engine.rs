@@ -1,14 +1,13 @@
 //! The worker's [`SlamEngine`] over slamopt's own SLAM system: builds the
-//! [`SystemConfig`] from the experiment configuration, loads the default vocabulary, runs
+//! [`SystemConfig`] from the experiment configuration, loads the configured vocabulary, runs
 //! [`run_sequence`] (every [`ProgressEvent`](crate::slam::system::ProgressEvent) forwarded as JSON) and converts its
 //! [`RunOutputs`] into the runner's [`RunResults`].
 
 use std::sync::Arc;
 
-use crate::slam::system::{
-    load_default_vocabulary, run_sequence, FrameResult, RunOutputs, SystemConfig,
-};
+use crate::slam::system::{run_sequence, FrameResult, RunOutputs, SystemConfig};
 use crate::slam::tracking::TrackingState;
+use crate::slam::vocabularies::load_vocabulary;
 use crate::solver::CancelToken;
 use crate::store::FrameTiming;
 
@@ -28,6 +27,8 @@ pub fn system_config(input: &EngineInput<'_>) -> SystemConfig {
         seed: input.config.seed,
         loop_closing: input.config.loop_closing,
         rotation_graph: input.config.rotation_graph,
+        loop_detection: input.config.loop_detection,
+        tracking: input.config.tracking,
     }
 }
 
@@ -53,6 +54,7 @@ pub fn run_results(outputs: RunOutputs) -> RunResults {
         keyframes: outputs.map.keyframes,
         map_points: outputs.map.map_points,
         loops: Some(loops),
+        loop_events: outputs.loops,
         mapping_ms: outputs.mapping_ms_total,
         loop_ms: Some(outputs.loop_ms_total),
         lost_events: outputs.lost_events.len(),
@@ -71,8 +73,14 @@ impl SlamEngine for SystemEngine {
         emit: &mut dyn FnMut(serde_json::Value),
         cancel: &CancelToken,
     ) -> Result<RunResults, String> {
-        let vocabulary =
-            Arc::new(load_default_vocabulary().map_err(|e| format!("vocabulary: {e}"))?);
+        let vocabulary = Arc::new(
+            load_vocabulary(
+                input.config.vocabulary.as_deref(),
+                Some(input.sequence.root.as_path()),
+            )
+            .map_err(|e| format!("vocabulary: {e}"))?
+            .vocabulary,
+        );
         let config = system_config(input);
         let outputs = run_sequence(
             input.sequence,

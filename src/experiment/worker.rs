@@ -52,6 +52,8 @@ pub struct RunResults {
     pub map_points: usize,
     /// Loops closed.
     pub loops: Option<usize>,
+    /// What loop closing did for every keyframe it processed (written to `loops.json`).
+    pub loop_events: Vec<crate::slam::loop_closing::LoopEvent>,
     /// Total local-mapping time (ms).
     pub mapping_ms: f64,
     /// Total loop-closing time (ms), when loop closing ran.
@@ -477,6 +479,13 @@ fn store_results(
             if let Err(error) = capture.write(&path) {
                 log.line(&format!("warning: capture {}: {error}", path.display()));
             }
+        }
+    }
+
+    if results.loops.is_some() {
+        if let Err(error) = super::loop_report::write_loop_file(&args.out_dir, &results.loop_events)
+        {
+            log.line(&format!("warning: {error}"));
         }
     }
 

@@ -809,16 +809,22 @@ impl Vocabulary {
             path: path.to_path_buf(),
             source,
         })?;
+        Vocabulary::from_file_bytes(&bytes, path)
+    }
+
+    /// Parses the bytes of a vocabulary file in slamopt's binary format or DBoW2's text format
+    /// (by the magic bytes); `origin` names the file in errors.
+    pub fn from_file_bytes(bytes: &[u8], origin: &Path) -> Result<Vocabulary, VocabularyError> {
         if bytes.starts_with(FILE_MAGIC) {
-            return Vocabulary::from_bytes(&bytes, path);
+            return Vocabulary::from_bytes(bytes, origin);
         }
-        let text = std::str::from_utf8(&bytes).map_err(|err| VocabularyError::Format {
-            path: path.to_path_buf(),
+        let text = std::str::from_utf8(bytes).map_err(|err| VocabularyError::Format {
+            path: origin.to_path_buf(),
             offset: err.valid_up_to(),
             field: "magic",
             message: "neither a slamopt vocabulary nor a DBoW2 text vocabulary".to_string(),
         })?;
-        Vocabulary::from_dbow2_text(text, path)
+        Vocabulary::from_dbow2_text(text, origin)
     }
 
     /// The vocabulary in DBoW2's text format, as DBoW2's `saveToTextFile` writes it and
@@ -1161,6 +1167,12 @@ pub fn majority<'a>(descriptors: impl IntoIterator<Item = &'a Descriptor>) -> Op
 /// The seed of child `child` of a node seeded with `seed`.
 fn split_seed(seed: u64, child: u64) -> u64 {
     SeededRng::new(seed ^ (child + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)).next_u64()
+}
+
+/// The content hash a run records of its vocabulary file: FNV-1a 64 of the bytes, 16 lowercase
+/// hex digits.
+pub fn content_hash(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv1a64(bytes))
 }
 
 /// FNV-1a, 64 bits.

@@ -54,6 +54,7 @@ pub mod system;
 pub mod tracking;
 pub mod triangulation;
 pub mod two_view;
+pub mod vocabularies;
 
 #[cfg(test)]
 mod map_tests;

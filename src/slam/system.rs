@@ -51,28 +51,26 @@ use crate::slam::local_mapping::{LocalMapping, LocalMappingError, LocalMappingPa
 use crate::slam::loop_closing::{
     apply_global_ba, GlobalBaJob, LoopCloser, LoopClosingParams, LoopEvent, LoopOutcome,
 };
-use crate::slam::loop_detection::LoopClosingError;
+use crate::slam::loop_detection::{LoopClosingError, LoopDetectionOptions};
 use crate::slam::map::{Map, MapStatistics};
 use crate::slam::optimizer::{CallSite, TaskCall, TaskCallError, TaskRunner};
 use crate::slam::tracking::{
-    MappingStatus, TrackOutcome, Tracking, TrackingError, TrackingParams, TrackingState,
+    MappingStatus, TrackOutcome, Tracking, TrackingError, TrackingOptions, TrackingParams,
+    TrackingState,
 };
 use crate::solver::CancelToken;
 
-/// The default vocabulary, relative to the crate root.
-pub const DEFAULT_VOCABULARY_PATH: &str = "datasets/vocabulary/synthetic-orb-k10-l5.voc";
+/// The default vocabulary of camera sequences (`builtin:real`), relative to the crate root.
+pub const DEFAULT_VOCABULARY_PATH: &str = "datasets/vocabulary/real-orb-k10-l5.voc";
 
-/// The committed default vocabulary (`datasets/vocabulary/synthetic-orb-k10-l5.voc`), embedded
-/// in the binary so that a run does not depend on the working directory.
-static DEFAULT_VOCABULARY_BYTES: &[u8] =
-    include_bytes!("../../datasets/vocabulary/synthetic-orb-k10-l5.voc");
-
-/// Loads slamopt's default vocabulary (embedded copy of [`DEFAULT_VOCABULARY_PATH`]).
+/// Loads the default vocabulary of camera sequences (the built-in copy of
+/// [`DEFAULT_VOCABULARY_PATH`]; rendered sequences default to `builtin:synthetic`, see
+/// [`crate::slam::vocabularies`]).
 pub fn load_default_vocabulary() -> Result<Vocabulary, VocabularyError> {
-    Vocabulary::from_bytes(
-        DEFAULT_VOCABULARY_BYTES,
-        std::path::Path::new(DEFAULT_VOCABULARY_PATH),
-    )
+    crate::slam::vocabularies::VocabularySource::parse(None)
+        .map_err(|e| VocabularyError::Training(e.to_string()))?
+        .load()
+        .map(|loaded| loaded.vocabulary)
 }
 
 /// How tracking and local mapping are scheduled.
@@ -104,6 +102,10 @@ pub struct SystemConfig {
     /// Run the `rotation_graph` task as the initialiser of each loop's `essential_graph`
     /// (default off; see [`crate::slam::loop_closing`]).
     pub rotation_graph: bool,
+    /// Loop-detection choices (ORB-SLAM2's by default).
+    pub loop_detection: LoopDetectionOptions,
+    /// Tracking choices (ORB-SLAM2's by default).
+    pub tracking: TrackingOptions,
 }
 
 impl SystemConfig {
@@ -118,6 +120,8 @@ impl SystemConfig {
             seed: 0,
             loop_closing: true,
             rotation_graph: false,
+            loop_detection: LoopDetectionOptions::default(),
+            tracking: TrackingOptions::default(),
         }
     }
 
@@ -126,6 +130,7 @@ impl SystemConfig {
         LoopClosingParams {
             enabled: self.loop_closing,
             rotation_graph: self.rotation_graph,
+            detection: self.loop_detection,
             ..LoopClosingParams::for_sensor(self.sensor, self.seed)
         }
     }
@@ -603,11 +608,10 @@ impl System {
             Sensor::Monocular => Some(OrbExtractor::new(orb_params(settings, 2)?)?),
             _ => None,
         };
-        let tracking = Tracking::new(TrackingParams::from_settings(
-            settings,
-            config.sensor,
-            config.seed,
-        ));
+        let tracking = Tracking::new(TrackingParams {
+            options: config.tracking,
+            ..TrackingParams::from_settings(settings, config.sensor, config.seed)
+        });
         let mapping = LocalMapping::new(LocalMappingParams::from_settings(settings, config.sensor));
         let tasks = TaskRunner::new(config.tasks.clone(), config.capture);
         let loop_closer = config

@@ -114,6 +114,42 @@ pub struct TrackingParams {
     /// Create temporary visual-odometry points in `UpdateLastFrame` (stereo / RGB-D; ORB-SLAM2
     /// only in localisation mode, so off by default).
     pub visual_odometry_points: bool,
+    /// The choices a run configures ([`TrackingOptions`]).
+    pub options: TrackingOptions,
+}
+
+/// The tracking choices a run configures (configuration key `tracking`); the default is
+/// ORB-SLAM2's behaviour.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackingOptions {
+    /// Map points the second keyframe of a monocular initial map must track after its global
+    /// BA, else the map is reset and initialisation starts over (`TrackedMapPoints(1)`):
+    /// ORB-SLAM2 100 (the default), ORB-SLAM3 50 — a departure from ORB-SLAM2 when set lower.
+    pub mono_init_min_points: usize,
+}
+
+impl Default for TrackingOptions {
+    fn default() -> Self {
+        TrackingOptions {
+            mono_init_min_points: MONO_INIT_MIN_TRACKED,
+        }
+    }
+}
+
+impl TrackingOptions {
+    /// Whether these are ORB-SLAM2's choices.
+    pub fn is_default(&self) -> bool {
+        *self == TrackingOptions::default()
+    }
+
+    /// Checks the values (at least 1 point).
+    pub fn validate(&self) -> Result<(), String> {
+        if self.mono_init_min_points == 0 {
+            return Err("mono_init_min_points must be at least 1".into());
+        }
+        Ok(())
+    }
 }
 
 impl TrackingParams {
@@ -131,6 +167,7 @@ impl TrackingParams {
             seed,
             two_view: TwoViewOptions::default(),
             visual_odometry_points: false,
+            options: TrackingOptions::default(),
         }
     }
 
@@ -630,8 +667,8 @@ impl Tracking {
         };
         let median = scene_median_depth(map, kf_initial, 2)?;
         let tracked = tracked_map_points(map, kf_current, 1)?;
-        let Some(median) = median.filter(|m| ba_ok && *m > 0.0 && tracked >= MONO_INIT_MIN_TRACKED)
-        else {
+        let min_tracked = self.params.options.mono_init_min_points;
+        let Some(median) = median.filter(|m| ba_ok && *m > 0.0 && tracked >= min_tracked) else {
             map.clear();
             self.reset();
             let mut outcome = TrackOutcome::untracked(TrackingState::NotInitialized);
@@ -1473,6 +1510,7 @@ mod tests {
             seed: 1,
             two_view: TwoViewOptions::default(),
             visual_odometry_points: false,
+            options: TrackingOptions::default(),
         }
     }
 

@@ -45,6 +45,11 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         "0002_slurm",
         include_str!("../../db/migrations/0002_slurm.sql"),
     ),
+    (
+        3,
+        "0003_vocabulary",
+        include_str!("../../db/migrations/0003_vocabulary.sql"),
+    ),
 ];
 
 /// Errors of the store.

@@ -12,7 +12,8 @@ use crate::problems::{TaskConfigs, TaskKind, TaskReport, TaskSolverConfig};
 /// Columns of `runs` read by [`run_from_row`], in order.
 const RUN_COLUMNS: &str = "id, name, kind, status, error, pid, heartbeat_at, created_at, \
     started_at, finished_at, out_dir, experiment_id, config_id, slamopt_version, git_commit, \
-    git_dirty, host, cpu_model, os, config_hash, dataset_path, dataset_hash, sensor, seed";
+    git_dirty, host, cpu_model, os, config_hash, dataset_path, dataset_hash, sensor, seed, \
+    vocabulary, vocabulary_hash";
 
 /// A conversion error of column `index` for rusqlite.
 fn conversion_error(index: usize, reason: String) -> rusqlite::Error {
@@ -81,6 +82,8 @@ fn run_from_row(row: &Row<'_>) -> rusqlite::Result<RunRecord> {
             dataset_hash: row.get(21)?,
             sensor: row.get(22)?,
             seed: seed.map(|s| s as u64),
+            vocabulary: row.get(24)?,
+            vocabulary_hash: row.get(25)?,
         },
     })
 }
@@ -220,9 +223,9 @@ impl Store {
         tx.execute(
             "INSERT INTO runs (experiment_id, config_id, name, kind, status, created_at, \
              finished_at, out_dir, slamopt_version, git_commit, git_dirty, host, cpu_model, os, \
-             config_hash, dataset_path, dataset_hash, sensor, seed) \
+             config_hash, dataset_path, dataset_hash, sensor, seed, vocabulary, vocabulary_hash) \
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, \
-             ?18, ?19)",
+             ?18, ?19, ?20, ?21)",
             params![
                 run.experiment_id,
                 run.config_id,
@@ -243,6 +246,8 @@ impl Store {
                 p.dataset_hash,
                 p.sensor,
                 p.seed.map(|s| s as i64),
+                p.vocabulary,
+                p.vocabulary_hash,
             ],
         )
         .map_err(sql(&self.path, "inserting a run"))?;

@@ -128,6 +128,11 @@ pub struct Provenance {
     pub sensor: Option<String>,
     /// RNG seed.
     pub seed: Option<u64>,
+    /// The bag-of-words vocabulary (`builtin:NAME` or the file's path); `None` for imports
+    /// and runs stored before it was recorded.
+    pub vocabulary: Option<String>,
+    /// FNV-1a 64 of the vocabulary's bytes (16 hex digits).
+    pub vocabulary_hash: Option<String>,
 }
 
 /// A run to insert.

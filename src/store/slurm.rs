@@ -115,7 +115,7 @@ pub struct ShardImport<'a> {
 /// Columns of `runs` copied from a shard (all but `id`, `experiment_id` and `config_id`).
 const RUN_COPY_COLUMNS: &str = "name, kind, status, error, pid, heartbeat_at, created_at, \
     started_at, finished_at, out_dir, slamopt_version, git_commit, git_dirty, host, cpu_model, \
-    os, config_hash, dataset_path, dataset_hash, sensor, seed";
+    os, config_hash, dataset_path, dataset_hash, sensor, seed, vocabulary, vocabulary_hash";
 
 /// Columns of `task_calls` copied (all but `id` and `run_id`).
 const TASK_CALL_COLUMNS: &str = "seq, task, backend, method, schedule, linear_solver, \

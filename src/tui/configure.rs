@@ -22,6 +22,7 @@ use super::keymap::{KeyBinding, TextEdit, TextInput, TextKey};
 use crate::experiment::config::{expand_sweep, GridAxis, METHOD_CHOICES};
 use crate::experiment::{ConfigFileError, ExperimentConfig};
 use crate::problems::TaskKind;
+use crate::slam::vocabularies::{default_source_for, VocabularySource};
 use crate::solver::{Method, Schedule};
 
 /// A section of the form: the run-wide fields or one task's solver.
@@ -65,6 +66,8 @@ pub enum FieldId {
     Repeats,
     /// Capture every task call.
     Capture,
+    /// Bag-of-words vocabulary (`builtin:NAME` or a file).
+    Vocabulary,
     /// Task backend.
     Backend,
     /// Task method.
@@ -124,6 +127,7 @@ impl FieldId {
             FieldId::Seed => "seed",
             FieldId::Repeats => "repeats",
             FieldId::Capture => "capture",
+            FieldId::Vocabulary => "vocabulary",
             FieldId::Backend => "backend",
             FieldId::Method => "method",
             FieldId::Schedule => "schedule",
@@ -194,6 +198,7 @@ impl FieldId {
             (Section::General, FieldId::Mode) => top("mode"),
             (Section::General, FieldId::Seed) => top("seed"),
             (Section::General, FieldId::Capture) => top("capture"),
+            (Section::General, FieldId::Vocabulary) => top("vocabulary"),
             (Section::Task(task), field) => Some(vec![
                 "tasks".to_string(),
                 task.key().to_string(),
@@ -215,6 +220,7 @@ pub fn fields_for(section: Section, config: &ExperimentConfig) -> Vec<FieldId> {
                 FieldId::Seed,
                 FieldId::Repeats,
                 FieldId::Capture,
+                FieldId::Vocabulary,
             ]
         }
         Section::Task(task) => task,
@@ -522,6 +528,7 @@ fn field_of_path(path: &str) -> Option<(Section, FieldId)> {
             FieldId::Mode,
             FieldId::Seed,
             FieldId::Capture,
+            FieldId::Vocabulary,
             FieldId::Backend,
             FieldId::Method,
             FieldId::Schedule,
@@ -580,6 +587,17 @@ impl ConfigureState {
         match field {
             FieldId::Repeats => self.repeats.to_string(),
             FieldId::Dataset if self.config.dataset.is_none() => "embedded synthetic desk".into(),
+            FieldId::Vocabulary if self.config.vocabulary.is_none() => {
+                // The embedded default dataset is rendered, like every `dataset synth` folder.
+                let source = match &self.config.dataset {
+                    Some(dir) => default_source_for(Some(dir)),
+                    None => VocabularySource::Builtin("synthetic"),
+                };
+                match source {
+                    VocabularySource::Builtin(name) => format!("builtin:{name} (default)"),
+                    VocabularySource::File(path) => path.display().to_string(),
+                }
+            }
             _ => field.config_path(section).map_or_else(String::new, |path| {
                 value_text(&value_at(&self.config, &path))
             }),

@@ -1,23 +1,47 @@
-//! The committed default vocabulary, loaded once per test binary.
+//! The built-in vocabularies, loaded once per test binary: the synthetic one for the rendered
+//! sequences most tests run on (what a run on a `dataset synth` folder uses by default), the
+//! real one for camera sequences.
 
+use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
 use slamopt::features::vocabulary::Vocabulary;
-use slamopt::slam::system::load_default_vocabulary;
+use slamopt::slam::vocabularies::{default_source_for, VocabularySource};
 
-fn shared() -> &'static Arc<Vocabulary> {
+fn load(name: &'static str) -> Arc<Vocabulary> {
+    Arc::new(
+        VocabularySource::Builtin(name)
+            .load()
+            .expect("the built-in vocabulary loads")
+            .vocabulary,
+    )
+}
+
+fn synthetic() -> &'static Arc<Vocabulary> {
     static VOCABULARY: OnceLock<Arc<Vocabulary>> = OnceLock::new();
-    VOCABULARY.get_or_init(|| {
-        Arc::new(load_default_vocabulary().expect("the committed vocabulary loads"))
-    })
+    VOCABULARY.get_or_init(|| load("synthetic"))
 }
 
-/// The default vocabulary (`datasets/vocabulary/synthetic-orb-k10-l5.voc`).
+fn real() -> &'static Arc<Vocabulary> {
+    static VOCABULARY: OnceLock<Arc<Vocabulary>> = OnceLock::new();
+    VOCABULARY.get_or_init(|| load("real"))
+}
+
+/// The vocabulary of rendered sequences (`builtin:synthetic`).
 pub fn vocabulary() -> &'static Vocabulary {
-    shared()
+    synthetic()
 }
 
-/// The default vocabulary as the shared handle the SLAM system takes.
+/// The vocabulary of rendered sequences as the shared handle the SLAM system takes.
 pub fn vocabulary_arc() -> Arc<Vocabulary> {
-    Arc::clone(shared())
+    Arc::clone(synthetic())
+}
+
+/// The vocabulary a run on `dataset` uses by default (synthetic for rendered folders, real
+/// otherwise), as the shared handle the SLAM system takes.
+pub fn vocabulary_for(dataset: &Path) -> Arc<Vocabulary> {
+    match default_source_for(Some(dataset)) {
+        VocabularySource::Builtin("synthetic") => Arc::clone(synthetic()),
+        _ => Arc::clone(real()),
+    }
 }

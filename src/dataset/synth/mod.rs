@@ -38,6 +38,15 @@ use rng::SplitMix64;
 
 /// Frame rate of every synthetic sequence (Hz).
 pub const FRAME_RATE: f64 = 30.0;
+/// The file `dataset synth` writes last into a rendered dataset (its options and provenance);
+/// its presence marks a folder as rendered by slamopt.
+pub const SYNTH_MARKER_FILE: &str = "synth.json";
+
+/// Whether `dir` holds a sequence rendered by `slamopt dataset synth` (see
+/// [`SYNTH_MARKER_FILE`]).
+pub fn is_rendered_dataset(dir: &std::path::Path) -> bool {
+    dir.join(SYNTH_MARKER_FILE).is_file()
+}
 /// The first frame's stamp in nanoseconds (1 000 000 000 s).
 pub const FIRST_STAMP_NS: u64 = 1_000_000_000_000_000_000;
 /// Depth PNG units per metre (TUM's factor).

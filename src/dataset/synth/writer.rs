@@ -162,7 +162,10 @@ pub(crate) fn write_text_files(
         "frame_rate_hz": FRAME_RATE,
         "depth_factor": DEPTH_FACTOR,
     });
-    write_text(&out_dir.join("synth.json"), &format!("{provenance:#}\n"))?;
+    write_text(
+        &out_dir.join(super::SYNTH_MARKER_FILE),
+        &format!("{provenance:#}\n"),
+    )?;
     let mut written = 5;
     if options.stereo {
         let mav0 = out_dir.join("mav0");
