@@ -238,7 +238,7 @@ mod tests {
             diagnosis.best_candidate_timestamp = Some(stamp);
             diagnosis.best_score = Some(score);
         }
-        event.diagnosis = Some(diagnosis);
+        event.diagnosis = Some(Box::new(diagnosis));
         if stage == LoopStage::Accepted {
             event.outcome = LoopOutcome::Closed;
             event.loop_keyframe = best.map(|b| b.0);

@@ -142,7 +142,7 @@ pub struct LoopEvent {
     /// the stage that rejected it); absent when the detector did not run (loop closing off,
     /// keyframe erased).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub diagnosis: Option<LoopDiagnosis>,
+    pub diagnosis: Option<Box<LoopDiagnosis>>,
     /// Why nothing was closed (for `no-candidates` and `rejected`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -354,7 +354,7 @@ impl LoopCloser {
         }
         let calls_before = tasks.calls().len();
         let detection = self.detector.detect(map, keyframe, tasks)?;
-        event.diagnosis = Some(self.detector.diagnosis().clone());
+        event.diagnosis = Some(Box::new(self.detector.diagnosis().clone()));
         let mut sim3_calls = 0;
         for call in &tasks.calls()[calls_before..] {
             if call.report.task == TaskKind::Sim3 {

@@ -212,7 +212,7 @@ impl LiveRun {
                 if let Some(diagnosis) = &event.diagnosis {
                     *self.loop_stages.entry(diagnosis.stage).or_insert(0) += 1;
                     if diagnosis.stage != LoopStage::TooEarly {
-                        self.last_loop_query = Some((event.keyframe, diagnosis.clone()));
+                        self.last_loop_query = Some((event.keyframe, (**diagnosis).clone()));
                     }
                 }
             }
@@ -1327,7 +1327,7 @@ mod tests {
                 consistent: 1,
                 verified_attempts: 1,
                 outcome,
-                diagnosis: Some(LoopDiagnosis {
+                diagnosis: Some(Box::new(LoopDiagnosis {
                     stage: if outcome == LoopOutcome::Closed {
                         LoopStage::Accepted
                     } else {
@@ -1340,7 +1340,7 @@ mod tests {
                     consistency_required: 3,
                     best_bow_matches: 11,
                     ..LoopDiagnosis::default()
-                }),
+                })),
                 reason: None,
                 loop_keyframe: Some(1),
                 inliers: 40,
