@@ -687,6 +687,18 @@ pub(crate) mod test_engine {
             results.keyframes = 2;
             results.map_points = 10;
             results.keyframe_trajectory = results.trajectory[..2].to_vec();
+            // Loop closing ran on both keyframes, too early to query the database.
+            results.loops = Some(0);
+            results.loop_events = (0..2)
+                .map(|k| {
+                    let mut event = crate::slam::loop_closing::LoopEvent::new(
+                        crate::slam::keyframe::KeyFrameId(k),
+                        k as usize,
+                    );
+                    event.diagnosis = Some(Box::default());
+                    event
+                })
+                .collect();
             Ok(results)
         }
     }
@@ -770,6 +782,24 @@ mod tests {
             .expect("stored");
         assert_eq!(keyframes.rows.len(), 2);
         assert_eq!(store.frame_timings(args.run_id).expect("timings").len(), 6);
+        // Every loop event goes to loops.json; the run JSON summarises it.
+        let events = crate::experiment::loop_report::read_loop_file(&args.out_dir)
+            .expect("readable")
+            .expect("written");
+        assert_eq!(events.len(), 2);
+        let json = crate::experiment::report::run_json(&store, &run).expect("run json");
+        assert_eq!(json["loop_detection"]["keyframes"], 2);
+        assert_eq!(json["loop_detection"]["stages"]["too-early"], 2);
+        assert_eq!(json["loops"], 0);
+        // A rendered dataset without a vocabulary choice runs with the synthetic one.
+        assert_eq!(
+            run.provenance.vocabulary.as_deref(),
+            Some("builtin:synthetic")
+        );
+        assert_eq!(
+            run.provenance.vocabulary_hash.as_ref().map(String::len),
+            Some(16)
+        );
         // The progress copy holds the same events as stdout, for a UI attaching later.
         let progress = std::fs::read_to_string(args.out_dir.join(PROGRESS_FILE)).expect("file");
         let first: serde_json::Value =
