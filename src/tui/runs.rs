@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use ratatui::layout::{Constraint, Direction, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{Block, Borders, Clear, Gauge, Paragraph};
+use ratatui::widgets::{Block, Borders, Clear, Gauge, Paragraph, Wrap};
 use ratatui::Frame;
 
 use super::keymap::KeyBinding;
@@ -232,8 +232,8 @@ pub fn loop_stages_line(stages: &BTreeMap<LoopStage, usize>) -> String {
     format!("loop detector: {}", parts.join(" · "))
 }
 
-/// `kf 46: best kf 23 score 0.023 (min 0.017) · consistency 3/3 · stopped at bow-matches
-/// (11 < 20)`: one queried keyframe's diagnosis in a line.
+/// `kf 46: best kf 23 score 0.023 (min 0.017), consistency 3/3 → bow-matches (11 < 20)`: one
+/// queried keyframe's diagnosis in a line (the stage that stopped it, or `accepted`).
 pub fn loop_query_line(keyframe: u32, d: &LoopDiagnosis) -> String {
     let best = match (d.best_candidate, d.best_score) {
         (Some(candidate), Some(score)) => format!(
@@ -249,14 +249,10 @@ pub fn loop_query_line(keyframe: u32, d: &LoopDiagnosis) -> String {
         _ => String::new(),
     };
     format!(
-        "kf {keyframe}: {best} · consistency {}/{} · {}{detail}",
+        "kf {keyframe}: {best}, consistency {}/{} → {}{detail}",
         d.consistency,
         d.consistency_required,
-        if d.stage == LoopStage::Accepted {
-            "accepted".to_string()
-        } else {
-            format!("stopped at {}", d.stage.name())
-        }
+        d.stage.name()
     )
 }
 
@@ -1026,7 +1022,9 @@ pub fn render_runs(state: &RunsState, frame: &mut Frame, area: Rect) {
         )));
     }
     frame.render_widget(
-        Paragraph::new(stats).block(Block::default().borders(Borders::ALL).title("live")),
+        Paragraph::new(stats)
+            .wrap(Wrap { trim: false })
+            .block(Block::default().borders(Borders::ALL).title("live")),
         columns[0],
     );
     if state.show_frame {
@@ -1369,15 +1367,14 @@ mod tests {
         let (keyframe, diagnosis) = state.runs[0].last_loop_query.clone().expect("queried");
         assert_eq!(
             loop_query_line(keyframe, &diagnosis),
-            "kf 12: best kf 1 score 0.023 (min 0.017) · consistency 3/3 · accepted"
+            "kf 12: best kf 1 score 0.023 (min 0.017), consistency 3/3 → accepted"
         );
         let rejected = LoopDiagnosis {
             stage: LoopStage::BowMatches,
             ..diagnosis
         };
         assert!(
-            loop_query_line(12, &rejected)
-                .ends_with("stopped at bow-matches (11 BoW matches < 20)"),
+            loop_query_line(12, &rejected).ends_with("→ bow-matches (11 BoW matches < 20)"),
             "{}",
             loop_query_line(12, &rejected)
         );

@@ -389,6 +389,46 @@ mod tests {
     }
 
     #[test]
+    fn snapshots_of_the_loop_detector_lines_in_the_runs_tab() {
+        use crate::slam::keyframe::KeyFrameId;
+        use crate::slam::loop_closing::LoopEvent;
+        use crate::slam::loop_detection::{LoopDiagnosis, LoopStage};
+        for (width, height) in SIZES {
+            let mut state = runs_state((width, height));
+            let diagnoses = [
+                (10, LoopStage::TooEarly, None, 0, 0),
+                (11, LoopStage::Score, Some((3, 0.012)), 0, 0),
+                (12, LoopStage::Consistency, Some((3, 0.031)), 1, 0),
+                (13, LoopStage::BowMatches, Some((4, 0.034)), 3, 11),
+            ];
+            for (keyframe, stage, best, consistency, bow) in diagnoses {
+                let mut event = LoopEvent::new(KeyFrameId(keyframe), 10 + keyframe as usize);
+                event.diagnosis = Some(Box::new(LoopDiagnosis {
+                    stage,
+                    min_score: Some(0.017),
+                    best_candidate: best.map(|b| b.0),
+                    best_score: best.map(|b| b.1),
+                    consistency,
+                    consistency_required: 3,
+                    best_bow_matches: bow,
+                    ..LoopDiagnosis::default()
+                }));
+                update(
+                    &mut state,
+                    Action::Runs(RunsMsg::Event {
+                        run_id: 12,
+                        elapsed_s: 4.0,
+                        event: Box::new(ProgressEvent::Loop(event)),
+                    }),
+                );
+            }
+            let text = screen(&state, width, height);
+            assert!(text.contains("loop detector:"), "{text}");
+            insta::assert_snapshot!(format!("runs_loops_{width}x{height}"), text);
+        }
+    }
+
+    #[test]
     fn snapshots_of_slurm_sweep_members_in_the_runs_tab() {
         use crate::store::RunStatus;
         use crate::tui::runs::{SlurmMember, SlurmRow, SlurmSweepUpdate};
