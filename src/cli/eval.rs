@@ -1,6 +1,9 @@
 //! `slamopt eval ape|rpe`: trajectory evaluation on the command line, with evo's flags
 //! (also accepted in evo's underscore spelling, e.g. `--t_max_diff`). Prints an evo-like
 //! table, or with `--json` exactly one JSON object on stdout; warnings go to stderr.
+//!
+//! `slamopt eval loops`: a run's loop diagnoses (`loops.json`) judged by the dataset's ground
+//! truth (see [`slamopt::experiment::loop_report`]).
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +21,31 @@ pub enum EvalCommand {
     Ape(CommonArgs),
     /// Relative pose error (as evo_rpe).
     Rpe(RpeArgs),
+    /// Place recognition of a run against the ground truth: each keyframe's best loop
+    /// candidate (from the run folder's loops.json) judged a true revisit or not.
+    Loops(LoopsArgs),
+}
+
+/// Arguments of `eval loops`.
+#[derive(Debug, Args)]
+pub struct LoopsArgs {
+    /// A run folder (its `loops.json`) or a `loops.json` file.
+    pub run: PathBuf,
+    /// The dataset folder whose ground truth judges the candidates.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: PathBuf,
+    /// A true revisit is at most this far (m) between the two camera centres.
+    #[arg(long, default_value_t = 0.3)]
+    pub max_distance: f64,
+    /// ... and at most this angle (degrees) between the two orientations.
+    #[arg(long, default_value_t = 30.0)]
+    pub max_angle: f64,
+    /// Largest stamp difference (s) between a keyframe and its ground-truth pose.
+    #[arg(long, alias = "t_max_diff", default_value_t = 0.02)]
+    pub t_max_diff: f64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// File formats of `REF EST`.
@@ -177,6 +205,7 @@ pub struct RpeArgs {
 /// Runs an evaluation subcommand.
 pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
     match cmd {
+        EvalCommand::Loops(args) => loops(&args),
         EvalCommand::Ape(args) => {
             let (reference, estimate, options) = prepare(&args)?;
             let result = eval::ape(&reference, &estimate, &options)?;
@@ -325,4 +354,152 @@ fn table_of(args: &CommonArgs, result: &Evaluation) -> String {
 
 fn display(path: &Path) -> String {
     path.display().to_string()
+}
+
+/// `eval loops`: the best candidate of every queried keyframe against the ground truth, and
+/// the closed loops.
+fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
+    use slamopt::experiment::loop_report::{ground_truth_check, read_loop_file, LOOP_FILE};
+    use slamopt::geometry::SE3;
+    use slamopt::slam::loop_closing::LoopOutcome;
+
+    for (name, value) in [
+        ("--max-distance", args.max_distance),
+        ("--max-angle", args.max_angle),
+        ("--t-max-diff", args.t_max_diff),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(
+                super::BadInput(format!("{name} must be a number ≥ 0, got {value}")).into(),
+            );
+        }
+    }
+    let dir = if args.run.is_dir() {
+        args.run.clone()
+    } else {
+        args.run
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("."))
+    };
+    if !args.run.is_dir() && args.run.file_name().is_some_and(|n| n != LOOP_FILE) {
+        return Err(super::BadInput(format!(
+            "{}: expected a run folder or its {LOOP_FILE}",
+            args.run.display()
+        ))
+        .into());
+    }
+    let events = read_loop_file(&dir)
+        .map_err(|e| super::BadInput(e.to_string()))?
+        .ok_or_else(|| {
+            super::BadInput(format!(
+                "{}: no {LOOP_FILE} (a run with loop closing writes one)",
+                dir.display()
+            ))
+        })?;
+    let sequence = slamopt::dataset::open_sequence(&args.dataset, None)?;
+    let ground_truth = sequence.ground_truth.as_ref().ok_or_else(|| {
+        super::BadInput(format!(
+            "{}: the dataset has no ground truth",
+            args.dataset.display()
+        ))
+    })?;
+    let mut reference = eval::read_trajectory(&ground_truth.path, ground_truth.format)?;
+    if let Some(times) = &ground_truth.times {
+        reference.set_stamps_from_times_file(times)?;
+    }
+    let stamps = reference.stamps.clone().ok_or_else(|| {
+        super::BadInput(format!(
+            "{}: ground truth without time stamps",
+            ground_truth.path.display()
+        ))
+    })?;
+    // Body poses (EuRoC) become camera poses when the calibration gives the body-camera
+    // transform.
+    let body_from_camera = (ground_truth.frame == slamopt::dataset::GroundTruthFrame::Body)
+        .then_some(sequence.body_from_camera)
+        .flatten()
+        .map(|m| SE3::from_matrix(&m));
+    let mut poses: Vec<(f64, SE3)> = stamps
+        .iter()
+        .zip(&reference.poses)
+        .map(|(t, pose)| {
+            let world_body = SE3::from_matrix(&pose.to_matrix());
+            (*t, body_from_camera.map_or(world_body, |b| world_body * b))
+        })
+        .collect();
+    poses.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let rows = ground_truth_check(
+        &events,
+        &poses,
+        args.t_max_diff,
+        args.max_distance,
+        args.max_angle,
+    );
+    let true_revisits = rows.iter().filter(|r| r.true_revisit).count();
+    let closed: Vec<serde_json::Value> = events
+        .iter()
+        .filter(|e| e.outcome == LoopOutcome::Closed)
+        .map(|e| {
+            let row = rows.iter().find(|r| r.keyframe == e.keyframe);
+            serde_json::json!({
+                "keyframe": e.keyframe, "loop_keyframe": e.loop_keyframe,
+                "frame_index": e.frame_index,
+                "distance": row.filter(|r| Some(r.candidate) == e.loop_keyframe).map(|r| r.distance),
+                "angle_deg": row.filter(|r| Some(r.candidate) == e.loop_keyframe).map(|r| r.angle_deg),
+            })
+        })
+        .collect();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "keyframes": events.len(),
+                "judged": rows.len(),
+                "true_revisits": true_revisits,
+                "precision": (!rows.is_empty()).then(|| true_revisits as f64 / rows.len() as f64),
+                "max_distance": args.max_distance,
+                "max_angle_deg": args.max_angle,
+                "candidates": rows,
+                "closed": closed,
+            })
+        );
+        return Ok(());
+    }
+    println!(
+        "{:>5} {:>5} {:>7} {:>7} {:>8} {:>7}  {:<5} stage",
+        "kf", "best", "score", "min", "dist m", "angle°", "true"
+    );
+    for event in &events {
+        let Some(row) = rows.iter().find(|r| r.keyframe == event.keyframe) else {
+            continue;
+        };
+        let min = event
+            .diagnosis
+            .as_ref()
+            .and_then(|d| d.min_score)
+            .unwrap_or(0.0);
+        println!(
+            "{:>5} {:>5} {:>7.4} {:>7.4} {:>8.3} {:>7.1}  {:<5} {}",
+            row.keyframe,
+            row.candidate,
+            row.score,
+            min,
+            row.distance,
+            row.angle_deg,
+            if row.true_revisit { "yes" } else { "no" },
+            row.stage.name()
+        );
+    }
+    println!(
+        "{} keyframes, {} with a best candidate judged by the ground truth, {} true revisits \
+         (≤ {} m, ≤ {}°); {} loop(s) closed",
+        events.len(),
+        rows.len(),
+        true_revisits,
+        args.max_distance,
+        args.max_angle,
+        closed.len()
+    );
+    Ok(())
 }

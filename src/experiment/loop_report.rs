@@ -134,7 +134,7 @@ pub fn summarize(events: &[LoopEvent]) -> LoopSummary {
     summary
 }
 
-/// How the best candidate of one keyframe compares with the ground truth.
+/// How the best candidate of one keyframe compares with the ground truth (`eval loops`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CandidateTruth {
     /// The keyframe.
