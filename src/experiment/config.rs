@@ -418,7 +418,11 @@ impl ExperimentConfig {
                 "vocabulary",
                 format!("{} is not a file", path.display()),
             )),
-            Ok(_) => Ok(()),
+            Ok(VocabularySource::File(path)) => {
+                crate::features::vocabulary::Vocabulary::check_file_header(&path)
+                    .map_err(|e| ConfigFileError::invalid(source_name, "vocabulary", e.to_string()))
+            }
+            Ok(VocabularySource::Builtin(_)) => Ok(()),
         }
     }
 
@@ -907,6 +911,33 @@ mod tests {
             text.contains("c.json: vocabulary") && text.contains("ORBvoc.txt"),
             "{text}"
         );
+        let dir = std::env::temp_dir().join(format!("slamopt-voc-header-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        for (name, bytes) in [
+            ("garbage.txt", b"garbage\nfile\n".as_slice()),
+            ("scoring.txt", b"10 6 1 0\n0 1 1 2 3\n".as_slice()),
+            ("binary.voc", [0u8, 159, 146, 150].as_slice()),
+        ] {
+            let path = dir.join(name);
+            std::fs::write(&path, bytes).expect("write");
+            let config = ExperimentConfig {
+                vocabulary: Some(path.display().to_string()),
+                ..ExperimentConfig::default()
+            };
+            let error = config.check_vocabulary("c.json").expect_err(name);
+            let text = error.to_string();
+            assert!(text.contains(name) && text.contains("vocabulary"), "{text}");
+        }
+        let header_only = dir.join("header.txt");
+        std::fs::write(&header_only, b"10 6  0 0\n").expect("write");
+        let config = ExperimentConfig {
+            vocabulary: Some(header_only.display().to_string()),
+            ..ExperimentConfig::default()
+        };
+        config
+            .check_vocabulary("c.json")
+            .expect("a DBoW2 header passes the cheap check (the tree is checked when loaded)");
+        std::fs::remove_dir_all(&dir).expect("cleanup");
         let unknown = ExperimentConfig::from_json_str(r#"{"vocabulary": "builtin:x"}"#, "c.json")
             .expect("parses");
         assert!(unknown.check_vocabulary("c.json").is_err());

@@ -700,31 +700,7 @@ impl Vocabulary {
                 "empty file; expected `k L scoring weighting`".to_string(),
             )
         })?;
-        let fields: Vec<&str> = header.split_whitespace().collect();
-        let numbers: Option<Vec<u32>> = fields.iter().map(|f| f.parse().ok()).collect();
-        let [k, levels, scoring, weighting] = match numbers.as_deref() {
-            Some(&[k, levels, scoring, weighting]) => [k, levels, scoring, weighting],
-            _ => {
-                return Err(error(
-                    1,
-                    format!("expected `k L scoring weighting` (4 integers), got `{header}`"),
-                ))
-            }
-        };
-        if k < 2 || !(1..=16).contains(&levels) {
-            return Err(error(
-                1,
-                format!("k = {k} must be ≥ 2 and L = {levels} within 1..=16"),
-            ));
-        }
-        if scoring != 0 || weighting != 0 {
-            return Err(error(
-                1,
-                format!(
-                    "scoring {scoring} / weighting {weighting}: only 0 0 (L1, TF-IDF) is supported"
-                ),
-            ));
-        }
+        let (k, levels) = parse_dbow2_header(header).map_err(|message| error(1, message))?;
         let mut parents = Vec::new();
         let mut descriptors = Vec::new();
         let mut weights = Vec::new();
@@ -800,6 +776,43 @@ impl Vocabulary {
             }
         }
         Ok(vocabulary)
+    }
+
+    /// Checks the first bytes of a vocabulary file — slamopt's magic, or DBoW2's header line
+    /// `k L scoring weighting` — without reading the tree, so that a file that is no vocabulary
+    /// is refused before a run is stored. The tree itself is checked when the run loads it.
+    pub fn check_file_header(path: &Path) -> Result<(), VocabularyError> {
+        use std::io::Read as _;
+        let read_error = |source| VocabularyError::Read {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut head = Vec::with_capacity(4096);
+        std::fs::File::open(path)
+            .map_err(read_error)?
+            .take(4096)
+            .read_to_end(&mut head)
+            .map_err(read_error)?;
+        if head.starts_with(FILE_MAGIC) {
+            return Ok(());
+        }
+        let text_error = |message: String| VocabularyError::TextFormat {
+            path: path.to_path_buf(),
+            line: 1,
+            message,
+        };
+        let line = head.split(|b| *b == b'\n').next().unwrap_or_default();
+        let header = std::str::from_utf8(line).map_err(|_| {
+            text_error("neither a slamopt vocabulary nor a DBoW2 text vocabulary".to_string())
+        })?;
+        if header.trim().is_empty() {
+            return Err(text_error(
+                "empty first line; expected `k L scoring weighting`".to_string(),
+            ));
+        }
+        parse_dbow2_header(header.trim_end_matches('\r'))
+            .map(|_| ())
+            .map_err(text_error)
     }
 
     /// Reads a vocabulary file in slamopt's binary format or DBoW2's text format (by the
@@ -1167,6 +1180,31 @@ pub fn majority<'a>(descriptors: impl IntoIterator<Item = &'a Descriptor>) -> Op
 /// The seed of child `child` of a node seeded with `seed`.
 fn split_seed(seed: u64, child: u64) -> u64 {
     SeededRng::new(seed ^ (child + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)).next_u64()
+}
+
+/// `k` and `L` of DBoW2's header line `k L scoring weighting`, or why it is not one.
+fn parse_dbow2_header(header: &str) -> Result<(u32, u32), String> {
+    let fields: Vec<&str> = header.split_whitespace().collect();
+    let numbers: Option<Vec<u32>> = fields.iter().map(|f| f.parse().ok()).collect();
+    let [k, levels, scoring, weighting] = match numbers.as_deref() {
+        Some(&[k, levels, scoring, weighting]) => [k, levels, scoring, weighting],
+        _ => {
+            return Err(format!(
+                "expected `k L scoring weighting` (4 integers), got `{header}`"
+            ))
+        }
+    };
+    if k < 2 || !(1..=16).contains(&levels) {
+        return Err(format!(
+            "k = {k} must be ≥ 2 and L = {levels} within 1..=16"
+        ));
+    }
+    if scoring != 0 || weighting != 0 {
+        return Err(format!(
+            "scoring {scoring} / weighting {weighting}: only 0 0 (L1, TF-IDF) is supported"
+        ));
+    }
+    Ok((k, levels))
 }
 
 /// The content hash a run records of its vocabulary file: FNV-1a 64 of the bytes, 16 lowercase
