@@ -22,24 +22,36 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-/// `(stamp, position)` of every ground-truth line.
+/// `(stamp, position)` of every ground-truth pose, read as the evaluator reads it.
 fn ground_truth(dir: &Path) -> Vec<(f64, [f64; 3])> {
-    std::fs::read_to_string(dir.join("groundtruth.txt"))
-        .expect("ground truth")
-        .lines()
-        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
-        .map(|l| {
-            let v: Vec<f64> = l
-                .split_whitespace()
-                .map(|f| f.parse().expect("number"))
-                .collect();
-            (v[0], [v[1], v[2], v[3]])
-        })
+    let trajectory = slamopt::eval::read_trajectory(
+        &dir.join("groundtruth.txt"),
+        slamopt::eval::TrajectoryFormat::Tum,
+    )
+    .expect("ground truth");
+    let stamps = trajectory.stamps.clone().expect("TUM stamps");
+    stamps
+        .into_iter()
+        .zip(&trajectory.poses)
+        .map(|(t, pose)| (t, pose.translation.into()))
         .collect()
 }
 
 fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// `slamopt eval loops RUN --dataset DIR EXTRA...`.
+fn eval_loops(run: &Path, dataset: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "eval",
+        "loops",
+        run.to_str().expect("utf-8"),
+        "--dataset",
+        dataset.to_str().expect("utf-8"),
+    ];
+    args.extend_from_slice(extra);
+    slamopt(&args)
 }
 
 /// A loop event as the run folder's `loops.json` holds it.
@@ -97,18 +109,17 @@ fn best_candidates_are_judged_by_the_ground_truth() {
     ]);
     std::fs::write(run.join("loops.json"), events.to_string()).expect("loops.json");
     let max_distance = format!("{}", (near_distance + far_distance) / 2.0);
-    let output = slamopt(&[
-        "eval",
-        "loops",
-        run.to_str().expect("utf-8"),
-        "--dataset",
-        data.to_str().expect("utf-8"),
-        "--max-distance",
-        &max_distance,
-        "--max-angle",
-        "180",
-        "--json",
-    ]);
+    let output = eval_loops(
+        &run,
+        &data,
+        &[
+            "--max-distance",
+            &max_distance,
+            "--max-angle",
+            "180",
+            "--json",
+        ],
+    );
     assert!(output.status.success(), "{output:?}");
     let report: Value = serde_json::from_slice(&output.stdout).expect("one JSON object");
     assert_eq!(report["keyframes"], 3);
@@ -127,13 +138,7 @@ fn best_candidates_are_judged_by_the_ground_truth() {
     assert_eq!(report["closed"][0]["keyframe"], 1);
     assert!(report["closed"][0]["distance"].as_f64().expect("judged") < 0.05);
     // The table names the stages.
-    let table = slamopt(&[
-        "eval",
-        "loops",
-        run.join("loops.json").to_str().expect("utf-8"),
-        "--dataset",
-        data.to_str().expect("utf-8"),
-    ]);
+    let table = eval_loops(&run.join("loops.json"), &data, &[]);
     assert!(table.status.success(), "{table:?}");
     let text = String::from_utf8(table.stdout).expect("utf-8");
     assert!(
@@ -146,34 +151,15 @@ fn best_candidates_are_judged_by_the_ground_truth() {
 #[test]
 fn a_run_without_loops_json_or_a_bad_limit_is_bad_input() {
     let dir = scratch("bad");
-    let output = slamopt(&[
-        "eval",
-        "loops",
-        dir.to_str().expect("utf-8"),
-        "--dataset",
-        dir.to_str().expect("utf-8"),
-    ]);
+    let output = eval_loops(&dir, &dir, &[]);
     assert_eq!(output.status.code(), Some(2), "{output:?}");
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("loops.json"), "{stderr}");
     std::fs::write(dir.join("loops.json"), "[{\"keyframe\": 1").expect("write");
-    let output = slamopt(&[
-        "eval",
-        "loops",
-        dir.to_str().expect("utf-8"),
-        "--dataset",
-        dir.to_str().expect("utf-8"),
-    ]);
+    let output = eval_loops(&dir, &dir, &[]);
     assert_eq!(output.status.code(), Some(2), "{output:?}");
     assert!(String::from_utf8_lossy(&output.stderr).contains("loops.json"));
-    let output = slamopt(&[
-        "eval",
-        "loops",
-        dir.to_str().expect("utf-8"),
-        "--dataset",
-        dir.to_str().expect("utf-8"),
-        "--max-angle=-1",
-    ]);
+    let output = eval_loops(&dir, &dir, &["--max-angle=-1"]);
     assert_eq!(output.status.code(), Some(2), "{output:?}");
     assert!(String::from_utf8_lossy(&output.stderr).contains("--max-angle"));
     let _ = std::fs::remove_dir_all(&dir);

@@ -2,23 +2,17 @@
 //! synthetic scenes with seeds 101/102) loads and tells places apart on a synthetic sequence it
 //! was not trained on (seed 0: the embedded default dataset's seed).
 
+mod support;
 mod synth_support;
 
 use std::path::Path;
 
 use slamopt::dataset::synth::{SceneKind, SynthOptions};
-use slamopt::features::vocabulary::{BowVector, Vocabulary, ORB_SLAM2_LEVELS_UP};
-use slamopt::features::{ImageView, OrbExtractor, OrbParams};
+use slamopt::features::vocabulary::{BowVector, Vocabulary};
+use slamopt::features::{OrbExtractor, OrbParams};
+use support::slam::bow_of;
 
 const DEFAULT_VOCABULARY: &str = "datasets/vocabulary/synthetic-orb-k10-l5.voc";
-
-fn bow_of(vocabulary: &Vocabulary, extractor: &mut OrbExtractor, png: &Path) -> BowVector {
-    let grey = image::open(png).expect("png decodes").to_luma8();
-    let view = ImageView::new(grey.width() as usize, grey.height() as usize, grey.as_raw())
-        .expect("image view");
-    let (_, descriptors) = extractor.extract(view).expect("orb extraction");
-    vocabulary.transform(&descriptors, ORB_SLAM2_LEVELS_UP).0
-}
 
 #[test]
 fn default_vocabulary_loads_with_its_documented_shape() {

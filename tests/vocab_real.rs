@@ -7,12 +7,16 @@
 //! two are a true revisit by the ground truth (within 0.3 m and 30°). Precision: hits over
 //! queries; recall: hits over the queries that have a true revisit among the older frames.
 
-use std::path::{Path, PathBuf};
+mod support;
 
-use slamopt::features::vocabulary::{BowVector, Vocabulary, ORB_SLAM2_LEVELS_UP};
-use slamopt::features::{ImageView, OrbExtractor, OrbParams};
-use slamopt::geometry::{SE3, SO3};
+use std::path::Path;
+
+use slamopt::dataset::open_sequence;
+use slamopt::features::vocabulary::{BowVector, Vocabulary};
+use slamopt::features::{OrbExtractor, OrbParams};
+use slamopt::geometry::SE3;
 use slamopt::slam::vocabularies::VocabularySource;
+use support::slam::bow_of;
 
 const REAL_VOCABULARY: &str = "datasets/vocabulary/real-orb-k10-l5.voc";
 /// Frames between a query and its oldest allowed match (3.3 s at 30 Hz).
@@ -22,49 +26,6 @@ const STEP: usize = 4;
 const MAX_DISTANCE: f64 = 0.3;
 const MAX_ANGLE_DEG: f64 = 30.0;
 
-fn data_dir() -> Option<PathBuf> {
-    let data = std::env::var("SLAMOPT_DATA").unwrap_or_else(|_| "../shared/data".into());
-    let dir = Path::new(&data).join("7scenes/kinect_office_600");
-    if dir.join("rgb.txt").is_file() {
-        Some(dir)
-    } else {
-        eprintln!("skipped: {} absent (set SLAMOPT_DATA)", dir.display());
-        None
-    }
-}
-
-/// `(stamp, second column)` of every data line of a TUM list file.
-fn tum_lines(path: &Path) -> Vec<Vec<String>> {
-    std::fs::read_to_string(path)
-        .expect("list file")
-        .lines()
-        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
-        .map(|l| l.split_whitespace().map(str::to_string).collect())
-        .collect()
-}
-
-fn pose(fields: &[String]) -> SE3 {
-    let v: Vec<f64> = fields[1..8]
-        .iter()
-        .map(|f| f.parse().expect("number"))
-        .collect();
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        v[6], v[3], v[4], v[5],
-    ));
-    SE3::new(
-        SO3::from_quaternion(q),
-        nalgebra::Vector3::new(v[0], v[1], v[2]),
-    )
-}
-
-fn bow_of(vocabulary: &Vocabulary, extractor: &mut OrbExtractor, image: &Path) -> BowVector {
-    let grey = image::open(image).expect("frame decodes").to_luma8();
-    let view = ImageView::new(grey.width() as usize, grey.height() as usize, grey.as_raw())
-        .expect("image view");
-    let (_, descriptors) = extractor.extract(view).expect("orb extraction");
-    vocabulary.transform(&descriptors, ORB_SLAM2_LEVELS_UP).0
-}
-
 struct Quality {
     queries: usize,
     answerable: usize,
@@ -72,17 +33,24 @@ struct Quality {
 }
 
 fn place_recognition(vocabulary: &Vocabulary, dir: &Path) -> Quality {
-    let frames = tum_lines(&dir.join("rgb.txt"));
-    let poses: Vec<SE3> = tum_lines(&dir.join("groundtruth.txt"))
+    let sequence = open_sequence(dir, None).expect("7-Scenes opens");
+    let frames = sequence.frames;
+    let poses: Vec<SE3> = sequence
+        .ground_truth
+        .as_ref()
+        .expect("ground truth")
+        .read()
+        .expect("ground truth reads")
+        .poses
         .iter()
-        .map(|f| pose(f))
+        .map(|pose| SE3::from_matrix(&pose.to_matrix()))
         .collect();
     assert_eq!(frames.len(), poses.len(), "one ground-truth pose per frame");
     let mut extractor = OrbExtractor::new(OrbParams::default()).expect("extractor");
     let indices: Vec<usize> = (0..frames.len()).step_by(STEP).collect();
     let bows: Vec<BowVector> = indices
         .iter()
-        .map(|&i| bow_of(vocabulary, &mut extractor, &dir.join(&frames[i][1])))
+        .map(|&i| bow_of(vocabulary, &mut extractor, &frames[i].image))
         .collect();
     let revisit = |a: usize, b: usize| {
         let relative = poses[a].inverse() * poses[b];
@@ -139,7 +107,9 @@ fn the_real_vocabulary_has_its_documented_shape() {
 
 #[test]
 fn the_real_vocabulary_finds_true_revisits_on_seven_scenes() {
-    let Some(dir) = data_dir() else { return };
+    let Some(dir) = support::shared_data("7scenes/kinect_office_600") else {
+        return;
+    };
     let mut rows = Vec::new();
     for name in ["builtin:real", "builtin:synthetic"] {
         let loaded = VocabularySource::parse(Some(name))

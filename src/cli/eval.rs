@@ -404,10 +404,7 @@ fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
             args.dataset.display()
         ))
     })?;
-    let mut reference = eval::read_trajectory(&ground_truth.path, ground_truth.format)?;
-    if let Some(times) = &ground_truth.times {
-        reference.set_stamps_from_times_file(times)?;
-    }
+    let reference = ground_truth.read()?;
     let stamps = reference.stamps.clone().ok_or_else(|| {
         super::BadInput(format!(
             "{}: ground truth without time stamps",

@@ -106,10 +106,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
             ground_truth.path.display()
         );
     }
-    let mut reference = eval::read_trajectory(&ground_truth.path, ground_truth.format)?;
-    if let Some(times) = &ground_truth.times {
-        reference.set_stamps_from_times_file(times)?;
-    }
+    let reference = ground_truth.read()?;
     let options = EvalOptions {
         alignment: match args.align {
             AlignArg::Se3 => Alignment::Se3,

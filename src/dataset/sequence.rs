@@ -160,6 +160,17 @@ pub struct GroundTruth {
     pub times: Option<PathBuf>,
 }
 
+impl GroundTruth {
+    /// Reads the trajectory, with the stamps of the times file when there is one.
+    pub fn read(&self) -> Result<crate::eval::Trajectory, crate::eval::EvalError> {
+        let mut trajectory = crate::eval::read_trajectory(&self.path, self.format)?;
+        if let Some(times) = &self.times {
+            trajectory.set_stamps_from_times_file(times)?;
+        }
+        Ok(trajectory)
+    }
+}
+
 /// What a layout reader found, before the calibration precedence is applied.
 #[derive(Debug)]
 pub(crate) struct LayoutScan {

@@ -13,9 +13,10 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::eval::matching_time_indices;
 use crate::geometry::SE3;
 use crate::slam::loop_closing::{LoopEvent, LoopOutcome};
-use crate::slam::loop_detection::LoopStage;
+use crate::slam::loop_detection::{LoopDiagnosis, LoopStage};
 
 /// The file of a run folder holding every loop event.
 pub const LOOP_FILE: &str = "loops.json";
@@ -159,22 +160,11 @@ pub struct CandidateTruth {
     pub stage: LoopStage,
 }
 
-/// The ground-truth pose nearest in time to `stamp` (within `max_dt`).
-fn nearest_pose(ground_truth: &[(f64, SE3)], stamp: f64, max_dt: f64) -> Option<&SE3> {
-    let index = ground_truth.partition_point(|(t, _)| *t < stamp);
-    [index.checked_sub(1), Some(index)]
-        .into_iter()
-        .flatten()
-        .filter_map(|i| ground_truth.get(i))
-        .filter(|(t, _)| (t - stamp).abs() <= max_dt)
-        .min_by(|a, b| (a.0 - stamp).abs().total_cmp(&(b.0 - stamp).abs()))
-        .map(|(_, pose)| pose)
-}
-
 /// For every queried keyframe with a best candidate: the ground-truth distance and angle to
 /// it and whether that is a true revisit (≤ `max_distance` m and ≤ `max_angle_deg`).
-/// `ground_truth` holds camera-to-world poses sorted by time; stamps farther than `max_dt`
-/// from every ground-truth stamp are skipped.
+/// `ground_truth` holds camera-to-world poses sorted by time; a stamp is given the nearest
+/// ground-truth pose as evo associates ([`matching_time_indices`]), and a keyframe whose stamp
+/// or candidate stamp is farther than `max_dt` from every ground-truth stamp is skipped.
 pub fn ground_truth_check(
     events: &[LoopEvent],
     ground_truth: &[(f64, SE3)],
@@ -182,20 +172,33 @@ pub fn ground_truth_check(
     max_distance: f64,
     max_angle_deg: f64,
 ) -> Vec<CandidateTruth> {
+    // The keyframes with a best candidate, and both stamps of each, associated in one pass.
+    let judged: Vec<(&LoopEvent, &LoopDiagnosis, u32, f64, f64)> = events
+        .iter()
+        .filter_map(|event| {
+            let d = event.diagnosis.as_deref()?;
+            Some((
+                event,
+                d,
+                d.best_candidate?,
+                d.best_candidate_timestamp?,
+                d.best_score?,
+            ))
+        })
+        .collect();
+    let queries: Vec<f64> = judged
+        .iter()
+        .flat_map(|(_, d, _, candidate_timestamp, _)| [d.timestamp, *candidate_timestamp])
+        .collect();
+    let stamps: Vec<f64> = ground_truth.iter().map(|(t, _)| *t).collect();
+    let mut pose_of: Vec<Option<&SE3>> = vec![None; queries.len()];
+    let (query_indices, truth_indices) = matching_time_indices(&queries, &stamps, max_dt, 0.0);
+    for (q, t) in query_indices.into_iter().zip(truth_indices) {
+        pose_of[q] = ground_truth.get(t).map(|(_, pose)| pose);
+    }
     let mut rows = Vec::new();
-    for event in events {
-        let Some(d) = event.diagnosis.as_ref() else {
-            continue;
-        };
-        let (Some(candidate), Some(candidate_timestamp), Some(score)) =
-            (d.best_candidate, d.best_candidate_timestamp, d.best_score)
-        else {
-            continue;
-        };
-        let (Some(a), Some(b)) = (
-            nearest_pose(ground_truth, d.timestamp, max_dt),
-            nearest_pose(ground_truth, candidate_timestamp, max_dt),
-        ) else {
+    for (k, (event, d, candidate, candidate_timestamp, score)) in judged.into_iter().enumerate() {
+        let (Some(a), Some(b)) = (pose_of[2 * k], pose_of[2 * k + 1]) else {
             continue;
         };
         let relative = a.inverse() * *b;

@@ -20,10 +20,9 @@ use std::sync::{Arc, Mutex};
 
 use serde::de::DeserializeOwned;
 
-use crate::slam::vocabularies::VocabularySource;
-
 use super::config::{ConfigFileError, ExperimentConfig, SensorChoice};
 use super::provenance;
+use crate::slam::vocabularies::VocabularySource;
 use crate::store::{NewRun, RunKind, RunStatus, Store, StoreError, SweepMemberRecord, SweepStatus};
 
 /// Lines of the child's stderr kept for the error text of a crashed run.

@@ -386,10 +386,7 @@ pub fn evaluate_against_ground_truth(
     let Some(ground_truth) = sequence.ground_truth.as_ref() else {
         return Ok(None);
     };
-    let mut reference = eval::read_trajectory(&ground_truth.path, ground_truth.format)?;
-    if let Some(times) = &ground_truth.times {
-        reference.set_stamps_from_times_file(times)?;
-    }
+    let reference = ground_truth.read()?;
     let estimate = eval_trajectory(trajectory_file, rows);
     let options = EvalOptions {
         alignment: if sensor == Sensor::Monocular {

@@ -145,7 +145,8 @@ pub struct KeyFrame {
     pub(crate) connections: BTreeMap<KeyFrameId, usize>,
     pub(crate) ordered_connections: Vec<(KeyFrameId, usize)>,
     /// ORB-SLAM2's `mConnectedKeyFrameWeights`: every keyframe sharing at least one map point
-    /// at this keyframe's last `UpdateConnections`, plus the edges others added to it.
+    /// at this keyframe's last `UpdateConnections`, plus the edges others added to it. Always
+    /// holds every key of `connections` (both are written together).
     pub(crate) shared_point_counts: BTreeMap<KeyFrameId, usize>,
     pub(crate) first_connection: bool,
     pub(crate) parent: Option<KeyFrameId>,
@@ -278,12 +279,7 @@ impl KeyFrame {
     /// superset of the covisibility edges ([`KeyFrame::connections`], weight ≥ 15). Loop
     /// detection excludes these from the candidates and groups a candidate with them.
     pub fn connected_keyframes(&self) -> impl Iterator<Item = KeyFrameId> + '_ {
-        self.shared_point_counts
-            .keys()
-            .chain(self.connections.keys())
-            .copied()
-            .collect::<BTreeSet<_>>()
-            .into_iter()
+        self.shared_point_counts.keys().copied()
     }
 
     /// Covisible keyframes, strongest first (`GetVectorCovisibleKeyFrames`).

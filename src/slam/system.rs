@@ -67,8 +67,7 @@ pub const DEFAULT_VOCABULARY_PATH: &str = "datasets/vocabulary/real-orb-k10-l5.v
 /// [`DEFAULT_VOCABULARY_PATH`]; rendered sequences default to `builtin:synthetic`, see
 /// [`crate::slam::vocabularies`]).
 pub fn load_default_vocabulary() -> Result<Vocabulary, VocabularyError> {
-    crate::slam::vocabularies::VocabularySource::parse(None)
-        .map_err(|e| VocabularyError::Training(e.to_string()))?
+    crate::slam::vocabularies::default_source_for(None)
         .load()
         .map(|loaded| loaded.vocabulary)
 }

@@ -19,7 +19,6 @@
 //! told apart.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use crate::features::vocabulary::{content_hash, Vocabulary, VocabularyError};
 
@@ -33,23 +32,20 @@ pub struct BuiltinVocabulary {
     pub name: &'static str,
     /// The committed file it was built from, relative to the crate root.
     pub path: &'static str,
-    /// One line saying what it was trained on.
-    pub description: &'static str,
     bytes: &'static [u8],
 }
 
-/// The built-in vocabularies; the first is the default.
+/// The built-in vocabularies: the first is the default of camera sequences, the second of
+/// rendered ones ([`default_source_for`]).
 pub static BUILTIN_VOCABULARIES: [BuiltinVocabulary; 2] = [
     BuiltinVocabulary {
         name: "real",
         path: "datasets/vocabulary/real-orb-k10-l5.voc",
-        description: "k 10, 5 levels, trained on the real frames of TUM fr1_rpy, EuRoC V1_01 and 7-Scenes office",
         bytes: include_bytes!("../../datasets/vocabulary/real-orb-k10-l5.voc"),
     },
     BuiltinVocabulary {
         name: "synthetic",
         path: "datasets/vocabulary/synthetic-orb-k10-l5.voc",
-        description: "k 10, 5 levels, trained on 300 rendered frames (desk and loop-room scenes)",
         bytes: include_bytes!("../../datasets/vocabulary/synthetic-orb-k10-l5.voc"),
     },
 ];
@@ -117,15 +113,13 @@ pub struct VocabularyIdentity {
     pub hash: String,
 }
 
-/// A loaded vocabulary with its identity and what loading it cost.
+/// A loaded vocabulary with its identity.
 #[derive(Debug)]
 pub struct LoadedVocabulary {
     /// The vocabulary.
     pub vocabulary: Vocabulary,
     /// Its identity.
     pub identity: VocabularyIdentity,
-    /// Wall time of reading, hashing and parsing (s).
-    pub load_seconds: f64,
 }
 
 impl VocabularySource {
@@ -214,13 +208,11 @@ impl VocabularySource {
 
     /// Reads, hashes and parses the vocabulary.
     pub fn load(&self) -> Result<LoadedVocabulary, VocabularyError> {
-        let start = Instant::now();
         let (bytes, identity, origin) = self.bytes_and_identity()?;
         let vocabulary = Vocabulary::from_file_bytes(&bytes, &origin)?;
         Ok(LoadedVocabulary {
             vocabulary,
             identity,
-            load_seconds: start.elapsed().as_secs_f64(),
         })
     }
 }
