@@ -106,7 +106,11 @@ fn best_candidates_are_judged_by_the_ground_truth() {
         event(1, truth[1].0, 0, truth[0].0, "accepted"),
         event(2, truth[far].0, 0, truth[0].0, "consistency"),
         event(3, truth[far].0 + 100.0, 0, truth[0].0, "score"),
+        // Closed with keyframe 1, not its best candidate: keyframe 1's stamp is its own event's.
+        event(4, truth[2].0, 0, truth[0].0, "accepted"),
     ]);
+    let mut events = events;
+    events[3]["loop_keyframe"] = json!(1);
     std::fs::write(run.join("loops.json"), events.to_string()).expect("loops.json");
     let max_distance = format!("{}", (near_distance + far_distance) / 2.0);
     let output = eval_loops(
@@ -122,12 +126,12 @@ fn best_candidates_are_judged_by_the_ground_truth() {
     );
     assert!(output.status.success(), "{output:?}");
     let report: Value = serde_json::from_slice(&output.stdout).expect("one JSON object");
-    assert_eq!(report["keyframes"], 3);
+    assert_eq!(report["keyframes"], 4);
     assert_eq!(
-        report["judged"], 2,
+        report["judged"], 3,
         "the keyframe without ground truth is left out"
     );
-    assert_eq!(report["true_revisits"], 1);
+    assert_eq!(report["true_revisits"], 2);
     let candidates = report["candidates"].as_array().expect("rows");
     assert_eq!(candidates[0]["true_revisit"], true);
     let judged = candidates[1]["distance"].as_f64().expect("distance");
@@ -137,12 +141,21 @@ fn best_candidates_are_judged_by_the_ground_truth() {
     );
     assert_eq!(report["closed"][0]["keyframe"], 1);
     assert!(report["closed"][0]["distance"].as_f64().expect("judged") < 0.05);
+    assert_eq!(report["closed"][1]["loop_keyframe"], 1);
+    let closed_distance = report["closed"][1]["distance"].as_f64().expect("judged");
+    assert!(
+        (closed_distance - distance(truth[2].1, truth[1].1)).abs() < 1e-6,
+        "{closed_distance}"
+    );
+    assert_eq!(report["loops_closed"], 2);
     // The table names the stages.
     let table = eval_loops(&run.join("loops.json"), &data, &[]);
     assert!(table.status.success(), "{table:?}");
     let text = String::from_utf8(table.stdout).expect("utf-8");
     assert!(
-        text.contains("consistency") && text.contains("accepted"),
+        text.contains("consistency")
+            && text.contains("accepted")
+            && text.contains("loop at keyframe 4 (frame 4) with keyframe 1"),
         "{text}"
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -359,7 +359,9 @@ fn display(path: &Path) -> String {
 /// `eval loops`: the best candidate of every queried keyframe against the ground truth, and
 /// the closed loops.
 fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
-    use slamopt::experiment::loop_report::{ground_truth_check, read_loop_file, LOOP_FILE};
+    use slamopt::experiment::loop_report::{
+        closed_loop_truths, ground_truth_check, read_loop_file, LOOP_FILE,
+    };
     use slamopt::geometry::SE3;
     use slamopt::slam::loop_closing::LoopOutcome;
 
@@ -434,19 +436,17 @@ fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
         args.max_angle,
     );
     let true_revisits = rows.iter().filter(|r| r.true_revisit).count();
-    let closed: Vec<serde_json::Value> = events
+    let closed = closed_loop_truths(
+        &events,
+        &poses,
+        args.t_max_diff,
+        args.max_distance,
+        args.max_angle,
+    );
+    let loops_closed = events
         .iter()
         .filter(|e| e.outcome == LoopOutcome::Closed)
-        .map(|e| {
-            let row = rows.iter().find(|r| r.keyframe == e.keyframe);
-            serde_json::json!({
-                "keyframe": e.keyframe, "loop_keyframe": e.loop_keyframe,
-                "frame_index": e.frame_index,
-                "distance": row.filter(|r| Some(r.candidate) == e.loop_keyframe).map(|r| r.distance),
-                "angle_deg": row.filter(|r| Some(r.candidate) == e.loop_keyframe).map(|r| r.angle_deg),
-            })
-        })
-        .collect();
+        .count();
     if args.json {
         println!(
             "{}",
@@ -458,6 +458,7 @@ fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
                 "max_distance": args.max_distance,
                 "max_angle_deg": args.max_angle,
                 "candidates": rows,
+                "loops_closed": loops_closed,
                 "closed": closed,
             })
         );
@@ -488,15 +489,31 @@ fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
             row.stage.name()
         );
     }
+    for truth in &closed {
+        println!(
+            "loop at keyframe {} (frame {}) with keyframe {}: {:.3} m, {:.1}°, {}",
+            truth.keyframe,
+            truth.frame_index,
+            truth.loop_keyframe,
+            truth.distance,
+            truth.angle_deg,
+            if truth.true_revisit {
+                "a true revisit"
+            } else {
+                "not a true revisit"
+            }
+        );
+    }
     println!(
         "{} keyframes, {} with a best candidate judged by the ground truth, {} true revisits \
-         (≤ {} m, ≤ {}°); {} loop(s) closed",
+         (≤ {} m, ≤ {}°); {} loop(s) closed, {} at a true revisit",
         events.len(),
         rows.len(),
         true_revisits,
         args.max_distance,
         args.max_angle,
-        closed.len()
+        loops_closed,
+        closed.iter().filter(|t| t.true_revisit).count()
     );
     Ok(())
 }

@@ -186,24 +186,16 @@ pub fn ground_truth_check(
             ))
         })
         .collect();
-    let queries: Vec<f64> = judged
+    let pairs: Vec<(f64, f64)> = judged
         .iter()
-        .flat_map(|(_, d, _, candidate_timestamp, _)| [d.timestamp, *candidate_timestamp])
+        .map(|(_, d, _, candidate_timestamp, _)| (d.timestamp, *candidate_timestamp))
         .collect();
-    let stamps: Vec<f64> = ground_truth.iter().map(|(t, _)| *t).collect();
-    let mut pose_of: Vec<Option<&SE3>> = vec![None; queries.len()];
-    let (query_indices, truth_indices) = matching_time_indices(&queries, &stamps, max_dt, 0.0);
-    for (q, t) in query_indices.into_iter().zip(truth_indices) {
-        pose_of[q] = ground_truth.get(t).map(|(_, pose)| pose);
-    }
+    let truths = pair_truths(&pairs, ground_truth, max_dt);
     let mut rows = Vec::new();
     for (k, (event, d, candidate, candidate_timestamp, score)) in judged.into_iter().enumerate() {
-        let (Some(a), Some(b)) = (pose_of[2 * k], pose_of[2 * k + 1]) else {
+        let Some((distance, angle_deg)) = truths[k] else {
             continue;
         };
-        let relative = a.inverse() * *b;
-        let distance = relative.translation().norm();
-        let angle_deg = relative.rotation().angle().to_degrees();
         rows.push(CandidateTruth {
             keyframe: event.keyframe,
             timestamp: d.timestamp,
@@ -218,6 +210,104 @@ pub fn ground_truth_check(
         });
     }
     rows
+}
+
+/// The ground-truth distance (m) and angle (degrees) between the camera poses at the two
+/// stamps of each pair; `None` for a pair with a stamp farther than `max_dt` from every
+/// ground-truth stamp. `ground_truth` is sorted by time.
+fn pair_truths(
+    pairs: &[(f64, f64)],
+    ground_truth: &[(f64, SE3)],
+    max_dt: f64,
+) -> Vec<Option<(f64, f64)>> {
+    let queries: Vec<f64> = pairs.iter().flat_map(|(a, b)| [*a, *b]).collect();
+    let stamps: Vec<f64> = ground_truth.iter().map(|(t, _)| *t).collect();
+    let mut pose_of: Vec<Option<&SE3>> = vec![None; queries.len()];
+    let (query_indices, truth_indices) = matching_time_indices(&queries, &stamps, max_dt, 0.0);
+    for (q, t) in query_indices.into_iter().zip(truth_indices) {
+        pose_of[q] = ground_truth.get(t).map(|(_, pose)| pose);
+    }
+    (0..pairs.len())
+        .map(|k| {
+            let (a, b) = (pose_of[2 * k]?, pose_of[2 * k + 1]?);
+            let relative = a.inverse() * *b;
+            Some((
+                relative.translation().norm(),
+                relative.rotation().angle().to_degrees(),
+            ))
+        })
+        .collect()
+}
+
+/// How a closed loop's two keyframes compare with the ground truth (`eval loops`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClosedLoopTruth {
+    /// The keyframe that closed the loop.
+    pub keyframe: u32,
+    /// The loop keyframe.
+    pub loop_keyframe: u32,
+    /// The frame during which it was closed.
+    pub frame_index: usize,
+    /// Ground-truth distance between the two camera centres (m).
+    pub distance: f64,
+    /// Ground-truth angle between the two camera orientations (degrees).
+    pub angle_deg: f64,
+    /// Within the distance and angle limits.
+    pub true_revisit: bool,
+}
+
+/// Every closed loop of `events` judged by the ground truth as [`ground_truth_check`] judges
+/// candidates. A keyframe's time stamp comes from its own event (every keyframe loop closing
+/// processed has one) or else from an event naming it as the best candidate; a loop whose keyframes have no stamp or no ground truth within
+/// `max_dt` is skipped.
+pub fn closed_loop_truths(
+    events: &[LoopEvent],
+    ground_truth: &[(f64, SE3)],
+    max_dt: f64,
+    max_distance: f64,
+    max_angle_deg: f64,
+) -> Vec<ClosedLoopTruth> {
+    let mut stamp_of: BTreeMap<u32, f64> = BTreeMap::new();
+    for d in events.iter().filter_map(|e| e.diagnosis.as_deref()) {
+        if let (Some(candidate), Some(stamp)) = (d.best_candidate, d.best_candidate_timestamp) {
+            stamp_of.insert(candidate, stamp);
+        }
+    }
+    for event in events {
+        if let Some(d) = event.diagnosis.as_deref() {
+            stamp_of.insert(event.keyframe, d.timestamp);
+        }
+    }
+    let closed: Vec<(&LoopEvent, u32, f64, f64)> = events
+        .iter()
+        .filter(|e| e.outcome == LoopOutcome::Closed)
+        .filter_map(|e| {
+            let loop_keyframe = e.loop_keyframe?;
+            Some((
+                e,
+                loop_keyframe,
+                *stamp_of.get(&e.keyframe)?,
+                *stamp_of.get(&loop_keyframe)?,
+            ))
+        })
+        .collect();
+    let pairs: Vec<(f64, f64)> = closed.iter().map(|(_, _, a, b)| (*a, *b)).collect();
+    let truths = pair_truths(&pairs, ground_truth, max_dt);
+    closed
+        .into_iter()
+        .zip(truths)
+        .filter_map(|((event, loop_keyframe, _, _), truth)| {
+            let (distance, angle_deg) = truth?;
+            Some(ClosedLoopTruth {
+                keyframe: event.keyframe,
+                loop_keyframe,
+                frame_index: event.frame_index,
+                distance,
+                angle_deg,
+                true_revisit: distance <= max_distance && angle_deg <= max_angle_deg,
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]
