@@ -3,7 +3,8 @@
 //! calls in the log) and the APE is lower than with loop closing off; each loop task honours
 //! its own method, and Gauss-Newton on the RGB-D essential graph is a reported failure of that
 //! call while the run goes on; two runs with loop closing on give byte-identical trajectories;
-//! no loop is closed on TUM fr1_rpy (200 frames) nor on the EuRoC V1_01 excerpt.
+//! no loop is closed on TUM fr1_rpy (200 frames) nor on the EuRoC V1_01 excerpt; on the real
+//! 7-Scenes excerpt in RGB-D the revisit departures close a loop at a true revisit.
 //!
 //! The scene is rendered once per test binary under cargo's per-target temp folder; each
 //! configuration runs once per binary and is shared by the tests that need it.
@@ -17,8 +18,11 @@ use std::sync::{Arc, Mutex, OnceLock};
 use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
 use slamopt::dataset::{open_sequence, open_sequence_as, DatasetKind, Sensor, Sequence};
 use slamopt::eval::{self, Alignment, EvalOptions, TrajectoryFormat};
+use slamopt::experiment::loop_report::closed_loop_truths;
+use slamopt::geometry::SE3;
 use slamopt::problems::task::{TaskKind, TaskOutcome, TaskSolverConfig};
 use slamopt::slam::loop_closing::{LoopEvent, LoopOutcome};
+use slamopt::slam::loop_detection::{LoopDetectionOptions, LoopKeyframeChoice};
 use slamopt::slam::system::{
     eval_trajectory, run_sequence, ExecutionMode, ProgressEvent, RunOutputs, SystemConfig,
 };
@@ -392,5 +396,119 @@ fn no_loop_is_closed_on_euroc_v101_micro() {
         &sequence,
         &dir.join("V101_GT_left_cam.tum"),
         Sensor::Stereo,
+    );
+}
+
+/// The real 7-Scenes excerpt in RGB-D. ORB-SLAM2's rules close no loop there (as real
+/// ORB-SLAM3 on the same frames: tracking has tied every revisit to the old map, so the old
+/// keyframes are connected); with the departures `revisit_after_s` and `loop_keyframe:
+/// nearest` a loop closes at a true revisit (≤ 0.3 m and ≤ 30° by the ground truth), every
+/// frame stays tracked, the loop tasks run, and the keyframe trajectory's APE is not higher.
+#[test]
+fn seven_scenes_rgbd_closes_a_loop_at_a_true_revisit_with_the_revisit_departures() {
+    let Some(dir) = support::shared_data("7scenes/kinect_office_600") else {
+        return;
+    };
+    let sequence = open_sequence(&dir, None).expect("7-Scenes opens");
+    let groundtruth = dir.join("groundtruth.txt");
+    let faithful = run(&sequence, &groundtruth, &config(Sensor::RgbD, true));
+    describe("7-Scenes rgbd, ORB-SLAM2's loop detection", &faithful);
+    let mut departures = config(Sensor::RgbD, true);
+    departures.loop_detection = LoopDetectionOptions {
+        revisit_after_s: Some(5.0),
+        loop_keyframe: LoopKeyframeChoice::Nearest,
+        ..LoopDetectionOptions::default()
+    };
+    let revisits = run(&sequence, &groundtruth, &departures);
+    describe("7-Scenes rgbd, revisit_after_s 5 + nearest", &revisits);
+
+    let frames = sequence.frames.len();
+    assert_eq!(
+        faithful.outputs.trajectory.len(),
+        frames,
+        "every frame tracked"
+    );
+    assert_eq!(
+        revisits.outputs.trajectory.len(),
+        frames,
+        "every frame tracked"
+    );
+    assert_eq!(
+        faithful.outputs.loops_closed(),
+        0,
+        "ORB-SLAM2's rules close none"
+    );
+    assert!(revisits.outputs.loops_closed() >= 1);
+    for task in [TaskKind::Sim3, TaskKind::EssentialGraph, TaskKind::GlobalBa] {
+        assert!(
+            calls_of(&revisits.outputs, task) >= 1,
+            "{task:?} was called"
+        );
+    }
+
+    let truth = sequence
+        .ground_truth
+        .as_ref()
+        .expect("ground truth")
+        .read()
+        .expect("ground truth reads");
+    let stamps = truth.stamps.clone().expect("time stamps");
+    let poses: Vec<(f64, SE3)> = stamps
+        .into_iter()
+        .zip(&truth.poses)
+        .map(|(t, pose)| (t, SE3::from_matrix(&pose.to_matrix())))
+        .collect();
+    let judged = closed_loop_truths(&revisits.outputs.loops, &poses, 0.02, 0.3, 30.0);
+    for loop_truth in &judged {
+        eprintln!(
+            "  loop kf {} -> {} at frame {}: {:.3} m, {:.1} deg by the ground truth",
+            loop_truth.keyframe,
+            loop_truth.loop_keyframe,
+            loop_truth.frame_index,
+            loop_truth.distance,
+            loop_truth.angle_deg
+        );
+    }
+    assert_eq!(
+        judged.len(),
+        revisits.outputs.loops_closed(),
+        "every loop judged"
+    );
+    assert!(
+        judged.iter().any(|t| t.true_revisit),
+        "a loop at a true revisit"
+    );
+
+    let keyframe_ape = |run: &Run| {
+        let reference =
+            eval::read_trajectory(&groundtruth, TrajectoryFormat::Tum).expect("ground truth reads");
+        let estimate = eval_trajectory("keyframes", &run.outputs.keyframe_trajectory);
+        eval::ape(
+            &reference,
+            &estimate,
+            &EvalOptions {
+                alignment: Alignment::Se3,
+                ..EvalOptions::default()
+            },
+        )
+        .expect("APE computes")
+        .stats
+        .rmse
+    };
+    let (with_loops, without) = (keyframe_ape(&revisits), keyframe_ape(&faithful));
+    eprintln!(
+        "7-Scenes rgbd APE: keyframes {with_loops:.4} m with loops, {without:.4} m without; \
+         frames {:.4} m with loops, {:.4} m without",
+        revisits.ape_rmse, faithful.ape_rmse
+    );
+    assert!(
+        with_loops <= without,
+        "keyframe APE {with_loops} vs {without}"
+    );
+    assert!(
+        revisits.ape_rmse <= faithful.ape_rmse * 1.02,
+        "frame APE {} vs {}",
+        revisits.ape_rmse,
+        faithful.ape_rmse
     );
 }

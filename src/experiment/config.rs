@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::problems::{Backend, TaskConfigs, TaskKind, TaskSolverConfig};
-pub use crate::slam::loop_detection::LoopDetectionOptions;
+pub use crate::slam::loop_detection::{LoopDetectionOptions, LoopKeyframeChoice};
 pub use crate::slam::tracking::TrackingOptions;
 use crate::solver::{Method, Schedule};
 
@@ -887,7 +887,28 @@ mod tests {
         assert_eq!(set.vocabulary.as_deref(), Some("builtin:synthetic"));
         assert_eq!(set.loop_detection.revisit_after_s, Some(5.0));
         assert_eq!(set.loop_detection.consistency, 3);
+        assert_eq!(
+            set.loop_detection.loop_keyframe,
+            LoopKeyframeChoice::Verified
+        );
         assert_ne!(set.canonical().hash, old.canonical().hash);
+        let nearest = ExperimentConfig::from_json_str(
+            r#"{"loop_detection": {"loop_keyframe": "nearest"}}"#,
+            "nearest.json",
+        )
+        .expect("parses");
+        assert_eq!(
+            nearest.loop_detection.loop_keyframe,
+            LoopKeyframeChoice::Nearest
+        );
+        let canonical: Value = serde_json::from_str(&nearest.canonical().json).expect("JSON");
+        assert_eq!(canonical["loop_detection"]["loop_keyframe"], "nearest");
+        let error = ExperimentConfig::from_json_str(
+            r#"{"loop_detection": {"loop_keyframe": "closest"}}"#,
+            "typo.json",
+        )
+        .expect_err("unknown choice");
+        assert!(error.to_string().contains("typo.json"), "{error}");
         set.check_vocabulary("set.json")
             .expect("a built-in vocabulary");
         let grid = parse_grid("vocabulary=builtin:real,builtin:synthetic").expect("grid");

@@ -197,15 +197,7 @@ impl Map {
         revisit_after_s: Option<f64>,
     ) -> Result<CandidateSearch, MapError> {
         let kf = self.keyframe(keyframe)?;
-        let recent = |other: &KeyFrameId| {
-            revisit_after_s.is_none_or(|gap| {
-                self.keyframe(*other)
-                    .map_or(true, |o| kf.timestamp - o.timestamp < gap)
-            })
-        };
-        let mut excluded: BTreeSet<KeyFrameId> =
-            kf.connected_keyframes().filter(|k| recent(k)).collect();
-        excluded.insert(keyframe);
+        let excluded = self.loop_candidate_exclusions(keyframe, revisit_after_s)?;
         let (order, words) = self.database.sharing_words(self, &kf.bow, &excluded);
         if order.is_empty() {
             return Ok(CandidateSearch::default());
@@ -217,6 +209,26 @@ impl Map {
             &words,
             Some(min_score),
         ))
+    }
+
+    /// The keyframes that cannot be loop candidates of `keyframe`: itself and the keyframes
+    /// connected to it, except (with `revisit_after_s`) those at least that much older.
+    pub fn loop_candidate_exclusions(
+        &self,
+        keyframe: KeyFrameId,
+        revisit_after_s: Option<f64>,
+    ) -> Result<BTreeSet<KeyFrameId>, MapError> {
+        let kf = self.keyframe(keyframe)?;
+        let recent = |other: &KeyFrameId| {
+            revisit_after_s.is_none_or(|gap| {
+                self.keyframe(*other)
+                    .map_or(true, |o| kf.timestamp - o.timestamp < gap)
+            })
+        };
+        let mut excluded: BTreeSet<KeyFrameId> =
+            kf.connected_keyframes().filter(|k| recent(k)).collect();
+        excluded.insert(keyframe);
+        Ok(excluded)
     }
 
     /// Relocalisation candidates for a frame's BoW vector (`DetectRelocalizationCandidates`).

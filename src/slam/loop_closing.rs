@@ -272,6 +272,7 @@ impl LoopCloser {
             seed: params.seed,
             covisibility_consistency: params.detection.consistency,
             revisit_after_s: params.detection.revisit_after_s,
+            loop_keyframe: params.detection.loop_keyframe,
         });
         LoopCloser {
             params,

@@ -5,7 +5,7 @@
 //! the loop neighbourhood). The correction itself is done by the loop closer that calls
 //! [`LoopDetector::detect`].
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -52,6 +52,40 @@ pub struct LoopDetectionOptions {
     /// to the old map (common in small hand-held RGB-D scenes) never closes a loop.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub revisit_after_s: Option<f64>,
+    /// Which old keyframe a verified loop is closed with (ORB-SLAM2: the verified candidate).
+    #[serde(skip_serializing_if = "LoopKeyframeChoice::is_verified")]
+    pub loop_keyframe: LoopKeyframeChoice,
+}
+
+/// Which old keyframe a verified loop is closed with: the loop edge's far end, the keyframe
+/// the essential graph holds fixed, the pair a loop is reported as.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LoopKeyframeChoice {
+    /// ORB-SLAM2's `mpMatchedKF`: the candidate whose Sim3 was verified first. The candidate
+    /// is the best-scoring keyframe of its covisibility group, which on a slow hand-held
+    /// revisit is often a neighbour of the view the camera really returned to.
+    #[default]
+    Verified,
+    /// Departure from ORB-SLAM2 (in the spirit of ORB-SLAM3's `pMostBoWMatchesKF` in
+    /// `DetectCommonRegionsFromBoW`, which also looks past the candidate into its
+    /// covisibles): once the loop is verified, the keyframe whose camera centre is nearest
+    /// the current keyframe's corrected pose, among the keyframes that could have been
+    /// candidates and observe at least [`NEAREST_MIN_SHARED_POINTS`] of the matched loop
+    /// points. The similarity of the current keyframe is the same; only the loop keyframe
+    /// changes.
+    Nearest,
+}
+
+/// The matched loop points a keyframe must observe to be chosen by
+/// [`LoopKeyframeChoice::Nearest`] (ORB-SLAM2's `sim3` inlier minimum).
+pub const NEAREST_MIN_SHARED_POINTS: usize = MIN_SIM3_INLIERS;
+
+impl LoopKeyframeChoice {
+    /// Whether this is ORB-SLAM2's choice.
+    pub fn is_verified(&self) -> bool {
+        *self == LoopKeyframeChoice::Verified
+    }
 }
 
 impl Default for LoopDetectionOptions {
@@ -59,6 +93,7 @@ impl Default for LoopDetectionOptions {
         LoopDetectionOptions {
             consistency: COVISIBILITY_CONSISTENCY,
             revisit_after_s: None,
+            loop_keyframe: LoopKeyframeChoice::Verified,
         }
     }
 }
@@ -96,6 +131,8 @@ pub struct LoopDetectorParams {
     pub covisibility_consistency: usize,
     /// See [`LoopDetectionOptions::revisit_after_s`] (ORB-SLAM2: `None`).
     pub revisit_after_s: Option<f64>,
+    /// See [`LoopDetectionOptions::loop_keyframe`] (ORB-SLAM2: the verified candidate).
+    pub loop_keyframe: LoopKeyframeChoice,
 }
 
 impl Default for LoopDetectorParams {
@@ -106,6 +143,7 @@ impl Default for LoopDetectorParams {
             seed: 0,
             covisibility_consistency: COVISIBILITY_CONSISTENCY,
             revisit_after_s: None,
+            loop_keyframe: LoopKeyframeChoice::Verified,
         }
     }
 }
@@ -806,6 +844,16 @@ impl LoopDetector {
             LoopStage::ProjectionMatches
         };
         if matched_points >= MIN_PROJECTION_MATCHES {
+            let loop_keyframe = match self.params.loop_keyframe {
+                LoopKeyframeChoice::Verified => loop_keyframe,
+                LoopKeyframeChoice::Nearest => {
+                    let chosen =
+                        self.nearest_loop_keyframe(map, keyframe, &s_cw, &current_matches)?;
+                    let chosen = chosen.unwrap_or(loop_keyframe);
+                    map.set_not_erase(chosen)?;
+                    chosen
+                }
+            };
             for candidate in consistent {
                 if *candidate != loop_keyframe {
                     release(map, *candidate)?;
@@ -840,6 +888,47 @@ impl LoopDetector {
                 ),
             })
         }
+    }
+
+    /// [`LoopKeyframeChoice::Nearest`]: among the keyframes that could have been loop
+    /// candidates of `keyframe` and observe at least [`NEAREST_MIN_SHARED_POINTS`] of its
+    /// matched loop points, the one whose camera centre is nearest the corrected centre of
+    /// `s_cw` (ties: more shared points, then the lower id). `None` when there is none.
+    fn nearest_loop_keyframe(
+        &self,
+        map: &Map,
+        keyframe: KeyFrameId,
+        s_cw: &Sim3,
+        current_matches: &[Option<MapPointId>],
+    ) -> Result<Option<KeyFrameId>, LoopClosingError> {
+        let excluded = map.loop_candidate_exclusions(keyframe, self.params.revisit_after_s)?;
+        let mut shared: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        for point in current_matches.iter().flatten() {
+            let Ok(map_point) = map.map_point(*point) else {
+                continue;
+            };
+            for observer in map_point.observations().keys() {
+                if !excluded.contains(observer) {
+                    *shared.entry(*observer).or_insert(0) += 1;
+                }
+            }
+        }
+        let centre = s_cw.inverse().translation();
+        let mut best: Option<(f64, usize, KeyFrameId)> = None;
+        for (observer, count) in shared {
+            if count < NEAREST_MIN_SHARED_POINTS {
+                continue;
+            }
+            let Ok(other) = map.keyframe(observer) else {
+                continue;
+            };
+            let distance = (other.pose().inverse_translation() - centre).norm();
+            let better = best.is_none_or(|(d, c, _)| distance < d || (distance == d && count > c));
+            if better {
+                best = Some((distance, count, observer));
+            }
+        }
+        Ok(best.map(|(_, _, observer)| observer))
     }
 
     /// Remembers that a loop was closed at `keyframe` (`mLastLoopKFid`).
@@ -1005,6 +1094,7 @@ mod tests {
             seed: 7,
             covisibility_consistency: COVISIBILITY_CONSISTENCY,
             revisit_after_s: None,
+            loop_keyframe: LoopKeyframeChoice::Verified,
         }
     }
 
@@ -1077,6 +1167,66 @@ mod tests {
             .expect("kf")
             .is_not_erase());
         loop_match.clone()
+    }
+
+    #[test]
+    fn the_nearest_choice_closes_with_the_first_lap_keyframe_nearest_the_current_one() {
+        let drift = rigid_drift();
+        let verified = run(350, true, &drift, params(true));
+        let verified = assert_true_loop(&verified, &drift);
+        let nearest_params = LoopDetectorParams {
+            loop_keyframe: LoopKeyframeChoice::Nearest,
+            ..params(true)
+        };
+        let run = run(350, true, &drift, nearest_params.clone());
+        let nearest = assert_true_loop(&run, &drift);
+        // The same verification, the same corrected pose; only the loop keyframe can differ.
+        assert_eq!(nearest.current, verified.current);
+        assert_eq!(nearest.s_cw, verified.s_cw);
+        let current_yaw = 365.0 + 10.0 * f64::from(nearest.current.0 - 36) - 360.0;
+        let yaw_gap = |kf: KeyFrameId| (10.0 * f64::from(kf.0) - current_yaw).abs();
+        eprintln!(
+            "verified {:?} ({}° away), nearest {:?} ({}° away)",
+            verified.loop_keyframe,
+            yaw_gap(verified.loop_keyframe),
+            nearest.loop_keyframe,
+            yaw_gap(nearest.loop_keyframe)
+        );
+        // Keyframes are 10° apart: the nearest is at most 5° from the current one.
+        assert!(yaw_gap(nearest.loop_keyframe) <= 5.0 + 1e-9);
+        assert!(yaw_gap(nearest.loop_keyframe) <= yaw_gap(verified.loop_keyframe));
+        // Placed elsewhere on the first lap, the current keyframe closes with the keyframe
+        // nearest that place among those seeing at least 20 of its matched points.
+        let detector = LoopDetector::new(nearest_params);
+        for target_yaw in [20.0, 30.0, 60.0] {
+            let s_cw = Sim3::from_se3(&pose_at_yaw(target_yaw), 1.0);
+            let chosen = detector
+                .nearest_loop_keyframe(&run.map, nearest.current, &s_cw, &nearest.current_matches)
+                .expect("map consistent")
+                .expect("a keyframe shares the matched points");
+            let mut shared: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+            for point in nearest.current_matches.iter().flatten() {
+                for observer in run
+                    .map
+                    .map_point(*point)
+                    .expect("point")
+                    .observations()
+                    .keys()
+                {
+                    *shared.entry(*observer).or_insert(0) += 1;
+                }
+            }
+            let expected = shared
+                .iter()
+                .filter(|(kf, count)| kf.0 < 36 && **count >= NEAREST_MIN_SHARED_POINTS)
+                .map(|(kf, _)| *kf)
+                .min_by(|a, b| {
+                    let gap = |kf: &KeyFrameId| (10.0 * f64::from(kf.0) - target_yaw).abs();
+                    gap(a).total_cmp(&gap(b))
+                })
+                .expect("sharers");
+            assert_eq!(chosen, expected, "placed at {target_yaw}°");
+        }
     }
 
     #[test]
