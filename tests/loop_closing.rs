@@ -4,7 +4,7 @@
 //! its own method, and Gauss-Newton on the RGB-D essential graph is a reported failure of that
 //! call while the run goes on; two runs with loop closing on give byte-identical trajectories;
 //! no loop is closed on TUM fr1_rpy (200 frames) nor on the EuRoC V1_01 excerpt; on the real
-//! 7-Scenes excerpt in RGB-D the revisit departures close a loop at a true revisit.
+//! 7-Scenes excerpt in RGB-D the revisit departures close loops at revisits.
 //!
 //! The scene is rendered once per test binary under cargo's per-target temp folder; each
 //! configuration runs once per binary and is shared by the tests that need it.
@@ -402,10 +402,12 @@ fn no_loop_is_closed_on_euroc_v101_micro() {
 /// The real 7-Scenes excerpt in RGB-D. ORB-SLAM2's rules close no loop there (as real
 /// ORB-SLAM3 on the same frames: tracking has tied every revisit to the old map, so the old
 /// keyframes are connected); with the departures `revisit_after_s` and `loop_keyframe:
-/// nearest` a loop closes at a true revisit (≤ 0.3 m and ≤ 30° by the ground truth), every
-/// frame stays tracked, the loop tasks run, and the keyframe trajectory's APE is not higher.
+/// nearest` loops close at revisits (no false loop: each pair within 0.5 m and 30° by the
+/// ground truth, where the best BoW candidates of this scene that are not revisits lie
+/// 0.7–1.7 m away), every frame stays tracked, the loop tasks run, and the APE of the frames
+/// and of the keyframes is not higher than without loops.
 #[test]
-fn seven_scenes_rgbd_closes_a_loop_at_a_true_revisit_with_the_revisit_departures() {
+fn seven_scenes_rgbd_closes_loops_at_revisits_with_the_revisit_departures() {
     let Some(dir) = support::shared_data("7scenes/kinect_office_600") else {
         return;
     };
@@ -458,7 +460,7 @@ fn seven_scenes_rgbd_closes_a_loop_at_a_true_revisit_with_the_revisit_departures
         .zip(&truth.poses)
         .map(|(t, pose)| (t, SE3::from_matrix(&pose.to_matrix())))
         .collect();
-    let judged = closed_loop_truths(&revisits.outputs.loops, &poses, 0.02, 0.3, 30.0);
+    let judged = closed_loop_truths(&revisits.outputs.loops, &poses, 0.02, 0.5, 30.0);
     for loop_truth in &judged {
         eprintln!(
             "  loop kf {} -> {} at frame {}: {:.3} m, {:.1} deg by the ground truth",
@@ -475,8 +477,8 @@ fn seven_scenes_rgbd_closes_a_loop_at_a_true_revisit_with_the_revisit_departures
         "every loop judged"
     );
     assert!(
-        judged.iter().any(|t| t.true_revisit),
-        "a loop at a true revisit"
+        judged.iter().all(|t| t.true_revisit),
+        "every loop at a revisit (≤ 0.5 m, ≤ 30°)"
     );
 
     let keyframe_ape = |run: &Run| {
@@ -506,7 +508,7 @@ fn seven_scenes_rgbd_closes_a_loop_at_a_true_revisit_with_the_revisit_departures
         "keyframe APE {with_loops} vs {without}"
     );
     assert!(
-        revisits.ape_rmse <= faithful.ape_rmse * 1.02,
+        revisits.ape_rmse <= faithful.ape_rmse,
         "frame APE {} vs {}",
         revisits.ape_rmse,
         faithful.ape_rmse

@@ -91,6 +91,12 @@ pub struct ExperimentConfig {
     /// ([`crate::slam::vocabularies`]). Written only when set.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vocabulary: Option<String>,
+    /// Depth below the vocabulary's root of the direct index BoW-guided matching groups
+    /// features by: absent for the vocabulary's own (ORB-SLAM2's 2 for `builtin:real` and
+    /// every file, 1 for `builtin:synthetic`; see [`crate::slam::vocabularies`]). Written only
+    /// when set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub direct_index_depth: Option<u32>,
     /// Loop-detection choices (`{"consistency": 3, "revisit_after_s": null}` =
     /// ORB-SLAM2's, the default; written only when different).
     #[serde(skip_serializing_if = "LoopDetectionOptions::is_default")]
@@ -114,6 +120,7 @@ impl Default for ExperimentConfig {
             loop_closing: true,
             rotation_graph: false,
             vocabulary: None,
+            direct_index_depth: None,
             loop_detection: LoopDetectionOptions::default(),
             tracking: TrackingOptions::default(),
         }
@@ -354,6 +361,13 @@ impl ExperimentConfig {
         self.tracking
             .validate()
             .map_err(|reason| ConfigFileError::invalid(source_name, "tracking", reason))?;
+        if self.direct_index_depth == Some(0) {
+            return Err(ConfigFileError::invalid(
+                source_name,
+                "direct_index_depth",
+                "must be at least 1 (the root's children)",
+            ));
+        }
         let s = &self.settings;
         if s.orb_features == Some(0) {
             return Err(ConfigFileError::invalid(
@@ -878,7 +892,19 @@ mod tests {
         let canonical: Value = serde_json::from_str(&old.canonical().json).expect("JSON");
         assert!(canonical.get("vocabulary").is_none());
         assert!(canonical.get("loop_detection").is_none());
+        assert!(canonical.get("direct_index_depth").is_none());
         assert!(old.loop_detection.is_default());
+        let depth = ExperimentConfig::from_json_str(r#"{"direct_index_depth": 1}"#, "depth.json")
+            .expect("parses");
+        assert_eq!(depth.direct_index_depth, Some(1));
+        assert_ne!(depth.canonical().hash, old.canonical().hash);
+        let error = ExperimentConfig::from_json_str(r#"{"direct_index_depth": 0}"#, "zero.json")
+            .expect_err("depth 0");
+        assert!(
+            error.to_string().contains("zero.json")
+                && error.to_string().contains("direct_index_depth"),
+            "{error}"
+        );
         let set = ExperimentConfig::from_json_str(
             r#"{"vocabulary": "builtin:synthetic", "loop_detection": {"revisit_after_s": 5}}"#,
             "set.json",

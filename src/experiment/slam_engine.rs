@@ -73,14 +73,18 @@ impl SlamEngine for SystemEngine {
         emit: &mut dyn FnMut(serde_json::Value),
         cancel: &CancelToken,
     ) -> Result<RunResults, String> {
-        let vocabulary = Arc::new(
-            load_vocabulary(
-                input.config.vocabulary.as_deref(),
-                Some(input.sequence.root.as_path()),
-            )
-            .map_err(|e| format!("vocabulary: {e}"))?
-            .vocabulary,
-        );
+        let mut vocabulary = load_vocabulary(
+            input.config.vocabulary.as_deref(),
+            Some(input.sequence.root.as_path()),
+        )
+        .map_err(|e| format!("vocabulary: {e}"))?
+        .vocabulary;
+        if let Some(depth) = input.config.direct_index_depth {
+            vocabulary = vocabulary
+                .with_direct_index_depth(depth)
+                .map_err(|e| format!("direct_index_depth: {e}"))?;
+        }
+        let vocabulary = Arc::new(vocabulary);
         let config = system_config(input);
         let outputs = run_sequence(
             input.sequence,

@@ -70,8 +70,16 @@ pub type NodeId = u32;
 /// Index of a word (a leaf) of the vocabulary.
 pub type WordId = u32;
 
-/// The level above the words at which ORB-SLAM2 builds the direct index.
+/// The level above the words at which ORB-SLAM2 builds the direct index (`levelsup = 4` with
+/// ORBvoc.txt's 6 levels).
 pub const ORB_SLAM2_LEVELS_UP: u32 = 4;
+
+/// The depth below the root of ORB-SLAM2's direct index: ORBvoc.txt has 6 levels and ORB-SLAM2
+/// builds the index 4 levels above the words, at depth 2 (10² nodes for k = 10). Matching by
+/// BoW (`SearchByBoW`, `SearchForTriangulation`) compares only features under the same node,
+/// so the depth, not the distance from the words, is what keeps those searches as selective
+/// as ORB-SLAM2's with a vocabulary of another depth.
+pub const ORB_SLAM2_DIRECT_INDEX_DEPTH: u32 = 2;
 
 /// Magic bytes that start a vocabulary file.
 pub const FILE_MAGIC: &[u8; 8] = b"SLAMVOC\0";
@@ -130,6 +138,14 @@ pub enum VocabularyError {
     /// Bad training options or training data.
     #[error("vocabulary training: {0}")]
     Training(String),
+    /// A direct-index depth outside the tree.
+    #[error("direct index depth {depth} is outside the vocabulary's 1..={levels} levels")]
+    DirectIndexDepth {
+        /// The depth asked for.
+        depth: u32,
+        /// The vocabulary's levels.
+        levels: u32,
+    },
 }
 
 impl VocabularyError {
@@ -276,6 +292,9 @@ pub struct Vocabulary {
     nodes: Vec<Node>,
     words: Vec<NodeId>,
     info: TrainingInfo,
+    /// Depth below the root of the direct index the SLAM system builds with this vocabulary
+    /// ([`ORB_SLAM2_DIRECT_INDEX_DEPTH`] unless set; not stored in the file).
+    direct_index_depth: u32,
 }
 
 /// Entry of a built subtree: parent (0 = the subtree's root, j ≥ 1 = the subtree's (j−1)-th
@@ -456,6 +475,31 @@ impl Vocabulary {
     /// order on ties) and returns its word, the word's weight, and the node passed at depth
     /// `levels − levels_up` (the root when that is ≤ 0; the word itself when the word is
     /// shallower).
+    /// The depth below the root of the direct index (feature vector) the SLAM system builds
+    /// with this vocabulary: [`ORB_SLAM2_DIRECT_INDEX_DEPTH`] unless set otherwise.
+    pub fn direct_index_depth(&self) -> u32 {
+        self.direct_index_depth
+    }
+
+    /// This vocabulary with the direct index at `depth` below the root (1 ≤ depth ≤ levels).
+    pub fn with_direct_index_depth(mut self, depth: u32) -> Result<Vocabulary, VocabularyError> {
+        if depth == 0 || depth > self.levels {
+            return Err(VocabularyError::DirectIndexDepth {
+                depth,
+                levels: self.levels,
+            });
+        }
+        self.direct_index_depth = depth;
+        Ok(self)
+    }
+
+    /// The `levels_up` that puts the direct index at [`Vocabulary::direct_index_depth`]:
+    /// with ORB-SLAM2's depth 2, its 4 for a 6-level vocabulary such as ORBvoc.txt and 3 for
+    /// 5 levels.
+    pub fn direct_index_levels_up(&self) -> u32 {
+        self.levels.saturating_sub(self.direct_index_depth)
+    }
+
     pub fn transform_one(&self, descriptor: &Descriptor, levels_up: u32) -> (WordId, f32, NodeId) {
         let (word, node) = self.descend(descriptor, Some(levels_up));
         let weight = self.nodes[self.words[word as usize] as usize].weight;
@@ -957,6 +1001,7 @@ fn assemble(
         nodes,
         words,
         info,
+        direct_index_depth: ORB_SLAM2_DIRECT_INDEX_DEPTH,
     })
 }
 
@@ -1645,5 +1690,51 @@ mod tests {
         assert!(Vocabulary::train(&images, &options(1, 3, 0)).is_err());
         assert!(Vocabulary::train(&images, &options(10, 0, 0)).is_err());
         assert!(Vocabulary::train(&[Vec::new()], &options(10, 3, 0)).is_err());
+    }
+
+    #[test]
+    fn the_direct_index_sits_at_its_depth_below_the_root() {
+        let (images, _) = clustered(20, 30, 20, 8, 13);
+        let vocabulary = Vocabulary::train(&images, &options(3, 4, 2)).expect("trains");
+        assert_eq!(
+            vocabulary.direct_index_depth(),
+            ORB_SLAM2_DIRECT_INDEX_DEPTH
+        );
+        assert_eq!(vocabulary.direct_index_levels_up(), 2, "4 levels, depth 2");
+        let probe = &images[0];
+        for depth in 1..=4 {
+            let at = vocabulary
+                .clone()
+                .with_direct_index_depth(depth)
+                .expect("inside the tree");
+            assert_eq!(at.direct_index_levels_up(), 4 - depth);
+            let (bow, features) = at.transform(probe, at.direct_index_levels_up());
+            assert_eq!(
+                bow,
+                vocabulary.transform(probe, 0).0,
+                "the words do not change"
+            );
+            // Every feature is filed under a node `depth` below the root (or under its word,
+            // where a branch ends higher).
+            let depth_of = |node: NodeId| {
+                let mut up = 0;
+                let mut current = node;
+                while let Some(parent) = at.node_parent(current) {
+                    current = parent;
+                    up += 1;
+                }
+                up
+            };
+            let depths: Vec<u32> = features.0.keys().map(|node| depth_of(*node)).collect();
+            assert!(depths.iter().all(|d| *d <= depth), "{depths:?}");
+            assert!(depths.contains(&depth), "{depths:?}");
+        }
+        for bad in [0, 5] {
+            let error = vocabulary
+                .clone()
+                .with_direct_index_depth(bad)
+                .expect_err("outside the tree");
+            assert!(error.to_string().contains("1..=4"), "{error}");
+        }
     }
 }

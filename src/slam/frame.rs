@@ -18,7 +18,8 @@
 //!   least `1.5 · 1.4 · median` are dropped.
 //! - `UnprojectStereo`, `isInFrustum` (with the map point's distances and normal passed as plain
 //!   arguments, the 0.8 / 1.2 invariance factors and `PredictScale`) and `ComputeBoW`
-//!   (levels up = [`ORB_SLAM2_LEVELS_UP`]).
+//!   (the direct index at ORB-SLAM2's depth,
+//!   [`crate::features::vocabulary::ORB_SLAM2_DIRECT_INDEX_DEPTH`]: 4 levels up with ORBvoc.txt).
 //!
 //! Deliberate differences from ORB-SLAM2, where it has undefined behaviour or a bound bug: rows
 //! of the stereo row table are clamped to the image; the SAD windows are bounds-checked on both
@@ -31,7 +32,7 @@ use thiserror::Error;
 use crate::dataset::settings::Settings;
 use crate::features::matcher::{TH_HIGH, TH_LOW};
 use crate::features::pyramid::ImageBuffer;
-use crate::features::vocabulary::{BowVector, FeatureVector, Vocabulary, ORB_SLAM2_LEVELS_UP};
+use crate::features::vocabulary::{BowVector, FeatureVector, Vocabulary};
 use crate::features::{
     hamming_distance, Descriptor, FeatureGrid, GridBounds, ImageView, KeyPoint, OrbError,
     OrbExtractor,
@@ -566,11 +567,12 @@ impl Frame {
         }
     }
 
-    /// Computes the bag-of-words vector and the feature vector (direct index at
-    /// [`ORB_SLAM2_LEVELS_UP`] levels up) once; later calls keep the first result.
+    /// Computes the bag-of-words vector and the feature vector (direct index at ORB-SLAM2's
+    /// depth, [`Vocabulary::direct_index_levels_up`]) once; later calls keep the first result.
     pub fn compute_bow(&mut self, vocabulary: &Vocabulary) {
         if self.bow.is_none() {
-            self.bow = Some(vocabulary.transform(&self.descriptors, ORB_SLAM2_LEVELS_UP));
+            self.bow =
+                Some(vocabulary.transform(&self.descriptors, vocabulary.direct_index_levels_up()));
         }
     }
 

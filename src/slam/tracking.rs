@@ -1497,9 +1497,10 @@ mod tests {
     use crate::slam::projection_search::test_frames::{extractor, rgbd_frame, PLANE_DEPTH};
 
     fn vocabulary() -> Vocabulary {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("datasets/vocabulary/synthetic-orb-k10-l5.voc");
-        Vocabulary::load_any(&path).expect("committed vocabulary loads")
+        crate::slam::vocabularies::VocabularySource::Builtin("synthetic")
+            .load()
+            .expect("the built-in vocabulary loads")
+            .vocabulary
     }
 
     fn rgbd_params() -> TrackingParams {

@@ -20,7 +20,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::features::vocabulary::{content_hash, Vocabulary, VocabularyError};
+use crate::features::vocabulary::{
+    content_hash, Vocabulary, VocabularyError, ORB_SLAM2_DIRECT_INDEX_DEPTH,
+};
 
 /// The prefix of a built-in vocabulary's name (`builtin:real`).
 pub const BUILTIN_PREFIX: &str = "builtin:";
@@ -32,20 +34,31 @@ pub struct BuiltinVocabulary {
     pub name: &'static str,
     /// The committed file it was built from, relative to the crate root.
     pub path: &'static str,
+    /// The depth of its direct index (see [`BuiltinVocabulary`]'s table).
+    pub direct_index_depth: u32,
     bytes: &'static [u8],
 }
 
 /// The built-in vocabularies: the first is the default of camera sequences, the second of
 /// rendered ones ([`default_source_for`]).
+///
+/// The direct index (the node every feature is filed under for BoW-guided matching) sits at
+/// ORB-SLAM2's depth 2 below the root for the real vocabulary and for every file (ORBvoc.txt's
+/// 6 levels with `levelsup = 4`). The synthetic vocabulary keeps depth 1: with it, depth 2
+/// loses so many matches on rendered scenes that the loop-room drifts twice as far (RGB-D
+/// APE without loops 0.109 m against 0.063 m), while with the real vocabulary depth 2 is the
+/// better one on real and rendered data alike (`bench/loop_closing.md`, "direct index").
 pub static BUILTIN_VOCABULARIES: [BuiltinVocabulary; 2] = [
     BuiltinVocabulary {
         name: "real",
         path: "datasets/vocabulary/real-orb-k10-l5.voc",
+        direct_index_depth: ORB_SLAM2_DIRECT_INDEX_DEPTH,
         bytes: include_bytes!("../../datasets/vocabulary/real-orb-k10-l5.voc"),
     },
     BuiltinVocabulary {
         name: "synthetic",
         path: "datasets/vocabulary/synthetic-orb-k10-l5.voc",
+        direct_index_depth: 1,
         bytes: include_bytes!("../../datasets/vocabulary/synthetic-orb-k10-l5.voc"),
     },
 ];
@@ -209,7 +222,11 @@ impl VocabularySource {
     /// Reads, hashes and parses the vocabulary.
     pub fn load(&self) -> Result<LoadedVocabulary, VocabularyError> {
         let (bytes, identity, origin) = self.bytes_and_identity()?;
-        let vocabulary = Vocabulary::from_file_bytes(&bytes, &origin)?;
+        let mut vocabulary = Vocabulary::from_file_bytes(&bytes, &origin)?;
+        if let VocabularySource::Builtin(name) = self {
+            vocabulary =
+                vocabulary.with_direct_index_depth(Self::builtin(name).direct_index_depth)?;
+        }
         Ok(LoadedVocabulary {
             vocabulary,
             identity,

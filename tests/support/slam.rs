@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
-use slamopt::features::vocabulary::{BowVector, Vocabulary, ORB_SLAM2_LEVELS_UP};
+use slamopt::features::vocabulary::{BowVector, Vocabulary};
 use slamopt::features::{ImageView, OrbExtractor};
 use slamopt::slam::vocabularies::{default_source_for, VocabularySource};
 
@@ -48,11 +48,13 @@ pub fn vocabulary_for(dataset: &Path) -> Arc<Vocabulary> {
 }
 
 /// The bag-of-words vector of an image file (grey, ORB features of `extractor`), as tracking
-/// computes it (`ORB_SLAM2_LEVELS_UP`).
+/// computes it.
 pub fn bow_of(vocabulary: &Vocabulary, extractor: &mut OrbExtractor, image: &Path) -> BowVector {
     let grey = image::open(image).expect("image decodes").to_luma8();
     let view = ImageView::new(grey.width() as usize, grey.height() as usize, grey.as_raw())
         .expect("image view");
     let (_, descriptors) = extractor.extract(view).expect("orb extraction");
-    vocabulary.transform(&descriptors, ORB_SLAM2_LEVELS_UP).0
+    vocabulary
+        .transform(&descriptors, vocabulary.direct_index_levels_up())
+        .0
 }
