@@ -118,7 +118,7 @@ fn fr1_rpy_rgbd() -> Option<(RunOutputs, f64)> {
 }
 
 /// Regression guard on fr1_rpy: every frame tracked and the APE no worse than the dense-VO
-/// reference of the data README (0.033 m on the first 100 frames); measured 0.0228 m with the
+/// reference of the data README (0.033 m on the first 100 frames); measured 0.0237 m with the
 /// default (real) vocabulary, 0.0279 m with the synthetic one.
 #[test]
 fn rgbd_tum_fr1_rpy_tracks_every_frame() {
@@ -128,7 +128,7 @@ fn rgbd_tum_fr1_rpy_tracks_every_frame() {
     assert!(rmse <= 0.033, "rmse {rmse}");
 }
 
-/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met (0.0228 m; the same
+/// Issue 8's yardstick on fr1_rpy: APE SE(3) rmse ≤ 0.020 m. Not met (0.0237 m; the same
 /// pipeline scores 0.0006 m on the synthetic desk), so it is ignored by default; run with
 /// `--ignored`. bench/slam_accuracy_fr1_rpy.md has the diagnosis: the estimated trajectory is
 /// too large (Sim(3) scale 0.65, rmse 0.0172 m with `-as`); on the blurred fast-rotation
@@ -136,7 +136,7 @@ fn rgbd_tum_fr1_rpy_tracks_every_frame() {
 /// Real ORB-SLAM3 on the same frames and settings misses it too: median 0.0282 m over 5 runs,
 /// best 0.0251 m of 17 (`bench/orbslam3_reference.py`).
 #[test]
-#[ignore = "APE 0.0228 m > 0.020 m on fr1_rpy; real ORB-SLAM3 scores 0.0282 m median with the same vocabulary (see bench/loop_closing.md)"]
+#[ignore = "APE 0.0237 m > 0.020 m on fr1_rpy; real ORB-SLAM3 scores 0.0282 m median with the same vocabulary (see bench/loop_closing.md)"]
 fn rgbd_tum_fr1_rpy_within_two_centimetres() {
     let Some((_, rmse)) = fr1_rpy_rgbd() else {
         return;
