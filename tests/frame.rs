@@ -295,9 +295,13 @@ fn bow_with_the_committed_vocabulary() {
     let bow0 = frames[0].bow_vector().expect("computed");
     let features0 = frames[0].feature_vector().expect("computed");
     assert!(bow0.len() > 50, "{} words", bow0.len());
-    let (expected_bow, expected_features) = vocabulary.transform(frames[0].descriptors(), 4);
+    // The direct index sits at ORB-SLAM2's depth 2 below the root: 3 levels up in this
+    // 5-level vocabulary (ORBvoc.txt's 4 of 6), up to 10² nodes.
+    assert_eq!(vocabulary.direct_index_levels_up(), 3);
+    let (expected_bow, expected_features) = vocabulary.transform(frames[0].descriptors(), 3);
     assert_eq!(bow0, &expected_bow);
     assert_eq!(features0, &expected_features);
+    assert!(features0.0.len() > 10, "{} nodes", features0.0.len());
     let indexed: usize = features0.0.values().map(Vec::len).sum();
     assert!(indexed > frames[0].len() / 2 && indexed <= frames[0].len());
     let self_score = vocabulary.score(bow0, bow0);
