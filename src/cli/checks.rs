@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use slamopt::problems::{TaskConfigs, TaskKind};
+use slamopt::problems::TaskConfigs;
 
 use super::BadInput;
 
@@ -29,15 +29,8 @@ pub fn thread_count(flag: &str, threads: usize) -> Result<usize, BadInput> {
 /// The per-task thread counts of a configuration read from `source`: each within
 /// `1..=MAX_THREADS` (a configuration asking for 100000 threads would spawn them all).
 pub fn task_threads(configs: &TaskConfigs, source: &str) -> Result<(), BadInput> {
-    for task in TaskKind::ALL {
-        let threads = configs.get(task).threads;
-        if threads > MAX_THREADS {
-            return Err(BadInput(format!(
-                "{source}: tasks.{task}.threads: at most {MAX_THREADS}, got {threads}"
-            )));
-        }
-    }
-    Ok(())
+    slamopt::experiment::config::check_task_threads(configs, source)
+        .map_err(|e| BadInput(e.to_string()))
 }
 
 /// A wall-clock budget in seconds given as `flag`: a finite number ≥ 0.

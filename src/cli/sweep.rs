@@ -20,19 +20,16 @@ use std::sync::Mutex;
 
 use clap::{Args, ValueEnum};
 use serde_json::{json, Value};
-use slamopt::experiment::config::{expand_sweep, parse_grid, parse_permute_tasks};
 use slamopt::experiment::report::first_evaluation;
 use slamopt::experiment::runner::{
-    member_config, run_sweep_members, CancelGroup, SweepJob, WorkerCommand, WorkerOutcome,
+    run_sweep_members, CancelGroup, SweepJob, WorkerCommand, WorkerOutcome,
 };
 use slamopt::experiment::shard::{self, write_member_files, CollectReport};
 use slamopt::experiment::slurm::{self, MemberState, SlurmCommands};
-use slamopt::experiment::worker::{open_for_sensor, sensor_choice};
+use slamopt::experiment::sweeps::{plan_sweep, resume_sweep, store_sweep, SweepRequest, SweepSpec};
 use slamopt::experiment::ExperimentConfig;
 use slamopt::slam::system::ProgressEvent;
-use slamopt::store::{
-    Metric, NewSweepMember, RunStatus, Store, SweepMemberRecord, DEFAULT_STALE_AFTER_S,
-};
+use slamopt::store::{Metric, RunStatus, Store, DEFAULT_STALE_AFTER_S};
 
 use super::history::{print_table, DbArg};
 use super::run::{install_interrupt_handler, resolve_config, SensorArg};
@@ -128,18 +125,6 @@ enum Executor {
 
 /// How often `--wait` asks Slurm.
 const WAIT_POLL: std::time::Duration = std::time::Duration::from_secs(3);
-
-/// The stored specification of a sweep (what `--resume` needs to rebuild the members' runs).
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-struct SweepSpec {
-    grid: Option<String>,
-    permute_methods: Option<String>,
-    datasets: Vec<String>,
-    repeats: usize,
-    seed: u64,
-    vary_seed: bool,
-    tags: Vec<String>,
-}
 
 /// Most concurrent worker processes `--jobs` may ask for: each holds open files and a
 /// database connection, and far more than the machine's cores only slows every run down.
@@ -423,29 +408,15 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
     if args.repeats == 0 {
         return Err(BadInput("--repeats: must be at least 1".into()).into());
     }
-    let base = match &args.config {
+    let mut base = match &args.config {
         Some(path) => ExperimentConfig::from_file(path)?,
         None => ExperimentConfig::default(),
     };
-    let axes = args.grid.as_deref().map(parse_grid).transpose()?;
-    let permute = args
-        .permute_methods
-        .as_deref()
-        .map(parse_permute_tasks)
-        .transpose()?
-        .unwrap_or_default();
-    let mut base = base;
     if let Some(sensor) = args.sensor {
         base.sensor = sensor.choice();
     }
-    let seed = args.seed.unwrap_or(base.seed);
-    let configs = expand_sweep(&base, axes.as_deref(), &permute)?;
-    for config in &configs {
-        super::checks::task_threads(&config.tasks, "--grid")?;
-        config.check_vocabulary("--grid")?;
-    }
     // The datasets, each checked and resolved (default dataset generated when needed).
-    let dataset_dirs: Vec<PathBuf> = if args.datasets.is_empty() {
+    let datasets: Vec<PathBuf> = if args.datasets.is_empty() {
         let resolved = resolve_config(args.config.as_deref(), None, None, None, None)?;
         resolved.dataset.into_iter().collect()
     } else {
@@ -461,73 +432,25 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
             })
             .collect::<anyhow::Result<_>>()?
     };
-    let mut resolved: Vec<(ExperimentConfig, PathBuf)> = Vec::new();
-    for dir in &dataset_dirs {
-        for (index, config) in configs.iter().enumerate() {
-            let mut config = config.clone();
-            let source = format!("sweep configuration {index}");
-            let (_, sensor) = open_for_sensor(dir, config.sensor, &source)?;
-            config.sensor = sensor_choice(sensor);
-            config.dataset = None;
-            resolved.push((config, dir.clone()));
-        }
-    }
-    let spec = SweepSpec {
+    let plan = plan_sweep(&SweepRequest {
+        seed: args.seed.unwrap_or(base.seed),
+        base,
         grid: args.grid.clone(),
         permute_methods: args.permute_methods.clone(),
-        datasets: dataset_dirs
-            .iter()
-            .map(|d| d.display().to_string())
-            .collect(),
+        datasets,
         repeats: args.repeats,
-        seed,
         vary_seed: args.vary_seed,
         tags: args.tag.clone(),
-    };
-    let spec_json = serde_json::to_string(&spec)?;
-
+        name: args.name.clone(),
+        source_name: "--grid".into(),
+    })?;
     let mut store = Store::open(db_path)?;
     let stale = store.mark_stale_runs(DEFAULT_STALE_AFTER_S)?;
     if !stale.is_empty() {
         eprintln!("marked stale (worker gone): runs {stale:?}");
     }
-    let mut members = Vec::new();
-    for (config, dir) in &resolved {
-        let canonical = config.canonical();
-        let config_id = store.insert_config(&canonical.hash, &canonical.json)?;
-        for repeat_index in 0..args.repeats {
-            members.push(NewSweepMember {
-                config_id,
-                dataset_path: Some(dir.display().to_string()),
-                repeat_index,
-            });
-        }
-    }
-    let name = args.name.clone().unwrap_or_else(|| {
-        let mut parts = Vec::new();
-        if let Some(grid) = &args.grid {
-            parts.push(grid.clone());
-        }
-        if let Some(permute) = &args.permute_methods {
-            parts.push(format!("permute {permute}"));
-        }
-        if parts.is_empty() {
-            parts.push("base configuration".into());
-        }
-        format!("{} × {} repeat(s)", parts.join("; "), args.repeats)
-    });
-    let sweep_id = store.insert_sweep(&name, &spec_json, &members)?;
-    let jobs = store
-        .sweep_members(sweep_id)?
-        .into_iter()
-        .map(|member| job(&store, member, &spec))
-        .collect::<anyhow::Result<_>>()?;
-    Ok((sweep_id, jobs, spec))
-}
-
-fn job(store: &Store, member: SweepMemberRecord, spec: &SweepSpec) -> anyhow::Result<SweepJob> {
-    let config = member_config(store, &member, spec.seed, spec.vary_seed)?;
-    Ok(SweepJob { member, config })
+    let stored = store_sweep(&mut store, &plan)?;
+    Ok((stored.sweep_id, stored.jobs, stored.spec))
 }
 
 /// The members of sweep `sweep_id` still to run.
@@ -541,30 +464,15 @@ fn resume_jobs(
     if !stale.is_empty() {
         eprintln!("marked stale (worker gone): runs {stale:?}");
     }
-    let sweep = store.get_sweep(sweep_id)?;
-    let spec: SweepSpec = serde_json::from_str(&sweep.spec_json).map_err(|e| {
-        BadInput(format!(
-            "sweep {sweep_id}: stored specification unreadable: {e}"
-        ))
-    })?;
-    let members = store.sweep_members(sweep_id)?;
-    let skipped_running = members
-        .iter()
-        .filter(|m| m.status == RunStatus::Running)
-        .count();
-    if skipped_running > 0 {
-        eprintln!("{skipped_running} member(s) still running in another process: left alone");
+    let resumed = resume_sweep(&store, sweep_id, retry_failed)?;
+    if resumed.still_running > 0 {
+        eprintln!(
+            "{} member(s) still running in another process: left alone",
+            resumed.still_running
+        );
     }
-    let jobs = members
-        .into_iter()
-        .filter(|m| match m.status {
-            RunStatus::Queued | RunStatus::Stale | RunStatus::Cancelled => true,
-            RunStatus::Failed => retry_failed,
-            _ => false,
-        })
-        .map(|member| job(&store, member, &spec))
-        .collect::<anyhow::Result<_>>()?;
-    Ok((sweep_id, jobs, spec))
+    let sweep = resumed.sweep;
+    Ok((sweep.sweep_id, sweep.jobs, sweep.spec))
 }
 
 /// APE rmse, mean tracking time and status of one member's run.

@@ -852,6 +852,25 @@ pub fn permute_methods(configs: &[ExperimentConfig], tasks: &[TaskKind]) -> Vec<
     out
 }
 
+/// The per-task thread counts of a configuration read from `source`: each within
+/// `1..=MAX_TASK_THREADS` (a configuration asking for 100000 threads would spawn them all).
+pub fn check_task_threads(configs: &TaskConfigs, source: &str) -> Result<(), ConfigFileError> {
+    for task in TaskKind::ALL {
+        let threads = configs.get(task).threads;
+        if threads > crate::problems::task::MAX_TASK_THREADS {
+            return Err(ConfigFileError::invalid(
+                source,
+                format!("tasks.{task}.threads"),
+                format!(
+                    "at most {}, got {threads}",
+                    crate::problems::task::MAX_TASK_THREADS
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// A sweep's configurations: the grid expansion of `base` (or `base` alone without a grid),
 /// then the method permutation of `permute` tasks. A task both in the grid (`pose.method`)
 /// and in `permute` is refused.

@@ -3,7 +3,8 @@
 //!
 //! Built: [`config`], [`metrics`], [`stats`], [`provenance`], [`report`], the [`runner`] (the
 //! parent side: one child process per run, progress events, cancellation, sweeps with N
-//! concurrent workers) and the [`worker`] (the child side: heartbeats, the SLAM run, storing
+//! concurrent workers), the sweep requests both front ends make ([`sweeps`]: plan, store,
+//! resume) and the [`worker`] (the child side: heartbeats, the SLAM run, storing
 //! results through [`crate::store`]), and the Slurm executor of sweeps ([`slurm`]: job-array
 //! scripts, submission, member states; [`shard`]: one member per shard, collect).
 
@@ -18,6 +19,7 @@ pub mod shard;
 pub mod slam_engine;
 pub mod slurm;
 pub mod stats;
+pub mod sweeps;
 pub mod worker;
 
 pub use config::{

@@ -64,6 +64,14 @@ pub enum RunnerError {
     /// The default synthetic dataset could not be generated.
     #[error("generating the default dataset: {0}")]
     Synth(#[from] crate::dataset::synth::SynthError),
+    /// A sweep's stored specification cannot be read back (or written).
+    #[error("sweep {}: stored specification unreadable: {reason}", sweep_id.map_or_else(|| "(new)".to_string(), |id| id.to_string()))]
+    SweepSpec {
+        /// The sweep (`None` before it is stored).
+        sweep_id: Option<i64>,
+        /// Why.
+        reason: String,
+    },
     /// A sweep member has no stored configuration JSON that parses.
     #[error("sweep member {member}: stored configuration {config_id} is unreadable: {reason}")]
     MemberConfig {
@@ -84,6 +92,7 @@ impl RunnerError {
             RunnerError::Config(e) => e.is_bad_input(),
             RunnerError::Setup(e) => e.is_bad_input(),
             RunnerError::Synth(e) => e.is_bad_input(),
+            RunnerError::SweepSpec { .. } => true,
             _ => false,
         }
     }

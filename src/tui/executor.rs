@@ -28,18 +28,16 @@ use super::runs::{
     SlurmSweepUpdate,
 };
 use super::{TuiError, TuiOptions};
-use crate::experiment::config::{expand_sweep, permute_methods};
 use crate::experiment::runner::{
-    self, default_out_dir, execute_run, member_config, run_sweep_members, signal_running_worker,
-    CancelGroup, RunRequest, SweepJob, WorkerCommand, WorkerSignal,
+    self, default_out_dir, execute_run, run_sweep_members, signal_running_worker, CancelGroup,
+    RunRequest, SweepJob, WorkerCommand, WorkerSignal,
 };
 use crate::experiment::slurm::{self, Cluster, MemberPhase, SlurmCommands};
-use crate::experiment::worker::{open_for_sensor, sensor_choice, PROGRESS_FILE};
+use crate::experiment::sweeps::{plan_sweep, store_sweep as plan_store, SweepRequest};
+use crate::experiment::worker::PROGRESS_FILE;
 use crate::experiment::ExperimentConfig;
 use crate::slam::system::ProgressEvent;
-use crate::store::{
-    unix_now, NewSweepMember, RunFilter, RunStatus, Store, SweepStatus, DEFAULT_STALE_AFTER_S,
-};
+use crate::store::{unix_now, RunFilter, RunStatus, Store, SweepStatus, DEFAULT_STALE_AFTER_S};
 
 /// The shortest time between two redraws (≈ 12 frames per second).
 pub const FRAME_INTERVAL: Duration = Duration::from_millis(83);
@@ -396,43 +394,15 @@ impl Context {
         Ok(())
     }
 
-    /// Stores a sweep the way `slamopt sweep` does (same specification shape, so
-    /// `slamopt sweep --resume` works on it) and returns its jobs.
+    /// Stores a sweep through the application layer `slamopt sweep` uses
+    /// ([`crate::experiment::sweeps`]: same checks, same specification, so `slamopt sweep
+    /// --resume` works on it) and returns its jobs.
     fn store_sweep(
         &self,
         submission: &Submission,
         resolved: &ExperimentConfig,
         dataset_dir: &Path,
     ) -> Result<(i64, Vec<SweepJob>), String> {
-        let mut base = submission.config.clone();
-        base.dataset = None;
-        let grid = (!submission.grid.is_empty()).then_some(submission.grid.as_slice());
-        let configs = expand_sweep(&base, grid, &[]).map_err(|e| e.to_string())?;
-        let configs = permute_methods(&configs, &submission.permute_methods);
-        let mut store = Store::open(&self.db_path).map_err(|e| e.to_string())?;
-        let _ = store.mark_stale_runs(DEFAULT_STALE_AFTER_S);
-        let mut members = Vec::new();
-        for (index, config) in configs.iter().enumerate() {
-            let mut config = config.clone();
-            let (_, sensor) = open_for_sensor(
-                dataset_dir,
-                config.sensor,
-                &format!("sweep configuration {index}"),
-            )
-            .map_err(|e| e.to_string())?;
-            config.sensor = sensor_choice(sensor);
-            let canonical = config.canonical();
-            let config_id = store
-                .insert_config(&canonical.hash, &canonical.json)
-                .map_err(|e| e.to_string())?;
-            for repeat_index in 0..submission.repeats {
-                members.push(NewSweepMember {
-                    config_id,
-                    dataset_path: Some(dataset_dir.display().to_string()),
-                    repeat_index,
-                });
-            }
-        }
         let grid_text = submission
             .grid
             .iter()
@@ -445,42 +415,35 @@ impl Context {
             .map(|t| t.key())
             .collect::<Vec<_>>()
             .join(",");
-        let spec = serde_json::json!({
-            "grid": (!grid_text.is_empty()).then_some(grid_text.clone()),
-            "permute_methods": (!permute_text.is_empty()).then_some(permute_text.clone()),
-            "datasets": [dataset_dir.display().to_string()],
-            "repeats": submission.repeats,
-            "seed": resolved.seed,
-            "vary_seed": false,
-            "tags": ["tui"],
-        });
         let name = format!(
             "tui: {} × {} repeat(s)",
-            [grid_text, permute_text]
+            [grid_text.clone(), permute_text.clone()]
                 .into_iter()
                 .filter(|s| !s.is_empty())
                 .collect::<Vec<_>>()
                 .join("; permute "),
             submission.repeats
         );
-        let sweep_id = store
-            .insert_sweep(&name, &spec.to_string(), &members)
-            .map_err(|e| e.to_string())?;
-        let jobs = store
-            .sweep_members(sweep_id)
-            .map_err(|e| e.to_string())?
-            .into_iter()
-            .map(|member| {
-                let config = member_config(&store, &member, resolved.seed, false)
-                    .map_err(|e| e.to_string())?;
-                Ok(SweepJob { member, config })
-            })
-            .collect::<Result<Vec<_>, String>>()?;
-        Ok((sweep_id, jobs))
+        let plan = plan_sweep(&SweepRequest {
+            base: submission.config.clone(),
+            grid: (!grid_text.is_empty()).then_some(grid_text),
+            permute_methods: (!permute_text.is_empty()).then_some(permute_text),
+            datasets: vec![dataset_dir.to_path_buf()],
+            repeats: submission.repeats,
+            seed: resolved.seed,
+            vary_seed: false,
+            tags: vec!["tui".into()],
+            name: Some(name),
+            source_name: "configure tab".into(),
+        })
+        .map_err(|e| e.to_string())?;
+        let mut store = Store::open(&self.db_path).map_err(|e| e.to_string())?;
+        let _ = store.mark_stale_runs(DEFAULT_STALE_AFTER_S);
+        let stored = plan_store(&mut store, &plan).map_err(|e| e.to_string())?;
+        Ok((stored.sweep_id, stored.jobs))
     }
 }
 
-/// Run count, known datasets and running runs of the database.
 fn startup(db_path: &Path) -> StartupInfo {
     let mut store = match Store::open(db_path) {
         Ok(store) => store,
@@ -861,6 +824,7 @@ fn ground_truth_points(dataset_dir: &Path) -> Vec<[f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::store::NewSweepMember;
 
     #[test]
     fn progress_is_read_by_complete_lines_from_the_last_offset() {
