@@ -168,11 +168,6 @@ fn grey_of(path: &Path, image: &image::DynamicImage) -> Result<GreyImage, Datase
     })
 }
 
-/// Decodes an image file to 8-bit RGB (grey is expanded).
-pub fn decode_rgb(path: &Path) -> Result<RgbImage, DatasetError> {
-    rgb_of(path, &open_image(path)?)
-}
-
 fn rgb_of(path: &Path, image: &image::DynamicImage) -> Result<RgbImage, DatasetError> {
     use image::DynamicImage;
     match image {

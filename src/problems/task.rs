@@ -597,10 +597,6 @@ pub mod orb_constants {
     pub fn huber_stereo() -> f64 {
         CHI2_STEREO.sqrt()
     }
-    /// Huber δ of Sim3 projection edges: √10.
-    pub fn huber_sim3() -> f64 {
-        CHI2_SIM3.sqrt()
-    }
 }
 
 /// The control handed to a task call: cancellation (ORB-SLAM2's `mbAbortBA` / `mbStopGBA`,
