@@ -471,10 +471,6 @@ impl Vocabulary {
         self.nodes.get(node as usize).map(|node| node.parent)
     }
 
-    /// Descends the tree with one descriptor (nearest child at every level; the first in id
-    /// order on ties) and returns its word, the word's weight, and the node passed at depth
-    /// `levels − levels_up` (the root when that is ≤ 0; the word itself when the word is
-    /// shallower).
     /// The depth below the root of the direct index (feature vector) the SLAM system builds
     /// with this vocabulary: [`ORB_SLAM2_DIRECT_INDEX_DEPTH`] unless set otherwise.
     pub fn direct_index_depth(&self) -> u32 {
@@ -500,6 +496,10 @@ impl Vocabulary {
         self.levels.saturating_sub(self.direct_index_depth)
     }
 
+    /// Descends the tree with one descriptor (nearest child at every level; the first in id
+    /// order on ties) and returns its word, the word's weight, and the node passed at depth
+    /// `levels − levels_up` (the root when that is ≤ 0; the word itself when the word is
+    /// shallower).
     pub fn transform_one(&self, descriptor: &Descriptor, levels_up: u32) -> (WordId, f32, NodeId) {
         let (word, node) = self.descend(descriptor, Some(levels_up));
         let weight = self.nodes[self.words[word as usize] as usize].weight;

@@ -34,7 +34,7 @@ pub struct BuiltinVocabulary {
     pub name: &'static str,
     /// The committed file it was built from, relative to the crate root.
     pub path: &'static str,
-    /// The depth of its direct index (see [`BuiltinVocabulary`]'s table).
+    /// The depth of its direct index (see [`BUILTIN_VOCABULARIES`]).
     pub direct_index_depth: u32,
     bytes: &'static [u8],
 }
