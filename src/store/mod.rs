@@ -129,27 +129,37 @@ pub fn unix_now() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
-/// Formats Unix seconds as `YYYY-MM-DD HH:MM:SS` UTC.
+/// Formats Unix seconds as `YYYY-MM-DD HH:MM:SS` UTC (the `time` crate's calendar; a
+/// moment outside years ±9999 is written as the number of seconds).
 pub fn format_utc(unix_s: f64) -> String {
     let secs = unix_s.floor() as i64;
-    let days = secs.div_euclid(86_400);
-    let rem = secs.rem_euclid(86_400);
-    // Civil-from-days (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02}",
-        rem / 3600,
-        (rem / 60) % 60,
-        rem % 60
-    )
+    match time::OffsetDateTime::from_unix_timestamp(secs) {
+        Ok(t) => format!(
+            "{:04}-{:02}-{:02} {:02}:{:02}:{:02}",
+            t.year(),
+            u8::from(t.month()),
+            t.day(),
+            t.hour(),
+            t.minute(),
+            t.second()
+        ),
+        Err(_) => format!("{secs} s after 1970-01-01"),
+    }
+}
+
+/// Unix seconds of midnight UTC of a `YYYY-MM-DD` date; `None` for anything else, including
+/// dates that do not exist (`2026-02-30`).
+pub fn parse_utc_date(text: &str) -> Option<f64> {
+    let mut parts = text.split('-');
+    let year: i32 = parts.next()?.parse().ok()?;
+    let month: u8 = parts.next()?.parse().ok()?;
+    let day: u8 = parts.next()?.parse().ok()?;
+    if parts.next().is_some() {
+        return None;
+    }
+    let month = time::Month::try_from(month).ok()?;
+    let date = time::Date::from_calendar_date(year, month, day).ok()?;
+    Some(date.midnight().assume_utc().unix_timestamp() as f64)
 }
 
 /// The default database: `$SLAMOPT_DB`; else `db/slamopt.sqlite` in the slamopt checkout
@@ -426,4 +436,31 @@ pub fn current_host() -> String {
         .filter(|s| !s.is_empty())
         .or_else(|| std::env::var("HOSTNAME").ok().filter(|s| !s.is_empty()))
         .unwrap_or_else(|| "unknown".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn times_format_and_dates_parse_on_one_calendar() {
+        assert_eq!(format_utc(0.0), "1970-01-01 00:00:00");
+        assert_eq!(format_utc(951_868_800.5), "2000-03-01 00:00:00");
+        assert_eq!(format_utc(-1.0), "1969-12-31 23:59:59");
+        assert_eq!(format_utc(1_709_164_800.0 + 3_661.0), "2024-02-29 01:01:01");
+        for date in ["1970-01-01", "2000-03-01", "2024-02-29", "2026-12-22"] {
+            let midnight = parse_utc_date(date).expect("a real date");
+            assert_eq!(format_utc(midnight), format!("{date} 00:00:00"));
+        }
+        for bad in [
+            "2026-02-29",
+            "2026-02-31",
+            "2026-04-31",
+            "2026-00-10",
+            "2026-1",
+            "x",
+        ] {
+            assert_eq!(parse_utc_date(bad), None, "{bad}");
+        }
+    }
 }

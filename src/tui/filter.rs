@@ -479,24 +479,9 @@ pub fn lookup_field(name: &str) -> Option<Field> {
         .map(|(_, field)| *field)
 }
 
-/// Unix seconds of midnight UTC of a `YYYY-MM-DD` date.
+/// Unix seconds of midnight UTC of a `YYYY-MM-DD` date ([`crate::store::parse_utc_date`]).
 pub fn parse_date(text: &str) -> Option<f64> {
-    let mut parts = text.split('-');
-    let year: i64 = parts.next()?.parse().ok()?;
-    let month: i64 = parts.next()?.parse().ok()?;
-    let day: i64 = parts.next()?.parse().ok()?;
-    if parts.next().is_some() || !(1..=12).contains(&month) || !(1..=31).contains(&day) {
-        return None;
-    }
-    // Days from civil (Howard Hinnant's algorithm).
-    let y = if month <= 2 { year - 1 } else { year };
-    let era = y.div_euclid(400);
-    let year_of_era = y - era * 400;
-    let month_index = (month + 9) % 12;
-    let day_of_year = (153 * month_index + 2) / 5 + day - 1;
-    let day_of_era = year_of_era * 365 + year_of_era / 4 - year_of_era / 100 + day_of_year;
-    let days = era * 146_097 + day_of_era - 719_468;
-    Some(days as f64 * 86_400.0)
+    crate::store::parse_utc_date(text)
 }
 
 /// Parses a filter; the empty (or blank) filter is `None` (every run passes).
@@ -780,5 +765,12 @@ mod tests {
         assert_eq!(parse_date("2000-03-01"), Some(951_868_800.0));
         assert_eq!(parse_date("2026-02-30x"), None);
         assert_eq!(parse_date("2026-1"), None);
+        assert_eq!(parse_date("2026-02-31"), None, "no such day");
+        assert_eq!(
+            parse_date("2024-02-29"),
+            Some(1_709_164_800.0),
+            "a leap day"
+        );
+        assert_eq!(parse_date("2026-13-01"), None);
     }
 }
