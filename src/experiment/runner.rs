@@ -379,20 +379,36 @@ pub fn signal_running_worker(store: &Store, run_id: i64) -> Result<WorkerSignal,
             "run {run_id} has no process id"
         )));
     };
-    let status = Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .map_err(|source| RunnerError::Spawn {
-            program: PathBuf::from("kill"),
-            source,
-        })?;
-    Ok(if status.success() {
-        WorkerSignal::Sent { pid }
-    } else {
-        WorkerSignal::NotPossible(format!("process {pid} of run {run_id} is gone"))
-    })
+    Ok(send_sigterm(pid, run_id))
+}
+
+/// SIGTERM to process `pid` (the worker of `run_id`) through the `kill(2)` call; process ids
+/// ≤ 1 are refused (0 and −1 would signal a whole process group or every process).
+#[cfg(unix)]
+fn send_sigterm(pid: i64, run_id: i64) -> WorkerSignal {
+    use nix::errno::Errno;
+    use nix::sys::signal::{kill, Signal};
+    use nix::unistd::Pid;
+    let Some(raw) = i32::try_from(pid).ok().filter(|p| *p > 1) else {
+        return WorkerSignal::NotPossible(format!(
+            "run {run_id} names process id {pid}, which is not a worker's"
+        ));
+    };
+    match kill(Pid::from_raw(raw), Signal::SIGTERM) {
+        Ok(()) => WorkerSignal::Sent { pid },
+        Err(Errno::ESRCH) => {
+            WorkerSignal::NotPossible(format!("process {pid} of run {run_id} is gone"))
+        }
+        Err(error) => WorkerSignal::NotPossible(format!("process {pid} of run {run_id}: {error}")),
+    }
+}
+
+/// Without Unix signals another process's worker cannot be told to stop.
+#[cfg(not(unix))]
+fn send_sigterm(pid: i64, run_id: i64) -> WorkerSignal {
+    WorkerSignal::NotPossible(format!(
+        "process {pid} of run {run_id}: signals need a Unix system"
+    ))
 }
 
 /// A started worker.
@@ -888,6 +904,11 @@ mod tests {
         );
         let status = sleeper.wait().expect("wait");
         assert!(!status.success(), "the process got SIGTERM");
+        // The process is gone (and reaped): nothing is signalled.
+        match signal_running_worker(&store, run.run_id).expect("read") {
+            WorkerSignal::NotPossible(reason) => assert!(reason.contains("gone"), "{reason}"),
+            other => panic!("signalled a reaped process: {other:?}"),
+        }
     }
 
     #[test]
