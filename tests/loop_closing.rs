@@ -19,7 +19,6 @@ use slamopt::dataset::synth::{self, SceneKind, SynthOptions};
 use slamopt::dataset::{open_sequence, open_sequence_as, DatasetKind, Sensor, Sequence};
 use slamopt::eval::{self, Alignment, EvalOptions, TrajectoryFormat};
 use slamopt::experiment::loop_report::closed_loop_truths;
-use slamopt::geometry::SE3;
 use slamopt::problems::task::{TaskKind, TaskOutcome, TaskSolverConfig};
 use slamopt::slam::loop_closing::{LoopEvent, LoopOutcome};
 use slamopt::slam::loop_detection::{LoopDetectionOptions, LoopKeyframeChoice};
@@ -448,18 +447,10 @@ fn seven_scenes_rgbd_closes_loops_at_revisits_with_the_revisit_departures() {
         );
     }
 
-    let truth = sequence
-        .ground_truth
-        .as_ref()
-        .expect("ground truth")
-        .read()
-        .expect("ground truth reads");
-    let stamps = truth.stamps.clone().expect("time stamps");
-    let poses: Vec<(f64, SE3)> = stamps
-        .into_iter()
-        .zip(&truth.poses)
-        .map(|(t, pose)| (t, SE3::from_matrix(&pose.to_matrix())))
-        .collect();
+    let poses = sequence
+        .ground_truth_camera_poses()
+        .expect("ground truth reads")
+        .expect("ground truth");
     let judged = closed_loop_truths(&revisits.outputs.loops, &poses, 0.02, 0.5, 30.0);
     for loop_truth in &judged {
         eprintln!(

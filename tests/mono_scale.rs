@@ -62,15 +62,16 @@ fn monocular_seven_scenes_keeps_its_scale_with_the_direct_index_at_depth_two() {
     };
     let mut sequence = open_sequence(&dir, None).expect("7-Scenes opens");
     sequence.frames.truncate(FRAMES);
-    let truth_file = sequence.ground_truth.as_ref().expect("ground truth");
-    let truth_read = truth_file.read().expect("ground truth reads");
-    let stamps = truth_read.stamps.clone().expect("time stamps");
-    let truth: Vec<(f64, SE3)> = stamps
-        .into_iter()
-        .zip(&truth_read.poses)
-        .map(|(t, pose)| (t, SE3::from_matrix(&pose.to_matrix())))
-        .collect();
-    let reference = truth_file.read().expect("ground truth reads");
+    let truth = sequence
+        .ground_truth_camera_poses()
+        .expect("ground truth reads")
+        .expect("ground truth");
+    let reference = sequence
+        .ground_truth
+        .as_ref()
+        .expect("ground truth")
+        .read()
+        .expect("ground truth reads");
     // ORB-SLAM3's initialiser threshold: with ORB-SLAM2's 100 points the map starts after
     // frame 200 on this excerpt.
     let config = SystemConfig {

@@ -34,17 +34,14 @@ struct Quality {
 
 fn place_recognition(vocabulary: &Vocabulary, dir: &Path) -> Quality {
     let sequence = open_sequence(dir, None).expect("7-Scenes opens");
-    let frames = sequence.frames;
     let poses: Vec<SE3> = sequence
-        .ground_truth
-        .as_ref()
-        .expect("ground truth")
-        .read()
+        .ground_truth_camera_poses()
         .expect("ground truth reads")
-        .poses
-        .iter()
-        .map(|pose| SE3::from_matrix(&pose.to_matrix()))
+        .expect("ground truth")
+        .into_iter()
+        .map(|(_, pose)| pose)
         .collect();
+    let frames = sequence.frames;
     assert_eq!(frames.len(), poses.len(), "one ground-truth pose per frame");
     let mut extractor = OrbExtractor::new(OrbParams::default()).expect("extractor");
     let indices: Vec<usize> = (0..frames.len()).step_by(STEP).collect();

@@ -362,7 +362,6 @@ fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
     use slamopt::experiment::loop_report::{
         closed_loop_truths, ground_truth_check, read_loop_file, LOOP_FILE,
     };
-    use slamopt::geometry::SE3;
     use slamopt::slam::loop_closing::LoopOutcome;
 
     for (name, value) in [
@@ -400,34 +399,12 @@ fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
             ))
         })?;
     let sequence = slamopt::dataset::open_sequence(&args.dataset, None)?;
-    let ground_truth = sequence.ground_truth.as_ref().ok_or_else(|| {
+    let poses = sequence.ground_truth_camera_poses()?.ok_or_else(|| {
         super::BadInput(format!(
             "{}: the dataset has no ground truth",
             args.dataset.display()
         ))
     })?;
-    let reference = ground_truth.read()?;
-    let stamps = reference.stamps.clone().ok_or_else(|| {
-        super::BadInput(format!(
-            "{}: ground truth without time stamps",
-            ground_truth.path.display()
-        ))
-    })?;
-    // Body poses (EuRoC) become camera poses when the calibration gives the body-camera
-    // transform.
-    let body_from_camera = (ground_truth.frame == slamopt::dataset::GroundTruthFrame::Body)
-        .then_some(sequence.body_from_camera)
-        .flatten()
-        .map(|m| SE3::from_matrix(&m));
-    let mut poses: Vec<(f64, SE3)> = stamps
-        .iter()
-        .zip(&reference.poses)
-        .map(|(t, pose)| {
-            let world_body = SE3::from_matrix(&pose.to_matrix());
-            (*t, body_from_camera.map_or(world_body, |b| world_body * b))
-        })
-        .collect();
-    poses.sort_by(|a, b| a.0.total_cmp(&b.0));
     let rows = ground_truth_check(
         &events,
         &poses,

@@ -18,6 +18,7 @@ use std::sync::Arc;
 use nalgebra::Matrix4;
 
 use crate::eval::TrajectoryFormat;
+use crate::geometry::SE3;
 
 use super::error::DatasetError;
 use super::frames::{FrameOptions, FrameReader};
@@ -242,6 +243,40 @@ pub struct Sequence {
 }
 
 impl Sequence {
+    /// The ground truth as camera-to-world poses with their stamps, sorted by time (`None`
+    /// without ground truth). Body poses (EuRoC) are composed with the calibration's
+    /// body-camera transform when there is one; a ground truth without stamps (KITTI without
+    /// its times file) is an error naming the file.
+    pub fn ground_truth_camera_poses(
+        &self,
+    ) -> Result<Option<Vec<(f64, SE3)>>, crate::eval::EvalError> {
+        let Some(ground_truth) = self.ground_truth.as_ref() else {
+            return Ok(None);
+        };
+        let reference = ground_truth.read()?;
+        let stamps = reference
+            .stamps
+            .as_ref()
+            .ok_or_else(|| crate::eval::EvalError::Empty {
+                path: ground_truth.path.clone(),
+                what: "ground truth without time stamps".into(),
+            })?;
+        let body_from_camera = (ground_truth.frame == GroundTruthFrame::Body)
+            .then_some(self.body_from_camera)
+            .flatten()
+            .map(|m| SE3::from_matrix(&m));
+        let mut poses: Vec<(f64, SE3)> = stamps
+            .iter()
+            .zip(&reference.poses)
+            .map(|(t, pose)| {
+                let world_body = SE3::from_matrix(&pose.to_matrix());
+                (*t, body_from_camera.map_or(world_body, |b| world_body * b))
+            })
+            .collect();
+        poses.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Ok(Some(poses))
+    }
+
     /// The default sensor configuration (design.md §4).
     pub fn default_sensor(&self) -> Sensor {
         self.sensors.first().copied().unwrap_or(Sensor::Monocular)
