@@ -417,26 +417,27 @@ impl ExperimentConfig {
         Ok(())
     }
 
-    /// Checks that the vocabulary names a built-in one or an existing file (a separate step,
+    /// Checks that the vocabulary names a built-in one or an existing file whose first bytes
+    /// are a vocabulary's, and that `direct_index_depth` lies inside its tree (a separate step,
     /// as for the dataset).
     pub fn check_vocabulary(&self, source_name: &str) -> Result<(), ConfigFileError> {
         use crate::slam::vocabularies::VocabularySource;
-        match VocabularySource::parse(self.vocabulary.as_deref()) {
-            Err(error) => Err(ConfigFileError::invalid(
-                source_name,
-                "vocabulary",
-                error.to_string(),
-            )),
-            Ok(VocabularySource::File(path)) if !path.is_file() => Err(ConfigFileError::invalid(
-                source_name,
-                "vocabulary",
-                format!("{} is not a file", path.display()),
-            )),
-            Ok(VocabularySource::File(path)) => {
-                crate::features::vocabulary::Vocabulary::check_file_header(&path)
-                    .map_err(|e| ConfigFileError::invalid(source_name, "vocabulary", e.to_string()))
+        let invalid = |reason: String| ConfigFileError::invalid(source_name, "vocabulary", reason);
+        let source = VocabularySource::parse(self.vocabulary.as_deref())
+            .map_err(|e| invalid(e.to_string()))?;
+        if let VocabularySource::File(path) = &source {
+            if !path.is_file() {
+                return Err(invalid(format!("{} is not a file", path.display())));
             }
-            Ok(VocabularySource::Builtin(_)) => Ok(()),
+        }
+        let levels = source.header_levels().map_err(|e| invalid(e.to_string()))?;
+        match self.direct_index_depth {
+            Some(depth) if depth > levels => Err(ConfigFileError::invalid(
+                source_name,
+                "direct_index_depth",
+                format!("{depth} is deeper than the vocabulary's {levels} levels"),
+            )),
+            _ => Ok(()),
         }
     }
 
@@ -960,6 +961,26 @@ mod tests {
         let configs = expand_sweep(&old, Some(&grid), &[]).expect("expands");
         assert_eq!(configs.len(), 2);
         assert_ne!(configs[0].canonical().hash, configs[1].canonical().hash);
+    }
+
+    #[test]
+    fn a_direct_index_below_the_vocabulary_is_refused_before_a_run() {
+        let deep = ExperimentConfig {
+            vocabulary: Some("builtin:real".into()),
+            direct_index_depth: Some(6),
+            ..ExperimentConfig::default()
+        };
+        let error = deep.check_vocabulary("d.json").expect_err("5 levels");
+        assert!(
+            error.to_string().contains("d.json: direct_index_depth")
+                && error.to_string().contains("5 levels"),
+            "{error}"
+        );
+        let inside = ExperimentConfig {
+            direct_index_depth: Some(5),
+            ..deep
+        };
+        inside.check_vocabulary("d.json").expect("the words' level");
     }
 
     #[test]

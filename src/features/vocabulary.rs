@@ -70,10 +70,6 @@ pub type NodeId = u32;
 /// Index of a word (a leaf) of the vocabulary.
 pub type WordId = u32;
 
-/// The level above the words at which ORB-SLAM2 builds the direct index (`levelsup = 4` with
-/// ORBvoc.txt's 6 levels).
-pub const ORB_SLAM2_LEVELS_UP: u32 = 4;
-
 /// The depth below the root of ORB-SLAM2's direct index: ORBvoc.txt has 6 levels and ORB-SLAM2
 /// builds the index 4 levels above the words, at depth 2 (10² nodes for k = 10). Matching by
 /// BoW (`SearchByBoW`, `SearchForTriangulation`) compares only features under the same node,
@@ -157,6 +153,7 @@ impl VocabularyError {
                 | VocabularyError::Format { .. }
                 | VocabularyError::TextFormat { .. }
                 | VocabularyError::Training(_)
+                | VocabularyError::DirectIndexDepth { .. }
         )
     }
 }
@@ -824,8 +821,9 @@ impl Vocabulary {
 
     /// Checks the first bytes of a vocabulary file — slamopt's magic, or DBoW2's header line
     /// `k L scoring weighting` — without reading the tree, so that a file that is no vocabulary
-    /// is refused before a run is stored. The tree itself is checked when the run loads it.
-    pub fn check_file_header(path: &Path) -> Result<(), VocabularyError> {
+    /// is refused before a run is stored, and returns its number of levels. The tree itself is
+    /// checked when the run loads it.
+    pub fn check_file_header(path: &Path) -> Result<u32, VocabularyError> {
         use std::io::Read as _;
         let read_error = |source| VocabularyError::Read {
             path: path.to_path_buf(),
@@ -837,11 +835,29 @@ impl Vocabulary {
             .take(4096)
             .read_to_end(&mut head)
             .map_err(read_error)?;
+        Vocabulary::header_levels(&head, path)
+    }
+
+    /// The number of levels from the first bytes of a vocabulary (`head`, read from `origin`):
+    /// slamopt's header after its magic, or DBoW2's header line.
+    pub fn header_levels(head: &[u8], origin: &Path) -> Result<u32, VocabularyError> {
         if head.starts_with(FILE_MAGIC) {
-            return Ok(());
+            let mut reader = ByteReader {
+                bytes: head,
+                offset: FILE_MAGIC.len(),
+            };
+            let field_error = |(offset, field, message)| VocabularyError::Format {
+                path: origin.to_path_buf(),
+                offset,
+                field,
+                message,
+            };
+            reader.u32("version").map_err(field_error)?;
+            reader.u32("k").map_err(field_error)?;
+            return reader.u32("levels").map_err(field_error);
         }
         let text_error = |message: String| VocabularyError::TextFormat {
-            path: path.to_path_buf(),
+            path: origin.to_path_buf(),
             line: 1,
             message,
         };
@@ -855,7 +871,7 @@ impl Vocabulary {
             ));
         }
         parse_dbow2_header(header.trim_end_matches('\r'))
-            .map(|_| ())
+            .map(|(_, levels)| levels)
             .map_err(text_error)
     }
 

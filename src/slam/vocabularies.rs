@@ -219,6 +219,18 @@ impl VocabularySource {
         self.bytes_and_identity().map(|(_, identity, _)| identity)
     }
 
+    /// The vocabulary's number of levels from its first bytes (a file's header is checked as
+    /// [`Vocabulary::check_file_header`] does), without parsing the tree.
+    pub fn header_levels(&self) -> Result<u32, VocabularyError> {
+        match self {
+            VocabularySource::Builtin(name) => {
+                let builtin = Self::builtin(name);
+                Vocabulary::header_levels(builtin.bytes, Path::new(builtin.path))
+            }
+            VocabularySource::File(path) => Vocabulary::check_file_header(path),
+        }
+    }
+
     /// Reads, hashes and parses the vocabulary.
     pub fn load(&self) -> Result<LoadedVocabulary, VocabularyError> {
         let (bytes, identity, origin) = self.bytes_and_identity()?;
