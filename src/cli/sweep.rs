@@ -20,6 +20,7 @@ use std::sync::Mutex;
 
 use clap::{Args, ValueEnum};
 use serde_json::{json, Value};
+use slamopt::experiment::config::{parse_grid, parse_permute_tasks};
 use slamopt::experiment::report::first_evaluation;
 use slamopt::experiment::runner::{
     run_sweep_members, CancelGroup, SweepJob, WorkerCommand, WorkerOutcome,
@@ -412,6 +413,18 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
         Some(path) => ExperimentConfig::from_file(path)?,
         None => ExperimentConfig::default(),
     };
+    let grid = args
+        .grid
+        .as_deref()
+        .map(parse_grid)
+        .transpose()?
+        .unwrap_or_default();
+    let permute_methods = args
+        .permute_methods
+        .as_deref()
+        .map(parse_permute_tasks)
+        .transpose()?
+        .unwrap_or_default();
     if let Some(sensor) = args.sensor {
         base.sensor = sensor.choice();
     }
@@ -435,8 +448,8 @@ fn new_sweep(args: &SweepArgs, db_path: &Path) -> anyhow::Result<(i64, Vec<Sweep
     let plan = plan_sweep(&SweepRequest {
         seed: args.seed.unwrap_or(base.seed),
         base,
-        grid: args.grid.clone(),
-        permute_methods: args.permute_methods.clone(),
+        grid,
+        permute_methods,
         datasets,
         repeats: args.repeats,
         vary_seed: args.vary_seed,

@@ -716,6 +716,19 @@ pub fn parse_grid(text: &str) -> Result<Vec<GridAxis>, ConfigFileError> {
     Ok(axes)
 }
 
+/// The `--grid` text of `axes` (what [`parse_grid`] reads back): `FIELD=V1,V2;FIELD=...`.
+pub fn format_grid(axes: &[GridAxis]) -> String {
+    axes.iter()
+        .map(|axis| format!("{}={}", axis.field, axis.values.join(",")))
+        .collect::<Vec<_>>()
+        .join(";")
+}
+
+/// The `--permute-methods` text of `tasks` (what [`parse_permute_tasks`] reads back).
+pub fn format_permute_tasks(tasks: &[TaskKind]) -> String {
+    tasks.iter().map(|t| t.key()).collect::<Vec<_>>().join(",")
+}
+
 /// Splits on commas outside brackets.
 fn split_values(text: &str) -> Vec<String> {
     let mut values = Vec::new();
@@ -961,6 +974,16 @@ mod tests {
         let configs = expand_sweep(&old, Some(&grid), &[]).expect("expands");
         assert_eq!(configs.len(), 2);
         assert_ne!(configs[0].canonical().hash, configs[1].canonical().hash);
+    }
+
+    #[test]
+    fn grid_and_permutation_texts_read_back() {
+        let text = "tasks.pose.method=lm,gn;settings.orb_features=[1,2],3";
+        let axes = parse_grid(text).expect("grid");
+        assert_eq!(format_grid(&axes), text);
+        assert_eq!(parse_grid(&format_grid(&axes)).expect("again"), axes);
+        let tasks = parse_permute_tasks("local_ba,pose").expect("tasks");
+        assert_eq!(format_permute_tasks(&tasks), "local_ba,pose");
     }
 
     #[test]

@@ -64,14 +64,17 @@ pub enum RunnerError {
     /// The default synthetic dataset could not be generated.
     #[error("generating the default dataset: {0}")]
     Synth(#[from] crate::dataset::synth::SynthError),
-    /// A sweep's stored specification cannot be read back (or written).
-    #[error("sweep {}: stored specification unreadable: {reason}", sweep_id.map_or_else(|| "(new)".to_string(), |id| id.to_string()))]
+    /// A sweep's stored specification cannot be read back.
+    #[error("sweep {sweep_id}: stored specification unreadable: {reason}")]
     SweepSpec {
-        /// The sweep (`None` before it is stored).
-        sweep_id: Option<i64>,
+        /// The sweep.
+        sweep_id: i64,
         /// Why.
         reason: String,
     },
+    /// A sweep's specification could not be written as JSON.
+    #[error("sweep specification: {0}")]
+    SweepSpecJson(#[source] serde_json::Error),
     /// A sweep member has no stored configuration JSON that parses.
     #[error("sweep member {member}: stored configuration {config_id} is unreadable: {reason}")]
     MemberConfig {

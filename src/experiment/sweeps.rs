@@ -1,9 +1,9 @@
 //! Sweep requests: the application layer `slamopt sweep` and the TUI's configure tab both
 //! call, so that a sweep is expanded, checked and stored one way.
 //!
-//! A [`SweepRequest`] is plain data: the base configuration, the grid and the method
-//! permutation as the text a user writes (`tasks.pose.method=lm,gn;seed=1,2`,
-//! `local_ba,pose`), the dataset folders, repeats, seeds, tags and a name. [`plan_sweep`]
+//! A [`SweepRequest`] is plain data: the base configuration, the grid axes and the permuted
+//! tasks (parsed by the front end: `--grid`, `--permute-methods`, the configure form), the
+//! dataset folders, repeats, seeds, tags and a name. [`plan_sweep`]
 //! expands and checks it without touching the database (a task both in the grid and in the
 //! permutation, thread counts, vocabularies, the sensor of every dataset), so bad input is an
 //! error before anything is stored; [`store_sweep`] then stores the sweep, its configurations
@@ -15,11 +15,12 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use super::config::{
-    check_task_threads, expand_sweep, parse_grid, parse_permute_tasks, ConfigFileError,
-    ExperimentConfig,
+    check_task_threads, expand_sweep, format_grid, format_permute_tasks, ConfigFileError,
+    ExperimentConfig, GridAxis,
 };
 use super::runner::{member_config, RunnerError, SweepJob};
 use super::worker::{open_for_sensor, sensor_choice};
+use crate::problems::TaskKind;
 use crate::store::{NewSweepMember, RunStatus, Store};
 
 /// What a front end asks for.
@@ -27,10 +28,10 @@ use crate::store::{NewSweepMember, RunStatus, Store};
 pub struct SweepRequest {
     /// The configuration every member starts from (its `dataset` is ignored: see `datasets`).
     pub base: ExperimentConfig,
-    /// The grid over configuration fields, as `--grid` takes it.
-    pub grid: Option<String>,
-    /// The tasks whose method × schedule pairs are permuted, as `--permute-methods` takes it.
-    pub permute_methods: Option<String>,
+    /// The grid over configuration fields (empty: the base configuration alone).
+    pub grid: Vec<GridAxis>,
+    /// The tasks whose method × schedule pairs are permuted.
+    pub permute_methods: Vec<TaskKind>,
     /// The dataset folders, already resolved (each member runs on each).
     pub datasets: Vec<PathBuf>,
     /// Runs per configuration and dataset (≥ 1).
@@ -98,8 +99,9 @@ pub struct ResumedSweep {
     pub still_running: usize,
 }
 
-/// The default name of a sweep: `GRID; permute TASKS × N repeat(s)`.
-fn default_name(grid: Option<&str>, permute: Option<&str>, repeats: usize) -> String {
+/// The default name of a sweep: `GRID; permute TASKS × N repeat(s)` (`base configuration`
+/// without either).
+fn sweep_name(grid: Option<&str>, permute: Option<&str>, repeats: usize) -> String {
     let mut parts = Vec::new();
     if let Some(grid) = grid {
         parts.push(grid.to_string());
@@ -124,16 +126,10 @@ pub fn plan_sweep(request: &SweepRequest) -> Result<SweepPlan, RunnerError> {
         }
         .into());
     }
-    let axes = request.grid.as_deref().map(parse_grid).transpose()?;
-    let permute = request
-        .permute_methods
-        .as_deref()
-        .map(parse_permute_tasks)
-        .transpose()?
-        .unwrap_or_default();
     let mut base = request.base.clone();
     base.dataset = None;
-    let configs = expand_sweep(&base, axes.as_deref(), &permute)?;
+    let grid = (!request.grid.is_empty()).then_some(request.grid.as_slice());
+    let configs = expand_sweep(&base, grid, &request.permute_methods)?;
     for config in &configs {
         check_task_threads(&config.tasks, source)?;
         config.check_vocabulary(source)?;
@@ -149,9 +145,12 @@ pub fn plan_sweep(request: &SweepRequest) -> Result<SweepPlan, RunnerError> {
             configurations.push((config, dir.clone()));
         }
     }
+    let grid_text = grid.map(format_grid);
+    let permute_text = (!request.permute_methods.is_empty())
+        .then(|| format_permute_tasks(&request.permute_methods));
     let spec = SweepSpec {
-        grid: request.grid.clone(),
-        permute_methods: request.permute_methods.clone(),
+        grid: grid_text,
+        permute_methods: permute_text,
         datasets: request
             .datasets
             .iter()
@@ -163,9 +162,9 @@ pub fn plan_sweep(request: &SweepRequest) -> Result<SweepPlan, RunnerError> {
         tags: request.tags.clone(),
     };
     let name = request.name.clone().unwrap_or_else(|| {
-        default_name(
-            request.grid.as_deref(),
-            request.permute_methods.as_deref(),
+        sweep_name(
+            spec.grid.as_deref(),
+            spec.permute_methods.as_deref(),
             request.repeats,
         )
     });
@@ -191,10 +190,7 @@ pub fn store_sweep(store: &mut Store, plan: &SweepPlan) -> Result<StoredSweep, R
             });
         }
     }
-    let spec_json = serde_json::to_string(&plan.spec).map_err(|e| RunnerError::SweepSpec {
-        sweep_id: None,
-        reason: e.to_string(),
-    })?;
+    let spec_json = serde_json::to_string(&plan.spec).map_err(RunnerError::SweepSpecJson)?;
     let sweep_id = store.insert_sweep(&plan.name, &spec_json, &members)?;
     let jobs = jobs_of(store, sweep_id, &plan.spec, |_| true)?;
     Ok(StoredSweep {
@@ -215,7 +211,7 @@ pub fn resume_sweep(
     let sweep = store.get_sweep(sweep_id)?;
     let spec: SweepSpec =
         serde_json::from_str(&sweep.spec_json).map_err(|e| RunnerError::SweepSpec {
-            sweep_id: Some(sweep_id),
+            sweep_id,
             reason: e.to_string(),
         })?;
     let still_running = store
@@ -259,12 +255,17 @@ fn jobs_of(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::experiment::config::{parse_grid, parse_permute_tasks};
 
     fn request(grid: Option<&str>, permute: Option<&str>) -> SweepRequest {
         SweepRequest {
             base: ExperimentConfig::default(),
-            grid: grid.map(str::to_string),
-            permute_methods: permute.map(str::to_string),
+            grid: grid
+                .map(|text| parse_grid(text).expect("grid"))
+                .unwrap_or_default(),
+            permute_methods: permute
+                .map(|text| parse_permute_tasks(text).expect("tasks"))
+                .unwrap_or_default(),
             datasets: Vec::new(),
             repeats: 2,
             seed: 5,

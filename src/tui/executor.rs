@@ -403,40 +403,20 @@ impl Context {
         resolved: &ExperimentConfig,
         dataset_dir: &Path,
     ) -> Result<(i64, Vec<SweepJob>), String> {
-        let grid_text = submission
-            .grid
-            .iter()
-            .map(|axis| format!("{}={}", axis.field, axis.values.join(",")))
-            .collect::<Vec<_>>()
-            .join(";");
-        let permute_text = submission
-            .permute_methods
-            .iter()
-            .map(|t| t.key())
-            .collect::<Vec<_>>()
-            .join(",");
-        let name = format!(
-            "tui: {} × {} repeat(s)",
-            [grid_text.clone(), permute_text.clone()]
-                .into_iter()
-                .filter(|s| !s.is_empty())
-                .collect::<Vec<_>>()
-                .join("; permute "),
-            submission.repeats
-        );
-        let plan = plan_sweep(&SweepRequest {
+        let mut plan = plan_sweep(&SweepRequest {
             base: submission.config.clone(),
-            grid: (!grid_text.is_empty()).then_some(grid_text),
-            permute_methods: (!permute_text.is_empty()).then_some(permute_text),
+            grid: submission.grid.clone(),
+            permute_methods: submission.permute_methods.clone(),
             datasets: vec![dataset_dir.to_path_buf()],
             repeats: submission.repeats,
             seed: resolved.seed,
             vary_seed: false,
             tags: vec!["tui".into()],
-            name: Some(name),
+            name: None,
             source_name: "configure tab".into(),
         })
         .map_err(|e| e.to_string())?;
+        plan.name = format!("tui: {}", plan.name);
         let mut store = Store::open(&self.db_path).map_err(|e| e.to_string())?;
         let _ = store.mark_stale_runs(DEFAULT_STALE_AFTER_S);
         let stored = plan_store(&mut store, &plan).map_err(|e| e.to_string())?;
