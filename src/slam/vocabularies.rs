@@ -10,7 +10,7 @@
 //!   rendered by `slamopt dataset synth` (it holds `synth.json`), `builtin:real` for every other
 //!   dataset. (Each is markedly better on its own kind: on the rendered loop-room, monocular APE
 //!   is 0.0096 m with the synthetic vocabulary and 0.024 m with the real one; on 7-Scenes the
-//!   real one finds 11 of 20 true revisits, the synthetic one 7; `bench/loop_closing.md`.)
+//!   real one finds 12 of 20 true revisits, the synthetic one 5; `bench/loop_closing.md`.)
 //! - anything else: a file, in slamopt's binary format or DBoW2's text format (`ORBvoc.txt` as
 //!   ORB-SLAM2/3 ship it), told apart by its first bytes.
 //!

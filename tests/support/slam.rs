@@ -5,6 +5,7 @@
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
+use slamopt::dataset::frames::decode_grey;
 use slamopt::features::vocabulary::{BowVector, Vocabulary};
 use slamopt::features::{ImageView, OrbExtractor};
 use slamopt::slam::vocabularies::{default_source_for, VocabularySource};
@@ -47,11 +48,11 @@ pub fn vocabulary_for(dataset: &Path) -> Arc<Vocabulary> {
     }
 }
 
-/// The bag-of-words vector of an image file (grey, ORB features of `extractor`), as tracking
-/// computes it.
+/// The bag-of-words vector of an image file (decoded to grey as the dataset readers do, ORB
+/// features of `extractor`), as tracking computes it.
 pub fn bow_of(vocabulary: &Vocabulary, extractor: &mut OrbExtractor, image: &Path) -> BowVector {
-    let grey = image::open(image).expect("image decodes").to_luma8();
-    let view = ImageView::new(grey.width() as usize, grey.height() as usize, grey.as_raw())
+    let grey = decode_grey(image).expect("image decodes");
+    let view = ImageView::new(grey.width as usize, grey.height as usize, &grey.pixels)
         .expect("image view");
     let (_, descriptors) = extractor.extract(view).expect("orb extraction");
     vocabulary
