@@ -10,13 +10,14 @@
 //! and members and returns the jobs to run. [`resume_sweep`] rebuilds the jobs of a stored
 //! sweep from its [`SweepSpec`].
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
 use super::config::{
     check_task_threads, expand_sweep, format_grid, format_permute_tasks, ConfigFileError,
-    ExperimentConfig, GridAxis,
+    ExperimentConfig, GridAxis, SensorChoice,
 };
 use super::runner::{member_config, RunnerError, SweepJob};
 use super::worker::{open_for_sensor, sensor_choice};
@@ -136,11 +137,20 @@ pub fn plan_sweep(request: &SweepRequest) -> Result<SweepPlan, RunnerError> {
     }
     let mut configurations = Vec::new();
     for dir in &request.datasets {
+        // Each dataset is opened once per distinct sensor choice, not once per configuration.
+        let mut resolved: HashMap<SensorChoice, SensorChoice> = HashMap::new();
         for (index, config) in configs.iter().enumerate() {
             let mut config = config.clone();
-            let (_, sensor) =
-                open_for_sensor(dir, config.sensor, &format!("sweep configuration {index}"))?;
-            config.sensor = sensor_choice(sensor);
+            let sensor = match resolved.get(&config.sensor) {
+                Some(sensor) => *sensor,
+                None => {
+                    let source = format!("sweep configuration {index}");
+                    let (_, sensor) = open_for_sensor(dir, config.sensor, &source)?;
+                    resolved.insert(config.sensor, sensor_choice(sensor));
+                    sensor_choice(sensor)
+                }
+            };
+            config.sensor = sensor;
             config.dataset = None;
             configurations.push((config, dir.clone()));
         }
