@@ -360,9 +360,8 @@ fn display(path: &Path) -> String {
 /// the closed loops.
 fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
     use slamopt::experiment::loop_report::{
-        closed_loop_truths, ground_truth_check, read_loop_file, LOOP_FILE,
+        closed_loop_truths, ground_truth_check, read_loop_file, summarize, LOOP_FILE,
     };
-    use slamopt::slam::loop_closing::LoopOutcome;
 
     for (name, value) in [
         ("--max-distance", args.max_distance),
@@ -420,10 +419,7 @@ fn loops(args: &LoopsArgs) -> anyhow::Result<()> {
         args.max_distance,
         args.max_angle,
     );
-    let loops_closed = events
-        .iter()
-        .filter(|e| e.outcome == LoopOutcome::Closed)
-        .count();
+    let loops_closed = summarize(&events).closed.len();
     if args.json {
         println!(
             "{}",
